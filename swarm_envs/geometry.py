@@ -1,0 +1,963 @@
+"""Ellipse geometry of the group abstractions (Santos & Chaimowicz 2011, DESIGN section 3).
+
+Conventions
+-----------
+An ellipse has centre ``mu = (x, y)``, orientation ``theta``, semi-axis ``s`` along its local
+x axis and ``t`` along its local y axis (the abstraction ``a_j = (g_j, p_j)`` of eq. (1)).
+In array form an ellipse is a float64 array of shape ``(..., 5)`` with columns
+``[x, y, theta, s, t]``. ``psi(q) = R(theta)^T (q - mu)`` maps world points to the local
+frame; a local vector goes back to the world by ``R(theta)`` alone.
+
+Every array function takes points of shape ``(..., 2)`` and broadcasts over the leading
+dimensions, so that ``points[:, None, :]`` against ``ellipses[None, :, :]`` evaluates every
+robot against every group at once. The ``Ellipse`` dataclass is a thin scalar face over
+the same functions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "ELLIPSE_FIELDS",
+    "Ellipse",
+    "Intersection",
+    "abstraction_from_points",
+    "bounding_circles_overlap",
+    "coverage_constant",
+    "inside",
+    "intersect",
+    "intersect_batched",
+    "overlap_area_batched",
+    "potential",
+    "potential_gradient",
+    "potential_gradient_local",
+    "potential_local",
+    "radial_distance",
+    "radial_distance_gradient",
+    "radial_distance_gradient_local",
+    "radial_distance_local",
+    "rotation_matrix",
+    "to_local",
+    "to_world_vectors",
+]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+ELLIPSE_FIELDS = ("x", "y", "theta", "s", "t")
+
+# Relative inflation that turns "inside by exactly margin" into "strictly inside".
+_STRICT = 1e-9
+# A quartic coefficient this small relative to the largest one is treated as zero.
+_DEGREE_TOL = 1e-12
+# Companion roots this far from the unit circle cannot be real angles. Loose on purpose:
+# double roots (tangency) come out about sqrt(machine eps) off the circle, and every
+# candidate is verified on the real equation afterwards anyway.
+_MODULUS_TOL = 1e-3
+_NEWTON_STEPS = 4
+_MERGE_TOL = 1e-6
+_GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+
+
+# ---------------------------------------------------------------------------------------
+# Frames
+# ---------------------------------------------------------------------------------------
+
+
+def rotation_matrix(theta: ArrayLike) -> FloatArray:
+    """Rotation matrices ``R(theta)``.
+
+    Parameters
+    ----------
+    theta : array_like, shape (...)
+        Angles in radians.
+
+    Returns
+    -------
+    ndarray, shape (..., 2, 2)
+        ``[[cos, -sin], [sin, cos]]`` for each angle.
+    """
+    theta = np.asarray(theta, dtype=float)
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
+
+
+def to_local(points: ArrayLike, center: ArrayLike, theta: ArrayLike) -> FloatArray:
+    """World points to an ellipse's local frame, ``psi(q) = R(theta)^T (q - mu)``.
+
+    Parameters
+    ----------
+    points : array_like, shape (..., 2)
+    center : array_like, shape (..., 2)
+    theta : array_like, shape (...)
+        All three broadcast against each other (``theta`` without the trailing 2).
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    d = np.asarray(points, dtype=float) - np.asarray(center, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    c, s = np.cos(theta), np.sin(theta)
+    dx, dy = d[..., 0], d[..., 1]
+    return np.stack([c * dx + s * dy, c * dy - s * dx], axis=-1)
+
+
+def to_world_vectors(vectors: ArrayLike, theta: ArrayLike) -> FloatArray:
+    """Local vectors (gradients, forces) to the world frame, ``R(theta) v``.
+
+    Parameters
+    ----------
+    vectors : array_like, shape (..., 2)
+    theta : array_like, shape (...), broadcastable against ``vectors[..., 0]``.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    v = np.asarray(vectors, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    c, s = np.cos(theta), np.sin(theta)
+    vx, vy = v[..., 0], v[..., 1]
+    return np.stack([c * vx - s * vy, s * vx + c * vy], axis=-1)
+
+
+# ---------------------------------------------------------------------------------------
+# Radial distance and the potential of eq. (2), local frame
+# ---------------------------------------------------------------------------------------
+
+
+def radial_distance_local(q: ArrayLike, s: ArrayLike, t: ArrayLike) -> FloatArray:
+    """Signed radial distance ``phi`` to the border, local frame.
+
+    ``phi = r (1 - 1/rho)`` with ``r = |q|`` and ``rho = sqrt(x^2/s^2 + y^2/t^2)``: the signed
+    length along the ray from the centre through ``q``, negative inside, zero on the
+    border, positive outside (the ``phi`` of eq. (2)).
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 2)
+        Points in the ellipse's local frame.
+    s, t : array_like
+        Semi-axes, scalars or arrays broadcastable to ``q[..., 0]``.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        ``phi``. At the centre the ray is undefined; the limit along any ray is minus the
+        border distance along that ray, and ``-min(s, t)`` (the deepest of those limits
+        that is certainly inside) is returned.
+    """
+    q = np.asarray(q, dtype=float)
+    r = np.hypot(q[..., 0], q[..., 1])
+    # phi as r - r/rho stays accurate near the centre, where 1/rho alone blows up
+    return r - _border_distance(q, s, t, r)
+
+
+def _border_distance(q: FloatArray, s: ArrayLike, t: ArrayLike, r: FloatArray) -> FloatArray:
+    """Distance from the centre to the border along the ray through ``q``: ``r / rho``."""
+    rho = np.hypot(q[..., 0] / s, q[..., 1] / t)
+    at_centre = rho == 0.0
+    return np.where(at_centre, np.minimum(s, t), r / np.where(at_centre, 1.0, rho))
+
+
+def radial_distance_gradient_local(
+    q: ArrayLike, s: ArrayLike, t: ArrayLike, eps: float = 1e-9
+) -> FloatArray:
+    """Gradient of ``phi`` with respect to the local point.
+
+    ``grad phi = (q/r)(1 - 1/rho) + (r/rho^3) (x/s^2, y/t^2)``. Its radial component is
+    exactly 1; its angular component grows like ``1/r`` near the centre of a non-circular
+    ellipse, where ``phi`` has a cone-like singularity.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 2)
+        Points in the local frame.
+    s, t : array_like
+        Semi-axes, broadcastable to ``q[..., 0]``.
+    eps : float
+        Points closer than ``eps`` (absolute length) to the centre get a zero gradient.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        Local-frame gradient.
+    """
+    q = np.asarray(q, dtype=float)
+    x, y = q[..., 0], q[..., 1]
+    r = np.hypot(x, y)
+    far = r > eps
+    r_safe = np.where(far, r, 1.0)
+    inv_rho = 1.0 / np.where(far, np.hypot(x / s, y / t), 1.0)
+    radial = (1.0 - inv_rho) / r_safe
+    shape = r_safe * inv_rho**3
+    grad = np.stack([x * (radial + shape / np.square(s)), y * (radial + shape / np.square(t))],
+                    axis=-1)
+    return np.where(far[..., None], grad, 0.0)
+
+
+def potential_local(q: ArrayLike, s: ArrayLike, t: ArrayLike, gamma: ArrayLike) -> FloatArray:
+    """The bowl potential of eq. (2), ``f = exp(-gamma phi^2)``, local frame.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 2)
+    s, t, gamma : array_like, broadcastable to ``q[..., 0]``.
+        ``gamma`` is inversely proportional to the thickness of the bowl's wall.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Values in (0, 1]; 1 exactly on the border.
+    """
+    phi = radial_distance_local(q, s, t)
+    return np.exp(-np.asarray(gamma, dtype=float) * phi**2)
+
+
+def potential_gradient_local(
+    q: ArrayLike, s: ArrayLike, t: ArrayLike, gamma: ArrayLike, eps: float = 1e-9
+) -> FloatArray:
+    """Gradient of eq. (2), ``grad f = -2 gamma phi f grad phi``, local frame.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 2)
+    s, t, gamma : array_like, broadcastable to ``q[..., 0]``.
+    eps : float
+        See ``radial_distance_gradient_local``.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    gamma = np.asarray(gamma, dtype=float)
+    phi = radial_distance_local(q, s, t)
+    factor = -2.0 * gamma * phi * np.exp(-gamma * phi**2)
+    return factor[..., None] * radial_distance_gradient_local(q, s, t, eps)
+
+
+# ---------------------------------------------------------------------------------------
+# World-frame faces over ellipse arrays
+# ---------------------------------------------------------------------------------------
+
+
+def _unpack(ellipses: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    e = np.asarray(ellipses, dtype=float)
+    if e.shape[-1:] != (5,):
+        raise ValueError(
+            f"ellipses must have a last dimension of 5 ([x, y, theta, s, t]), got shape {e.shape}"
+        )
+    return e[..., 0:2], e[..., 2], e[..., 3], e[..., 4]
+
+
+def radial_distance(points: ArrayLike, ellipses: ArrayLike) -> FloatArray:
+    """``phi(psi(q))`` of world points against ellipses.
+
+    Parameters
+    ----------
+    points : array_like, shape (..., 2)
+    ellipses : array_like, shape (..., 5)
+        Broadcast against ``points`` over the leading dimensions, e.g. points (N, 1, 2)
+        against ellipses (1, G, 5) gives (N, G).
+
+    Returns
+    -------
+    ndarray, shape (...)
+        See ``radial_distance_local``.
+    """
+    center, theta, s, t = _unpack(ellipses)
+    return radial_distance_local(to_local(points, center, theta), s, t)
+
+
+def radial_distance_gradient(
+    points: ArrayLike, ellipses: ArrayLike, eps: float = 1e-9
+) -> FloatArray:
+    """World-frame gradient of ``phi``, ``R(theta) grad phi(psi(q))``.
+
+    Parameters
+    ----------
+    points : array_like, shape (..., 2)
+    ellipses : array_like, shape (..., 5), broadcast as in ``radial_distance``.
+    eps : float
+        Zero gradient within ``eps`` of the centre.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    center, theta, s, t = _unpack(ellipses)
+    grad = radial_distance_gradient_local(to_local(points, center, theta), s, t, eps)
+    return to_world_vectors(grad, theta)
+
+
+def potential(points: ArrayLike, ellipses: ArrayLike, gamma: ArrayLike) -> FloatArray:
+    """Eq. (2), ``f(psi(q)) = exp(-gamma phi^2)``, for world points.
+
+    Parameters
+    ----------
+    points : array_like, shape (..., 2)
+    ellipses : array_like, shape (..., 5)
+    gamma : array_like, broadcastable to the result.
+
+    Returns
+    -------
+    ndarray, shape (...)
+    """
+    return np.exp(-np.asarray(gamma, dtype=float) * radial_distance(points, ellipses) ** 2)
+
+
+def potential_gradient(
+    points: ArrayLike, ellipses: ArrayLike, gamma: ArrayLike, eps: float = 1e-9
+) -> FloatArray:
+    """World-frame gradient of eq. (2), ``psi^{-1}(grad f(psi(q)))``: the summand of eq. (4).
+
+    Parameters
+    ----------
+    points : array_like, shape (..., 2)
+    ellipses : array_like, shape (..., 5)
+    gamma : array_like, broadcastable to the result without its trailing 2.
+    eps : float
+        Zero gradient within ``eps`` of the centre.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    center, theta, s, t = _unpack(ellipses)
+    grad = potential_gradient_local(to_local(points, center, theta), s, t, gamma, eps)
+    return to_world_vectors(grad, theta)
+
+
+def inside(points: ArrayLike, ellipses: ArrayLike) -> BoolArray:
+    """Whether points lie strictly inside ellipses (``phi < 0``, i.e. ``c_j(q) < 0``).
+
+    Parameters
+    ----------
+    points : array_like, shape (..., 2)
+    ellipses : array_like, shape (..., 5)
+
+    Returns
+    -------
+    ndarray of bool, shape (...)
+    """
+    center, theta, s, t = _unpack(ellipses)
+    q = to_local(points, center, theta)
+    # rho < 1 is the same test as phi < 0 without the square roots.
+    return np.square(q[..., 0] / s) + np.square(q[..., 1] / t) < 1.0
+
+
+def bounding_circles_overlap(a: ArrayLike, b: ArrayLike) -> BoolArray:
+    """Cheap pre-test: do the circles of radius ``max(s, t)`` around each centre meet?
+
+    Parameters
+    ----------
+    a, b : array_like, shape (..., 5)
+        Broadcast against each other.
+
+    Returns
+    -------
+    ndarray of bool, shape (...)
+        False only where the two ellipses certainly do not touch (a relative slack of 1e-9
+        keeps pairs that are tangent within ``intersect_batched``'s default tolerance).
+    """
+    ca, _, sa, ta = _unpack(a)
+    cb, _, sb, tb = _unpack(b)
+    reach = np.maximum(sa, ta) + np.maximum(sb, tb)
+    # the slack keeps pairs that ``intersect_batched`` would still call tangent
+    return np.linalg.norm(ca - cb, axis=-1) <= reach * (1.0 + 1e-9)
+
+
+# ---------------------------------------------------------------------------------------
+# Abstraction from robot positions (Belta & Kumar 2004, the paper's [1])
+# ---------------------------------------------------------------------------------------
+
+
+def coverage_constant(coverage: float) -> float:
+    """``c = -2 ln(1 - P)``: the squared Mahalanobis radius enclosing a fraction ``P`` of a
+    2D Gaussian (0.99 gives 9.21).
+
+    Parameters
+    ----------
+    coverage : float
+        ``P`` in (0, 1).
+
+    Returns
+    -------
+    float
+    """
+    coverage = _real("coverage", coverage)
+    if not 0.0 < coverage < 1.0:
+        raise ValueError(f"coverage must be in (0, 1), got {coverage!r}")
+    return -2.0 * math.log1p(-coverage)
+
+
+def _real(name: str, value: object) -> float:
+    try:
+        out = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a real number, got {value!r}") from exc
+    if not math.isfinite(out):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return out
+
+
+def _check_points(points: ArrayLike) -> FloatArray:
+    try:
+        p = np.asarray(points, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"points must be a real (N, 2) array, got {points!r}") from exc
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 1:
+        raise ValueError(f"points must have shape (N, 2) with N >= 1, got shape {p.shape}")
+    if not np.isfinite(p).all():
+        raise ValueError("points must be finite")
+    return p
+
+
+def _abstraction(
+    points: FloatArray, c: float, margin: float, min_semi_axis: float
+) -> FloatArray:
+    """One group's [x, y, theta, s, t] from already-validated arguments."""
+    mu = points.mean(axis=0)
+    d = points - mu
+    # Belta-Kumar second moment (1/N), which is defined for a single robot too.
+    cov = d.T @ d / len(points)
+    lam, vec = np.linalg.eigh(cov)
+    lam = np.maximum(lam, 0.0)
+    major = vec[:, 1]
+    if lam[1] - lam[0] <= 1e-12 * lam[1]:
+        theta = 0.0  # isotropic: any orientation is right, pick a deterministic one
+    else:
+        theta = math.atan2(major[1], major[0])
+        # an axis is a line, not a direction: fold into (-pi/2, pi/2]
+        if theta > math.pi / 2:
+            theta -= math.pi
+        elif theta <= -math.pi / 2:
+            theta += math.pi
+    s = max(math.sqrt(c * lam[1]), min_semi_axis)
+    t = max(math.sqrt(c * lam[0]), min_semi_axis)
+
+    q = to_local(points, mu, theta)
+    r = np.hypot(q[:, 0], q[:, 1])
+    border = _border_distance(q, s, t, r)
+    # scaling both axes by k scales every border distance by k, so the factor that puts a
+    # point at phi = -margin exactly is (r + margin) / border
+    k = max(1.0, float(((r + margin) / border).max()) * (1.0 + _STRICT))
+    return np.array([mu[0], mu[1], theta, k * s, k * t])
+
+
+def _abstraction_args(
+    coverage: float, margin: float, min_semi_axis: float | None
+) -> tuple[float, float, float]:
+    c = coverage_constant(coverage)
+    margin = _real("margin", margin)
+    if margin < 0:
+        raise ValueError(f"margin must be >= 0, got {margin!r}")
+    if min_semi_axis is None:
+        min_semi_axis = max(margin, 1e-3)
+    min_semi_axis = _real("min_semi_axis", min_semi_axis)
+    if min_semi_axis <= 0:
+        raise ValueError(f"min_semi_axis must be > 0, got {min_semi_axis!r}")
+    return c, margin, min_semi_axis
+
+
+def abstraction_from_points(
+    points: ArrayLike,
+    labels: ArrayLike,
+    n_groups: int,
+    coverage: float = 0.99,
+    margin: float = 0.0,
+    min_semi_axis: float | None = None,
+) -> FloatArray:
+    """Ellipse abstraction of every group at once; see ``Ellipse.from_points``.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 2)
+        Robot positions.
+    labels : array_like of int, shape (N,)
+        Group index of each robot, in ``[0, n_groups)``; every group must be non-empty.
+    n_groups : int
+        Number of groups G >= 1.
+    coverage, margin, min_semi_axis
+        As in ``Ellipse.from_points``.
+
+    Returns
+    -------
+    ndarray, shape (G, 5)
+    """
+    p = _check_points(points)
+    c, margin, min_semi_axis = _abstraction_args(coverage, margin, min_semi_axis)
+    if isinstance(n_groups, bool) or not isinstance(n_groups, (int, np.integer)) or n_groups < 1:
+        raise ValueError(f"n_groups must be an int >= 1, got {n_groups!r}")
+    lab = np.asarray(labels)
+    if lab.shape != (len(p),) or not np.issubdtype(lab.dtype, np.integer):
+        raise ValueError(
+            f"labels must be an integer array of shape ({len(p)},), got "
+            f"{lab.dtype} array of shape {lab.shape}"
+        )
+    if lab.min() < 0 or lab.max() >= n_groups:
+        raise ValueError(
+            f"labels must lie in [0, {n_groups}), got range [{lab.min()}, {lab.max()}]"
+        )
+    counts = np.bincount(lab, minlength=n_groups)
+    if (counts == 0).any():
+        raise ValueError(f"labels: groups {np.flatnonzero(counts == 0).tolist()} have no points")
+    return np.stack([_abstraction(p[lab == j], c, margin, min_semi_axis) for j in range(n_groups)])
+
+
+# ---------------------------------------------------------------------------------------
+# Intersection of two borders: a quartic in w = exp(i tau)
+# ---------------------------------------------------------------------------------------
+
+
+def _affine_in_frame_of(a: FloatArray, b: FloatArray) -> tuple[FloatArray, ...]:
+    """a's unit-disk map ``d -> c + U d_x + V d_y`` in b's normalised frame.
+
+    The frame is b's local frame with its axes divided by ``(s_b, t_b)``, where b becomes
+    the unit disk. a's border is the image of the unit circle, a's interior that of the
+    unit disk. Returns the (P,) components ``cx, cy, ux, uy, vx, vy``.
+    """
+    c0 = to_local(a[:, :2], b[:, :2], b[:, 2])
+    dth = a[:, 2] - b[:, 2]
+    cd, sd = np.cos(dth), np.sin(dth)
+    return (
+        c0[:, 0] / b[:, 3], c0[:, 1] / b[:, 4],
+        a[:, 3] * cd / b[:, 3], a[:, 3] * sd / b[:, 4],
+        -a[:, 4] * sd / b[:, 3], a[:, 4] * cd / b[:, 4],
+    )
+
+
+def _trig_terms(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Terms of ``g(tau) = A0 + A1 cos + B1 sin + A2 cos 2tau + B2 sin 2tau``.
+
+    ``g = |c + U cos tau + V sin tau|^2 - 1`` is b's implicit function along a's border
+    ``p(tau) = mu_a + R_a (s_a cos tau, t_a sin tau)``. Returns the (P, 5) terms
+    ``[A0, A1, B1, A2, B2]`` and the (P,) scale of the terms that make them up, for
+    relative tolerances.
+    """
+    cx, cy, ux, uy, vx, vy = _affine_in_frame_of(a, b)
+    uu, vv, uv = ux * ux + uy * uy, vx * vx + vy * vy, ux * vx + uy * vy
+    cc = cx * cx + cy * cy
+    terms = np.stack(
+        [cc - 1.0 + 0.5 * (uu + vv), 2 * (cx * ux + cy * uy), 2 * (cx * vx + cy * vy),
+         0.5 * (uu - vv), uv],
+        axis=-1,
+    )
+    return terms, 1.0 + cc + 0.5 * (uu + vv)
+
+
+def _g(terms: FloatArray, tau: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``g(tau)``, ``g'(tau)`` and ``g''(tau)`` for (P, 5) terms against (P, k) angles.
+
+    ``g = A0 + Re[(A1 - i B1) w] + Re[(A2 - i B2) w^2]`` with ``w = exp(i tau)``.
+    """
+    a0 = terms[:, 0, None]
+    z1 = (terms[:, 1] - 1j * terms[:, 2])[:, None] * np.exp(1j * tau)
+    z2 = (terms[:, 3] - 1j * terms[:, 4])[:, None] * np.exp(2j * tau)
+    return a0 + z1.real + z2.real, -z1.imag - 2 * z2.imag, -z1.real - 4 * z2.real
+
+
+def _quartic_roots(terms: FloatArray) -> NDArray[np.complex128]:
+    """The 4 roots in ``w = exp(i tau)`` of ``w^2 g = 0``, (P, 4) complex.
+
+    With ``cos k tau = (w^k + w^-k)/2`` and ``sin k tau = (w^k - w^-k)/(2i)`` the polynomial
+    is ``c4 w^4 + c3 w^3 + A0 w^2 + conj(c3) w + conj(c4)``, ``c4 = (A2 - i B2)/2`` and
+    ``c3 = (A1 - i B1)/2``. Its coefficients are conjugate-symmetric, so a vanishing leading
+    coefficient means a vanishing constant: a root pair at 0 and infinity with no finite
+    tau. Such rows drop both and solve the inner quadratic, padded with roots at 0.
+    """
+    a0, a1, b1, a2, b2 = terms.T
+    c4 = 0.5 * (a2 - 1j * b2)
+    c3 = 0.5 * (a1 - 1j * b1)
+    big = np.maximum.reduce([np.abs(c4), np.abs(c3), np.abs(a0)])
+    quartic = np.abs(c4) > _DEGREE_TOL * big
+    quadratic = ~quartic & (np.abs(c3) > _DEGREE_TOL * big)
+    # monic coefficients [m0, m1, m2, m3] of w^4 + m3 w^3 + m2 w^2 + m1 w + m0
+    mono = np.zeros((len(terms), 4), dtype=complex)
+    lead = np.where(quartic, c4, np.where(quadratic, c3, 1.0))[:, None]
+    mono[quartic] = np.stack([np.conj(c4), np.conj(c3), a0, c3], axis=-1)[quartic]
+    mono[quadratic, 2:] = np.stack([np.conj(c3), a0], axis=-1)[quadratic]
+    companion = np.zeros((len(terms), 4, 4), dtype=complex)
+    companion[:, 1:, :-1] = np.eye(3)
+    companion[:, :, -1] = -mono / lead
+    return np.linalg.eigvals(companion)
+
+
+def _polish(
+    terms: FloatArray, scale: FloatArray, tau: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Guarded Newton steps on ``g(tau) = 0``, then on ``g'(tau) = 0``; returns tau and g.
+
+    Newton on a double root (tangency) stalls at about sqrt(eps), where g is already at
+    rounding level; the tangent point is the extremum of g, which Newton on g' finds. A
+    step is taken only where it does not worsen the residual |g| beyond rounding, so that
+    wandering from a non-real root, or leaving a true crossing for a nearby extremum,
+    cannot happen.
+    """
+    noise = 16 * np.finfo(float).eps * scale[:, None]
+    g, dg, d2g = _g(terms, tau)
+    for k in range(_NEWTON_STEPS + 2):
+        num, den = (g, dg) if k < _NEWTON_STEPS else (dg, d2g)
+        ok = np.abs(den) > 1e-300
+        step = np.clip(np.where(ok, num / np.where(ok, den, 1.0), 0.0), -0.5, 0.5)
+        g2, dg2, d2g2 = _g(terms, tau - step)
+        better = np.abs(g2) < (np.abs(g) if k < _NEWTON_STEPS else np.maximum(np.abs(g), noise))
+        tau = np.where(better, tau - step, tau)
+        g, dg, d2g = np.where(better, g2, g), np.where(better, dg2, dg), np.where(better, d2g2, d2g)
+    return np.mod(tau, 2 * np.pi), g
+
+
+def _merge_duplicates(
+    terms: FloatArray, scale: FloatArray, tau: FloatArray, valid: BoolArray, tol: float
+) -> tuple[FloatArray, BoolArray]:
+    """Merge candidates that are one point (multiple roots at or near tangency).
+
+    Two candidates are the same point when they are closer than ``_MERGE_TOL`` times a's
+    size, or when they are close and b's implicit function stays within tolerance between
+    them (a cluster from a root of multiplicity 3 or 4, which eigenvalues resolve only to
+    about eps^(1/4)). The first of a cluster survives, moved to the cluster's mean angle.
+    """
+    w = np.exp(1j * tau)
+    chord = np.abs(w[:, :, None] - w[:, None, :])  # (P, 4, 4), |chord| ~ angle difference
+    mid = np.angle(w[:, :, None] + w[:, None, :]).reshape(len(tau), 16)
+    flat = (np.abs(_g(terms, mid)[0]) <= tol * scale[:, None]).reshape(len(tau), 4, 4)
+    # a's border moves at most max(s, t) per radian: a chord below _MERGE_TOL means points
+    # closer than _MERGE_TOL relative to a's size
+    same = (chord < _MERGE_TOL) | ((chord < 1e-2) & flat)
+    same &= valid[:, :, None] & valid[:, None, :]
+    earlier = np.tril(np.ones((4, 4), dtype=bool), k=-1)  # [j, i]: i < j
+    keep = valid & ~(same & earlier).any(axis=-1)
+    members = same & ~earlier  # [j, i]: j is i itself or a later member of i's cluster
+    merged = np.angle(np.einsum("pji,pj->pi", members, w))
+    return np.where(keep, np.mod(merged, 2 * np.pi), tau), keep
+
+
+def _solve_pairs(
+    a: FloatArray, b: FloatArray, tol: float
+) -> tuple[FloatArray, BoolArray, BoolArray]:
+    """Core of ``intersect_batched`` on flat (P, 5) arrays of pairs that may touch."""
+    terms, scale = _trig_terms(a, b)
+    coincident = np.abs(terms).max(axis=1) <= tol * scale
+    roots = _quartic_roots(terms)
+    candidate = (np.abs(np.abs(roots) - 1.0) < _MODULUS_TOL) & ~coincident[:, None]
+    tau, g = _polish(terms, scale, np.angle(roots))
+    valid = candidate & (np.abs(g) <= tol * scale[:, None])
+    tau, valid = _merge_duplicates(terms, scale, tau, valid, tol)
+    # valid points first, in the order of a's border parameter
+    order = np.argsort(np.where(valid, tau, np.inf), axis=1, kind="stable")
+    tau, valid = np.take_along_axis(tau, order, axis=1), np.take_along_axis(valid, order, axis=1)
+    local = np.stack([a[:, 3, None] * np.cos(tau), a[:, 4, None] * np.sin(tau)], axis=-1)
+    pts = to_world_vectors(local, a[:, 2, None]) + a[:, None, :2]
+    return np.where(valid[..., None], pts, 0.0), valid, coincident
+
+
+def intersect_batched(
+    a: ArrayLike, b: ArrayLike, tol: float = 1e-9
+) -> tuple[FloatArray, BoolArray, BoolArray]:
+    """Intersection points of the borders of many ellipse pairs (the z points of eq. (5)).
+
+    a's border ``mu_a + R_a (s_a cos tau, t_a sin tau)`` is substituted into b's implicit
+    equation ``(p - mu_b)^T A_b (p - mu_b) - 1 = 0``; with ``w = exp(i tau)`` this is a
+    quartic in ``w`` whose roots for all pairs come from one stack of 4x4 companion
+    matrices. Roots near the unit circle give ``tau = angle(w)``, polished by Newton steps
+    on the real equation, verified, and merged when they repeat (a tangency is one point).
+
+    Parameters
+    ----------
+    a, b : array_like, shape (..., 5)
+        Ellipse arrays, broadcast against each other; pairs are ``(a[i], b[i])``. Only the
+        shape is checked (this is the controller's hot path): values must be finite with
+        positive semi-axes.
+    tol : float
+        Relative tolerance on b's normalised implicit function (about twice the distance to
+        b's border over b's size): points are accepted where it is within ``tol``, and
+        borders whose quartic vanishes to within ``tol`` are coincident.
+
+    Returns
+    -------
+    points : ndarray, shape (..., 4, 2)
+        Intersection points; the valid ones first, ordered along a's border; the others 0.
+    valid : ndarray of bool, shape (..., 4)
+        Which entries of ``points`` are intersection points (z = ``valid.sum(-1)``).
+    coincident : ndarray of bool, shape (...)
+        Borders that are the same curve (z = infinity); their ``valid`` is all False.
+    """
+    a_arr, b_arr = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    _unpack(a_arr)
+    lead = a_arr.shape[:-1]
+    a_flat, b_flat = a_arr.reshape(-1, 5), b_arr.reshape(-1, 5)
+    n = len(a_flat)
+    points = np.zeros((n, 4, 2))
+    valid = np.zeros((n, 4), dtype=bool)
+    coincident = np.zeros(n, dtype=bool)
+    near = np.flatnonzero(bounding_circles_overlap(a_flat, b_flat))
+    if len(near):
+        points[near], valid[near], coincident[near] = _solve_pairs(
+            a_flat[near], b_flat[near], tol
+        )
+    return points.reshape(*lead, 4, 2), valid.reshape(*lead, 4), coincident.reshape(lead)
+
+
+@dataclass(frozen=True, eq=False)
+class Intersection:
+    """Where two ellipse borders meet.
+
+    Attributes
+    ----------
+    points : ndarray, shape (k, 2)
+        The k in 0..4 intersection points, ordered along the first ellipse's border; a
+        tangency counts once. Empty (0, 2) when ``coincident``.
+    coincident : bool
+        The borders are the same curve (the paper's z = infinity).
+    """
+
+    points: FloatArray
+    coincident: bool
+
+    @property
+    def count(self) -> int:
+        """Number of intersection points (0 when coincident)."""
+        return len(self.points)
+
+    @property
+    def z(self) -> float:
+        """The paper's z: the number of points, or infinity for coincident borders."""
+        return math.inf if self.coincident else float(self.count)
+
+
+def intersect(a: Ellipse, b: Ellipse, tol: float = 1e-9) -> Intersection:
+    """Intersection of the borders of two ellipses; one pair of ``intersect_batched``.
+
+    Parameters
+    ----------
+    a, b : Ellipse
+    tol : float
+        See ``intersect_batched``.
+
+    Returns
+    -------
+    Intersection
+    """
+    points, valid, coincident = intersect_batched(a.as_array()[None], b.as_array()[None], tol)
+    pts = points[0][valid[0]].copy()
+    pts.setflags(write=False)
+    return Intersection(points=pts, coincident=bool(coincident[0]))
+
+
+# ---------------------------------------------------------------------------------------
+# Overlap area of the filled ellipses
+# ---------------------------------------------------------------------------------------
+
+
+@lru_cache(maxsize=8)
+def _sunflower(n: int) -> FloatArray:
+    """Vogel's sunflower lattice: n points of equal area weight in the unit disk."""
+    k = np.arange(n) + 0.5
+    r, ang = np.sqrt(k / n), k * _GOLDEN_ANGLE
+    out = np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1)
+    out.setflags(write=False)
+    return out
+
+
+def overlap_area_batched(a: ArrayLike, b: ArrayLike, n_samples: int = 1024) -> FloatArray:
+    """Area of the intersection of two filled ellipses, for many pairs.
+
+    A fixed sunflower lattice of ``n_samples`` points is mapped into the smaller of the
+    two ellipses (each point weighs its area / n) and the points inside the other one are
+    counted: deterministic, vectorised, exact for nested ellipses (and 0 for pairs whose
+    bounding circles are apart). Otherwise the error is a share of the smaller ellipse's
+    area that falls roughly like ``n_samples ** -0.75``: with 1024 samples, below 1 % of
+    that area, and below 2 % of the overlap when the overlap exceeds a quarter of it.
+
+    Parameters
+    ----------
+    a, b : array_like, shape (..., 5)
+        Broadcast against each other.
+    n_samples : int
+        Lattice size.
+
+    Returns
+    -------
+    ndarray, shape (...)
+    """
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
+        raise ValueError(f"n_samples must be an int >= 1, got {n_samples!r}")
+    a_arr, b_arr = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    _unpack(a_arr)
+    lead = a_arr.shape[:-1]
+    a_flat, b_flat = a_arr.reshape(-1, 5), b_arr.reshape(-1, 5)
+    area_a, area_b = a_flat[:, 3] * a_flat[:, 4], b_flat[:, 3] * b_flat[:, 4]
+    swap = (area_b < area_a)[:, None]
+    sampled, other = np.where(swap, b_flat, a_flat), np.where(swap, a_flat, b_flat)
+    disk = _sunflower(int(n_samples))
+    out = np.zeros(len(a_flat))
+    near = np.flatnonzero(bounding_circles_overlap(a_flat, b_flat))
+    chunk = max(1, (1 << 18) // int(n_samples))  # bounds memory at a few MB per chunk
+    for start in range(0, len(near), chunk):
+        idx = near[start:start + chunk]
+        cx, cy, ux, uy, vx, vy = (v[:, None] for v in _affine_in_frame_of(sampled[idx], other[idx]))
+        x = cx + ux * disk[:, 0] + vx * disk[:, 1]
+        y = cy + uy * disk[:, 0] + vy * disk[:, 1]
+        frac = (x * x + y * y < 1.0).mean(axis=-1)
+        out[idx] = np.pi * sampled[idx, 3] * sampled[idx, 4] * frac
+    return out.reshape(lead)
+
+
+# ---------------------------------------------------------------------------------------
+# The scalar face
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Ellipse:
+    """An ellipse abstraction ``a_j`` of eq. (1): pose ``(x, y, theta)``, shape ``(s, t)``.
+
+    Parameters
+    ----------
+    x, y : float
+        Centre.
+    theta : float
+        Orientation of the local x axis (radians).
+    s, t : float
+        Semi-axes along the local x and y axes, > 0.
+
+    Raises
+    ------
+    ValueError
+        Naming the field that is not finite or not positive.
+    """
+
+    x: float
+    y: float
+    theta: float
+    s: float
+    t: float
+
+    def __post_init__(self) -> None:
+        for name in ELLIPSE_FIELDS:
+            object.__setattr__(self, name, _real(name, getattr(self, name)))
+        for name in ("s", "t"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+
+    @property
+    def center(self) -> FloatArray:
+        """Centre ``mu``, shape (2,)."""
+        return np.array([self.x, self.y])
+
+    @property
+    def area(self) -> float:
+        """``pi s t``."""
+        return math.pi * self.s * self.t
+
+    @property
+    def bounding_radius(self) -> float:
+        """Radius of the smallest circle about the centre containing the ellipse."""
+        return max(self.s, self.t)
+
+    def as_array(self) -> FloatArray:
+        """``[x, y, theta, s, t]``, shape (5,)."""
+        return np.array([self.x, self.y, self.theta, self.s, self.t])
+
+    @classmethod
+    def from_array(cls, a: ArrayLike) -> Ellipse:
+        """Inverse of ``as_array``; ``a`` must have shape (5,)."""
+        arr = np.asarray(a, dtype=float)
+        if arr.shape != (5,):
+            raise ValueError(f"a must have shape (5,) ([x, y, theta, s, t]), got {arr.shape}")
+        return cls(*(float(v) for v in arr))
+
+    @classmethod
+    def from_points(
+        cls,
+        points: ArrayLike,
+        coverage: float = 0.99,
+        margin: float = 0.0,
+        min_semi_axis: float | None = None,
+    ) -> Ellipse:
+        """Belta-Kumar abstraction of a set of robot positions (the paper's [1]).
+
+        ``mu`` is the mean; ``theta`` (the major axis, folded into (-pi/2, pi/2]; 0 when the
+        spread is isotropic) and the variances ``lambda_1 >= lambda_2`` come from the
+        eigendecomposition of the second-moment matrix ``(1/N) sum (q - mu)(q - mu)^T``;
+        ``s = sqrt(c lambda_1)``, ``t = sqrt(c lambda_2)`` with ``c = -2 ln(1 - coverage)``.
+        Each axis is then raised to at least ``min_semi_axis`` (this gives one robot, or
+        coincident or collinear robots, a valid ellipse), and finally both axes are scaled
+        by one common factor >= 1, where needed, so that every point has
+        ``phi <= -margin``, with a relative slack of 1e-9 that makes it strict.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 2)
+            Finite positions, N >= 1.
+        coverage : float
+            Gaussian coverage ``P`` in (0, 1); 0.99 gives ``c = 9.21``.
+        margin : float
+            Required inside clearance, >= 0 (e.g. robot radius plus a buffer).
+        min_semi_axis : float, optional
+            Smallest semi-axis before the enlargement, > 0; default ``max(margin, 1e-3)``
+            (an absolute length, in the units of ``points``).
+
+        Returns
+        -------
+        Ellipse
+
+        Raises
+        ------
+        ValueError
+            Naming ``points``, ``coverage``, ``margin`` or ``min_semi_axis``.
+        """
+        p = _check_points(points)
+        c, margin, min_semi_axis = _abstraction_args(coverage, margin, min_semi_axis)
+        return cls.from_array(_abstraction(p, c, margin, min_semi_axis))
+
+    def to_local(self, points: ArrayLike) -> FloatArray:
+        """``psi(q)`` of points (..., 2)."""
+        return to_local(points, self.center, self.theta)
+
+    def radial_distance(self, points: ArrayLike) -> FloatArray:
+        """``phi`` of points (..., 2); negative inside (see ``radial_distance_local``)."""
+        return radial_distance_local(self.to_local(points), self.s, self.t)
+
+    def radial_distance_gradient(self, points: ArrayLike) -> FloatArray:
+        """World-frame ``grad phi`` at points (..., 2); zero at the centre."""
+        return radial_distance_gradient(points, self.as_array())
+
+    def potential(self, points: ArrayLike, gamma: float) -> FloatArray:
+        """Eq. (2), ``exp(-gamma phi^2)``, at points (..., 2)."""
+        return potential(points, self.as_array(), gamma)
+
+    def potential_gradient(self, points: ArrayLike, gamma: float) -> FloatArray:
+        """World-frame gradient of eq. (2) at points (..., 2)."""
+        return potential_gradient(points, self.as_array(), gamma)
+
+    def contains(self, points: ArrayLike) -> BoolArray:
+        """Strictly inside (``phi < 0``), for points (..., 2)."""
+        return inside(points, self.as_array())
+
+    def boundary(self, n: int = 64) -> FloatArray:
+        """``n`` points on the border, evenly spaced in the parameter, shape (n, 2)."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n must be an int >= 1, got {n!r}")
+        tau = np.linspace(0.0, 2 * np.pi, int(n), endpoint=False)
+        local = np.stack([self.s * np.cos(tau), self.t * np.sin(tau)], axis=-1)
+        return to_world_vectors(local, self.theta) + self.center
+
+    def translated(self, dx: float, dy: float) -> Ellipse:
+        """The same ellipse moved by ``(dx, dy)``."""
+        return replace(self, x=self.x + dx, y=self.y + dy)
+
+    def overlap_area(self, other: Ellipse, n_samples: int = 1024) -> float:
+        """Area of the intersection with ``other`` (see ``overlap_area_batched``)."""
+        return float(overlap_area_batched(self.as_array(), other.as_array(), n_samples))
+
+    def intersect(self, other: Ellipse, tol: float = 1e-9) -> Intersection:
+        """Intersection of the two borders (see ``intersect``)."""
+        return intersect(self, other, tol)

@@ -1,0 +1,371 @@
+"""Robot models: how a commanded holonomic acceleration becomes motion.
+
+The paper's controllers (eq. (4), the flat baseline) output one world-frame vector ``u``
+per robot. A robot model turns that vector into the linear and angular velocity the
+world applies for the next step:
+
+- :class:`Holonomic` is the paper's double integrator ``qdot = v, vdot = u``.
+- :class:`Kinematic` is the e-puck model of the paper's real experiments, ``qdot = u``:
+  here ``u`` is a velocity, and the controller drops its damping term for this model.
+- :class:`Unicycle` is a differential-drive robot (the paper's P2DX, controlled "following
+  the approach presented in [24]") driven by the offset-point method: the point at
+  distance ``offset`` ahead of the wheel axle is holonomic, so the holonomic controller
+  steers that point and the model maps its velocity to forward and turning speeds.
+
+Every model has the same interface, so the simulation never branches on the model:
+``command(u, vel, heading, omega, dt)`` returns ``(vel_cmd, omega_cmd)``;
+``control_points`` and ``control_velocities`` give the point the controllers steer and
+its velocity. All functions take arrays over N robots and have no Python loop over robots.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from numbers import Real
+from typing import ClassVar, Protocol
+
+import numpy as np
+
+__all__ = [
+    "ROBOT_MODELS",
+    "Holonomic",
+    "Kinematic",
+    "RobotModel",
+    "Unicycle",
+    "make_robot_model",
+]
+
+
+class RobotModel(Protocol):
+    """What the simulation needs from a robot model (see the module docstring)."""
+
+    name: ClassVar[str]
+    input_kind: ClassVar[str]
+    max_speed: float
+
+    def command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
+                omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def control_points(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray: ...
+
+    def control_velocities(self, vel: np.ndarray, heading: np.ndarray,
+                           omega: np.ndarray) -> np.ndarray: ...
+
+
+# ----------------------------------------------------------------------------- validation
+def _positive(name: str, value: object) -> float:
+    # bool is an int subclass; a flag where a gain belongs is always a mistake.
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    value = float(value)
+    if not np.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return value
+
+
+def _array(name: str, value: object, shape: tuple[int | None, ...]) -> np.ndarray:
+    """``value`` as a finite float64 array of ``shape`` (None matches any length)."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    if arr.ndim != len(shape) or any(s is not None and s != a
+                                     for s, a in zip(shape, arr.shape, strict=True)):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    arr = arr.astype(np.float64, copy=False)
+    if not np.isfinite(arr).all():
+        bad = int(np.flatnonzero(~np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1))[0])
+        raise ValueError(f"{name} must be finite (robot {bad} is not)")
+    return arr
+
+
+def _inputs(u: object, vel: object, heading: object, omega: object, dt: object
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    u_arr = _array("u", u, (None, 2))
+    n = u_arr.shape[0]
+    return (u_arr, _array("vel", vel, (n, 2)), _array("heading", heading, (n,)),
+            _array("omega", omega, (n,)), _positive("dt", dt))
+
+
+def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
+    """Scale the rows of ``v`` whose norm exceeds ``limit`` down to ``limit``."""
+    norm = np.hypot(v[:, 0], v[:, 1])
+    # Dividing only where the norm is over the limit keeps small rows bit-exact.
+    scale = np.where(norm > limit, limit / np.maximum(norm, np.finfo(float).tiny), 1.0)
+    return v * scale[:, None]
+
+
+def _unit(heading: np.ndarray) -> np.ndarray:
+    return np.stack([np.cos(heading), np.sin(heading)], axis=1)
+
+
+def _centres(pos: object, heading: object) -> np.ndarray:
+    pos = _array("pos", pos, (None, 2))
+    _array("heading", heading, (pos.shape[0],))
+    return pos.copy()
+
+
+def _centre_velocities(vel: object, heading: object, omega: object) -> np.ndarray:
+    vel = _array("vel", vel, (None, 2))
+    _array("heading", heading, (vel.shape[0],))
+    _array("omega", omega, (vel.shape[0],))
+    return vel.copy()
+
+
+# ----------------------------------------------------------------------------- models
+@dataclass(frozen=True)
+class Holonomic:
+    """The paper's double integrator: ``qdot = v``, ``vdot = u``.
+
+    Parameters
+    ----------
+    max_speed : float
+        Speed cap (m/s); the commanded velocity's norm is clipped at it.
+    max_accel : float
+        Acceleration cap (m/s^2); ``u``'s norm is clipped at it first.
+
+    Notes
+    -----
+    ``a = clip(u, max_accel)``, ``v_new = clip(v + a dt, max_speed)``, ``omega_cmd = 0``
+    (a holonomic robot keeps its heading). The controllers steer the body centre.
+    """
+
+    max_speed: float = 1.0
+    max_accel: float = 4.0
+
+    name: ClassVar[str] = "holonomic"
+    #: ``u`` is an acceleration: the controller keeps its damping term.
+    input_kind: ClassVar[str] = "acceleration"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "max_speed", _positive("max_speed", self.max_speed))
+        object.__setattr__(self, "max_accel", _positive("max_accel", self.max_accel))
+
+    def command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
+                omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Velocities for the next step from the commanded accelerations.
+
+        Parameters
+        ----------
+        u : (N, 2) array
+            Commanded world-frame accelerations.
+        vel : (N, 2) array
+            Current world-frame velocities of the body centres.
+        heading, omega : (N,) arrays
+            Current headings (rad) and angular velocities (rad/s); unused but validated,
+            so that every model takes the same inputs.
+        dt : float
+            Step length (s).
+
+        Returns
+        -------
+        vel_cmd : (N, 2) array
+            ``clip(vel + clip(u, max_accel) dt, max_speed)``.
+        omega_cmd : (N,) array
+            Zeros.
+        """
+        u, vel, heading, omega, dt = _inputs(u, vel, heading, omega, dt)
+        accel = _clip_norm(u, self.max_accel)
+        return _clip_norm(vel + accel * dt, self.max_speed), np.zeros(u.shape[0])
+
+    def control_points(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """The body centres, (N, 2) (a copy of ``pos``)."""
+        return _centres(pos, heading)
+
+    def control_velocities(self, vel: np.ndarray, heading: np.ndarray,
+                           omega: np.ndarray) -> np.ndarray:
+        """The body centres' velocities, (N, 2) (a copy of ``vel``)."""
+        return _centre_velocities(vel, heading, omega)
+
+
+@dataclass(frozen=True)
+class Kinematic:
+    """The e-puck model of the paper's real experiments: ``qdot = u``.
+
+    Here ``u`` is a velocity, not an acceleration. The paper modified eq. (4) for this
+    model "by removing the damping force"; controllers must check :attr:`input_kind`
+    (``"velocity"``) and drop their damping term.
+
+    Parameters
+    ----------
+    max_speed : float
+        Speed cap (m/s); ``u``'s norm is clipped at it.
+    """
+
+    max_speed: float = 1.0
+
+    name: ClassVar[str] = "kinematic"
+    #: ``u`` is a velocity: the controller drops its damping term.
+    input_kind: ClassVar[str] = "velocity"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "max_speed", _positive("max_speed", self.max_speed))
+
+    def command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
+                omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Velocities for the next step: ``clip(u, max_speed)`` and zero turning.
+
+        Parameters
+        ----------
+        u : (N, 2) array
+            Commanded world-frame velocities.
+        vel, heading, omega, dt
+            As for :meth:`Holonomic.command`; validated but unused (the model has no
+            memory of its velocity).
+
+        Returns
+        -------
+        vel_cmd : (N, 2) array
+        omega_cmd : (N,) array
+            Zeros.
+        """
+        u, vel, heading, omega, dt = _inputs(u, vel, heading, omega, dt)
+        return _clip_norm(u, self.max_speed), np.zeros(u.shape[0])
+
+    def control_points(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """The body centres, (N, 2) (a copy of ``pos``)."""
+        return _centres(pos, heading)
+
+    def control_velocities(self, vel: np.ndarray, heading: np.ndarray,
+                           omega: np.ndarray) -> np.ndarray:
+        """The body centres' velocities, (N, 2) (a copy of ``vel``)."""
+        return _centre_velocities(vel, heading, omega)
+
+
+@dataclass(frozen=True)
+class Unicycle:
+    """A differential-drive robot steered by the offset-point method.
+
+    The control point ``p = c + b (cos h, sin h)``, a distance ``b = offset`` ahead of the
+    wheel axle's centre ``c``, moves holonomically: its velocity is
+    ``v_p = v (cos h, sin h) + b w (-sin h, cos h)``, which the matrix
+    ``[[cos h, sin h], [-sin h / b, cos h / b]]`` inverts for ``(v, w)``. The controllers
+    treat ``p`` as a double integrator: the desired control-point velocity is
+    ``v_p' = v_p + clip(u, max_accel) dt``.
+
+    Parameters
+    ----------
+    max_speed : float
+        Cap on the forward speed ``|v|`` of the body centre (m/s).
+    max_omega : float
+        Cap on the turning rate ``|w|`` (rad/s).
+    offset : float
+        Distance ``b`` of the control point ahead of the body centre (m), > 0.
+    max_accel : float
+        Cap on the norm of ``u`` (m/s^2).
+
+    Notes
+    -----
+    Saturation is joint: ``(v, w)`` is divided by ``max(1, |v|/max_speed, |w|/max_omega)``,
+    so the control point keeps its direction of motion and only slows down. Forward and
+    backward motion are both allowed. The world applies ``vel_cmd = v (cos h, sin h)``,
+    so any sideways velocity a contact imparted is dropped at the next command, as the
+    wheels would.
+    """
+
+    max_speed: float = 0.7
+    max_omega: float = 2.5
+    offset: float = 0.15
+    max_accel: float = 4.0
+
+    name: ClassVar[str] = "unicycle"
+    #: ``u`` is an acceleration of the control point: the controller keeps its damping.
+    input_kind: ClassVar[str] = "acceleration"
+
+    def __post_init__(self) -> None:
+        for field in ("max_speed", "max_omega", "offset", "max_accel"):
+            object.__setattr__(self, field, _positive(field, getattr(self, field)))
+
+    def command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
+                omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Forward and turning speeds that move the control point as ``u`` asks.
+
+        Parameters
+        ----------
+        u : (N, 2) array
+            Commanded world-frame accelerations of the control points.
+        vel : (N, 2) array
+            Current world-frame velocities of the body centres.
+        heading, omega : (N,) arrays
+            Current headings (rad) and angular velocities (rad/s).
+        dt : float
+            Step length (s).
+
+        Returns
+        -------
+        vel_cmd : (N, 2) array
+            ``v (cos h, sin h)``: the body centre's velocity, along the heading.
+        omega_cmd : (N,) array
+            ``w``.
+        """
+        u, vel, heading, omega, dt = _inputs(u, vel, heading, omega, dt)
+        cos_h, sin_h = np.cos(heading), np.sin(heading)
+        b = self.offset
+        vp = (vel + (b * omega)[:, None] * np.stack([-sin_h, cos_h], axis=1)
+              + _clip_norm(u, self.max_accel) * dt)
+        v = cos_h * vp[:, 0] + sin_h * vp[:, 1]
+        w = (cos_h * vp[:, 1] - sin_h * vp[:, 0]) / b
+        scale = np.maximum(1.0, np.maximum(np.abs(v) / self.max_speed,
+                                           np.abs(w) / self.max_omega))
+        v, w = v / scale, w / scale
+        return v[:, None] * np.stack([cos_h, sin_h], axis=1), w
+
+    def control_points(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """The offset points ``pos + offset (cos h, sin h)``, (N, 2)."""
+        pos = _array("pos", pos, (None, 2))
+        heading = _array("heading", heading, (pos.shape[0],))
+        return pos + self.offset * _unit(heading)
+
+    def control_velocities(self, vel: np.ndarray, heading: np.ndarray,
+                           omega: np.ndarray) -> np.ndarray:
+        """The offset points' velocities ``vel + offset w (-sin h, cos h)``, (N, 2).
+
+        This is the rigid-body velocity of the offset point, whatever direction ``vel``
+        has (a contact may push a robot sideways).
+        """
+        vel = _array("vel", vel, (None, 2))
+        heading = _array("heading", heading, (vel.shape[0],))
+        omega = _array("omega", omega, (vel.shape[0],))
+        normal = np.stack([-np.sin(heading), np.cos(heading)], axis=1)
+        return vel + (self.offset * omega)[:, None] * normal
+
+
+#: The models by name, as :func:`make_robot_model` knows them.
+ROBOT_MODELS: dict[str, type[Holonomic] | type[Kinematic] | type[Unicycle]] = {
+    cls.name: cls for cls in (Holonomic, Kinematic, Unicycle)
+}
+
+
+def make_robot_model(name: str, **kwargs: float) -> Holonomic | Kinematic | Unicycle:
+    """Build a robot model by name.
+
+    Parameters
+    ----------
+    name : {"holonomic", "kinematic", "unicycle"}
+        The model.
+    **kwargs
+        The model's parameters (see each class).
+
+    Returns
+    -------
+    Holonomic | Kinematic | Unicycle
+
+    Raises
+    ------
+    ValueError
+        For an unknown name (the message lists the valid ones) or a bad parameter value.
+    TypeError
+        For a non-string name, an unknown parameter or a non-numeric value.
+    """
+    if not isinstance(name, str):
+        raise TypeError(f"robot model name must be a str, got {type(name).__name__}")
+    if name not in ROBOT_MODELS:
+        raise ValueError(f"unknown robot model {name!r}; valid models: "
+                         + ", ".join(repr(k) for k in ROBOT_MODELS))
+    cls = ROBOT_MODELS[name]
+    valid = {f.name for f in fields(cls)}
+    unknown = sorted(set(kwargs) - valid)
+    if unknown:
+        raise TypeError(f"unknown parameter {unknown[0]!r} for robot model {name!r}; "
+                        "valid parameters: " + ", ".join(sorted(valid)))
+    return cls(**kwargs)

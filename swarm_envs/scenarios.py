@@ -1,0 +1,446 @@
+"""Scenario specifications and the registry of named scenarios.
+
+A scenario is data (``Scenario``): where each group starts and how spread out, where it
+goes, its checkpoint line, the arena and its obstacles, the robot model, the contact model
+and the controllers' default gains. Each named scenario is a small function with validated
+keyword arguments (in the style of VMAS scenario files); ``make_scenario(name, **kwargs)``
+looks one up. Keyword names shared by every scenario: ``n_robots``, ``n_groups``,
+``robot_radius``, ``robot_model``, ``contact``, ``max_cycles``, ``dt``.
+
+Robot placement (``place_robots``) draws each group from a normal distribution over its
+start area without overlaps: it samples sites of a hexagonal lattice with probabilities
+from the normal density (Gumbel top-k, vectorised) and jitters them within the lattice's
+spare space.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm_envs.control import FlatGains, GroupGains, HierarchicalGains, RepulsionGains
+
+ROBOT_MODELS = ("holonomic", "kinematic", "unicycle")
+CONTACT_MODELS = ("slide", "stall")
+
+#: Robot model parameters used when a scenario does not override them. The unicycle is
+#: P2DX-like (the paper's simulated robots); the kinematic model is the e-puck's.
+MODEL_DEFAULTS: dict[str, dict[str, float]] = {
+    "holonomic": {"max_speed": 1.0, "max_accel": 4.0},
+    "kinematic": {"max_speed": 1.0},
+    "unicycle": {"max_speed": 0.7, "max_omega": 2.5, "offset": 0.15, "max_accel": 4.0},
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A scenario as data; build one with ``make_scenario``.
+
+    Attributes
+    ----------
+    name : registry name.
+    group_sizes : (G,) robots per group (robots are numbered group by group).
+    starts, goals : (G, 2) group start centres and goals.
+    spreads : (G, 2) standard deviations of the start distribution along and across the
+        direction of travel.
+    checkpoint_fraction : the paper's time measure: a group's checkpoint line is normal to
+        its start-to-goal direction at this fraction of the way.
+    arena : (xmin, ymin, xmax, ymax) walled rectangle.
+    obstacles : static convex polygons, each (k, 2).
+    robot_radius, robot_model, model_params, contact, dt, max_cycles : the world.
+    spacing : lattice spacing of the start placement (centre to centre).
+    goal_radius : if set, a robot is at its goal inside this disk around its group's goal;
+        otherwise inside its start abstraction translated to the goal.
+    hierarchical, group, flat : default gains of the scripted controllers.
+    """
+
+    name: str
+    group_sizes: np.ndarray
+    starts: np.ndarray
+    goals: np.ndarray
+    spreads: np.ndarray
+    arena: tuple[float, float, float, float]
+    robot_radius: float
+    robot_model: str
+    model_params: dict[str, float]
+    contact: str
+    dt: float
+    max_cycles: int
+    checkpoint_fraction: float = 0.75
+    obstacles: tuple[np.ndarray, ...] = ()
+    spacing: float = 0.0
+    goal_radius: float | None = None
+    hierarchical: HierarchicalGains = field(default_factory=HierarchicalGains)
+    group: GroupGains = field(default_factory=GroupGains)
+    flat: FlatGains = field(default_factory=FlatGains)
+
+    @property
+    def n_robots(self) -> int:
+        return int(self.group_sizes.sum())
+
+    @property
+    def n_groups(self) -> int:
+        return len(self.group_sizes)
+
+    @property
+    def group_of(self) -> np.ndarray:
+        """(N,) group index of each robot."""
+        return np.repeat(np.arange(self.n_groups), self.group_sizes)
+
+    @property
+    def max_speed(self) -> float:
+        return float(self.model_params["max_speed"])
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _int_param(name: str, value: object, low: int, high: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if value < low or (high is not None and value > high):
+        bound = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise ValueError(f"{name} must be {bound}, got {value}")
+    return int(value)
+
+
+def _float_param(name: str, value: object, low: float = 0.0, high: float = math.inf,
+                 low_inclusive: bool = False) -> float:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v) or v > high or v < low or (v == low and not low_inclusive):
+        op = ">=" if low_inclusive else ">"
+        raise ValueError(f"{name} must be finite, {op} {low} and <= {high}, got {value!r}")
+    return v
+
+
+def _choice(name: str, value: object, options: tuple[str, ...]) -> str:
+    if value not in options:
+        raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(options)}")
+    return str(value)
+
+
+def _split(n_robots: int, n_groups: int) -> np.ndarray:
+    """Robots divided evenly into groups (the first groups take the remainder)."""
+    sizes = np.full(n_groups, n_robots // n_groups)
+    sizes[: n_robots % n_groups] += 1
+    return sizes
+
+
+def _lattice_site_area(spacing: float) -> float:
+    return math.sqrt(3.0) / 2.0 * spacing**2
+
+
+def _default_spread(group_size: int, spacing: float, fill: float = 0.45) -> float:
+    """Isotropic standard deviation whose 2.5-sigma disk holds ``group_size`` robots at the
+    given lattice fill fraction."""
+    area = group_size * _lattice_site_area(spacing) / fill
+    return math.sqrt(area / math.pi) / 2.5
+
+
+def _gains_for(robot_model: str, contact: str, crossing: bool = False
+               ) -> tuple[HierarchicalGains, GroupGains, FlatGains]:
+    """Default gains per robot and contact model (DESIGN 3, the parameters that worked).
+
+    Both methods get the same tuning effort; the flat baseline's repulsion is the
+    well-tuned one (robots keep their distance rather than push into a frozen wall).
+    """
+    if contact == "stall":
+        rep = RepulsionGains(k_r=1.0, delta=2.0, cap=12.0)
+        hier = HierarchicalGains(k1=12.0, k2=2.0, repulsion=rep)
+        group = GroupGains(k3=2.0 if crossing else 0.5, speed_ratio=0.7)
+    elif robot_model == "unicycle":
+        rep = (RepulsionGains(k_r=0.05, delta=1.2, cap=4.0) if crossing
+               else RepulsionGains(k_r=0.2, delta=0.6, cap=4.0))
+        hier = HierarchicalGains(k1=12.0, k2=2.0, repulsion=rep)
+        group = GroupGains(k3=2.0 if crossing else 0.5, speed_ratio=1.0)
+    else:
+        rep = RepulsionGains(k_r=0.05, delta=0.6, cap=4.0)
+        hier = HierarchicalGains(k1=12.0, k2=2.0, repulsion=rep)
+        group = GroupGains(k3=1.0 if crossing else 0.5, speed_ratio=0.9)
+    flat_rep = rep
+    flat = FlatGains(k_goal=4.0, goal_saturation=1.0, k2=2.0, repulsion=flat_rep)
+    return hier, group, flat
+
+
+def _common(n_robots: object, n_groups: object, robot_radius: object, robot_model: object,
+            contact: object, max_cycles: object, dt: object) -> dict:
+    n = _int_param("n_robots", n_robots, 1)
+    g = _int_param("n_groups", n_groups, 1)
+    if g > n:
+        raise ValueError(f"n_groups ({g}) must not exceed n_robots ({n})")
+    return {
+        "n_robots": n,
+        "n_groups": g,
+        "robot_radius": _float_param("robot_radius", robot_radius),
+        "robot_model": _choice("robot_model", robot_model, ROBOT_MODELS),
+        "contact": _choice("contact", contact, CONTACT_MODELS),
+        "max_cycles": _int_param("max_cycles", max_cycles, 1),
+        "dt": _float_param("dt", dt, high=1.0),
+    }
+
+
+def _model_params(robot_model: str, max_speed: float | None) -> dict[str, float]:
+    params = dict(MODEL_DEFAULTS[robot_model])
+    if max_speed is not None:
+        params["max_speed"] = _float_param("max_speed", max_speed)
+    return params
+
+
+def _arena_around(points: np.ndarray, margin: float) -> tuple[float, float, float, float]:
+    lo, hi = points.min(axis=0) - margin, points.max(axis=0) + margin
+    return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+
+def _ring(k: int, radius: float, phase: float = 0.0) -> np.ndarray:
+    angle = phase + 2.0 * np.pi * np.arange(k) / k
+    return radius * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+
+def _build(name: str, common: dict, starts: np.ndarray, goals: np.ndarray,
+           spread: float | None, aspect: float, spacing: float | None, margin: float,
+           max_speed: float | None, crossing: bool, **extra) -> Scenario:
+    sizes = _split(common["n_robots"], common["n_groups"])
+    if len(starts) != len(sizes):
+        raise ValueError(f"{name}: {len(starts)} start areas for {len(sizes)} groups")
+    r = common["robot_radius"]
+    spacing = _float_param("spacing", spacing) if spacing is not None else 2.0 * r + 0.3
+    if spacing < 2.0 * r:
+        raise ValueError(f"spacing ({spacing}) must be at least the robot diameter ({2 * r})")
+    aspect = _float_param("start_aspect", aspect)
+    if spread is None:
+        base = np.array([_default_spread(int(s), spacing) for s in sizes])
+    else:
+        base = np.full(len(sizes), _float_param("start_spread", spread))
+    # aspect > 1 stretches the start area across the direction of travel
+    spreads = np.stack([base / np.sqrt(aspect), base * np.sqrt(aspect)], axis=1)
+    reach = 3.0 * spreads.max() + margin
+    arena = extra.pop("arena", None) or _arena_around(np.vstack([starts, goals]), reach)
+    hier, group, flat = _gains_for(common["robot_model"], common["contact"], crossing)
+    return Scenario(
+        name=name, group_sizes=sizes, starts=np.asarray(starts, float),
+        goals=np.asarray(goals, float), spreads=spreads, arena=arena,
+        robot_radius=r, robot_model=common["robot_model"],
+        model_params=_model_params(common["robot_model"], max_speed),
+        contact=common["contact"], dt=common["dt"], max_cycles=common["max_cycles"],
+        spacing=spacing, hierarchical=hier, group=group, flat=flat, **extra,
+    )
+
+
+# ----------------------------------------------------------------------------- scenarios
+
+
+def headon(n_robots: int = 48, n_groups: int = 2, robot_radius: float = 0.25,
+           robot_model: str = "holonomic", contact: str = "slide", max_cycles: int = 1500,
+           dt: float = 0.05, distance: float = 24.0, start_spread: float | None = None,
+           start_aspect: float = 1.0, spacing: float | None = None,
+           max_speed: float | None = None, checkpoint_fraction: float = 0.75) -> Scenario:
+    """Two groups swap places moving in opposite directions (the paper's Fig. 3-5).
+
+    Extras: ``distance`` between the start centres (m), ``start_spread`` (m, the normal
+    distribution's standard deviation; default from the group size), ``start_aspect``
+    (> 1 stretches the start areas across the direction of travel), ``spacing`` (lattice
+    spacing of the placement), ``max_speed``, ``checkpoint_fraction``.
+    """
+    common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
+    if common["n_groups"] != 2:
+        raise ValueError(f"n_groups must be 2 for headon, got {common['n_groups']}")
+    d = _float_param("distance", distance)
+    starts = np.array([[-d / 2, 0.0], [d / 2, 0.0]])
+    # room to swerve: the arena reaches a third of the distance to each side
+    return _build("headon", common, starts, starts[::-1].copy(), start_spread, start_aspect,
+                  spacing, d / 3.0, max_speed, False,
+                  checkpoint_fraction=_float_param("checkpoint_fraction",
+                                                   checkpoint_fraction, high=1.0))
+
+
+def crossing(n_robots: int = 40, n_groups: int = 4, robot_radius: float = 0.25,
+             robot_model: str = "holonomic", contact: str = "slide", max_cycles: int = 1500,
+             dt: float = 0.05, radius: float = 12.0, start_spread: float | None = None,
+             spacing: float | None = None, max_speed: float | None = None,
+             checkpoint_fraction: float = 0.75) -> Scenario:
+    """K groups on a circle swap to the antipodal points (the paper's Fig. 6).
+
+    Groups start in isotropic areas, so their abstractions are close to circles, the case
+    the paper found best. Extras: ``radius`` of the start circle (m), ``start_spread``,
+    ``spacing``, ``max_speed``, ``checkpoint_fraction``.
+    """
+    common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
+    if common["n_groups"] < 2:
+        raise ValueError(f"n_groups must be >= 2 for crossing, got {common['n_groups']}")
+    starts = _ring(common["n_groups"], _float_param("radius", radius))
+    return _build("crossing", common, starts, -starts, start_spread, 1.0, spacing, 4.0,
+                  max_speed, True,
+                  checkpoint_fraction=_float_param("checkpoint_fraction",
+                                                   checkpoint_fraction, high=1.0))
+
+
+def epuck(n_robots: int = 12, n_groups: int = 2, robot_radius: float = 0.035,
+          robot_model: str = "kinematic", contact: str = "slide", max_cycles: int = 1200,
+          dt: float = 0.05, radius: float = 0.8, max_speed: float | None = 0.13) -> Scenario:
+    """The paper's real-robot experiments (Fig. 8, 9): 12 e-pucks (7 cm, about 0.13 m/s,
+    kinematic model) in 2 groups head-on or 4 groups crossing.
+
+    Extras: ``radius`` of the start circle (m), ``max_speed`` (m/s).
+    """
+    common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
+    if common["n_groups"] not in (2, 4):
+        raise ValueError(f"n_groups must be 2 or 4 for epuck, got {common['n_groups']}")
+    starts = _ring(common["n_groups"], _float_param("radius", radius))
+    sc = _build("epuck", common, starts, -starts, None, 1.0, 2.0 * common["robot_radius"]
+                + 0.03, 0.3, max_speed, common["n_groups"] > 2)
+    return sc
+
+
+def shared_goal(n_robots: int = 30, n_groups: int = 3, robot_radius: float = 0.25,
+                robot_model: str = "holonomic", contact: str = "slide",
+                max_cycles: int = 1200, dt: float = 0.05, radius: float = 10.0,
+                max_speed: float | None = None) -> Scenario:
+    """Groups from a circle must all stop in one goal region at its centre (the paper's
+    remark on circular motion: R_g is switched off near the goal).
+
+    A robot is at its goal inside a disk around the centre large enough to hold every
+    robot. Extras: ``radius`` of the start circle (m), ``max_speed``.
+    """
+    common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
+    starts = _ring(common["n_groups"], _float_param("radius", radius), phase=np.pi / 2)
+    spacing = 2.0 * common["robot_radius"] + 0.3
+    goal_radius = math.sqrt(common["n_robots"] * _lattice_site_area(spacing) / 0.5 / math.pi)
+    return _build("shared_goal", common, starts, np.zeros_like(starts), None, 1.0, spacing,
+                  2.0, max_speed, True, goal_radius=goal_radius + 1.0,
+                  checkpoint_fraction=0.5)
+
+
+def bottleneck(n_robots: int = 40, n_groups: int = 2, robot_radius: float = 0.25,
+               robot_model: str = "holonomic", contact: str = "slide",
+               max_cycles: int = 2000, dt: float = 0.05, distance: float = 24.0,
+               door_width: float = 6.0, wall_thickness: float = 0.5,
+               max_speed: float | None = None) -> Scenario:
+    """Two groups swap sides through a doorway in a wall across the arena (the paper's
+    future work: obstacles). The checkpoint line lies beyond the door.
+
+    Extras: ``distance`` between the start centres, ``door_width`` (m),
+    ``wall_thickness`` (m), ``max_speed``.
+    """
+    common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
+    if common["n_groups"] != 2:
+        raise ValueError(f"n_groups must be 2 for bottleneck, got {common['n_groups']}")
+    d = _float_param("distance", distance)
+    w = _float_param("door_width", door_width)
+    th = _float_param("wall_thickness", wall_thickness)
+    if w <= 2.0 * common["robot_radius"]:
+        raise ValueError(f"door_width ({w}) must exceed the robot diameter")
+    starts = np.array([[-d / 2, 0.0], [d / 2, 0.0]])
+    sizes = _split(common["n_robots"], 2)
+    spacing = 2.0 * common["robot_radius"] + 0.3
+    half_height = max(3.0 * _default_spread(int(sizes.max()), spacing) + 2.0, w / 2 + 2.0)
+    arena = (-d / 2 - half_height, -half_height, d / 2 + half_height, half_height)
+
+    def box(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
+        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float)
+
+    walls = (box(-th / 2, -half_height, th / 2, -w / 2), box(-th / 2, w / 2, th / 2, half_height))
+    return _build("bottleneck", common, starts, starts[::-1].copy(), None, 1.0, spacing,
+                  2.0, max_speed, False, arena=arena, obstacles=walls,
+                  checkpoint_fraction=0.5 + (th / 2 + 2.0 * common["robot_radius"]) / d)
+
+
+def scale(n_robots: int = 1000, n_groups: int = 8, robot_radius: float = 0.25,
+          robot_model: str = "holonomic", contact: str = "slide", max_cycles: int = 3000,
+          dt: float = 0.05, max_speed: float | None = None) -> Scenario:
+    """Large swarms: 1,000 to 10,000 robots in 8 or more groups crossing to antipodal
+    points on a circle sized so that the groups start well apart."""
+    common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
+    if common["n_groups"] < 2:
+        raise ValueError(f"n_groups must be >= 2 for scale, got {common['n_groups']}")
+    sizes = _split(common["n_robots"], common["n_groups"])
+    spacing = 2.0 * common["robot_radius"] + 0.3
+    group_radius = 3.0 * _default_spread(int(sizes.max()), spacing)
+    # neighbouring start areas must not touch: chord between centres > two group radii
+    ring = max(4.0 * group_radius, 1.3 * group_radius / math.sin(math.pi / len(sizes)))
+    starts = _ring(common["n_groups"], ring)
+    return _build("scale", common, starts, -starts, None, 1.0, spacing, 2.0, max_speed, True)
+
+
+SCENARIOS: dict[str, Callable[..., Scenario]] = {
+    "headon": headon,
+    "crossing": crossing,
+    "epuck": epuck,
+    "shared_goal": shared_goal,
+    "bottleneck": bottleneck,
+    "scale": scale,
+}
+
+
+def make_scenario(name: str, **kwargs: object) -> Scenario:
+    """Build the named scenario; unknown names or keyword arguments raise ValueError."""
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}")
+    factory = SCENARIOS[name]
+    import inspect
+
+    valid = set(inspect.signature(factory).parameters)
+    unknown = sorted(set(kwargs) - valid)
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {unknown} for scenario {name!r}; "
+                         f"valid: {sorted(valid)}")
+    return factory(**kwargs)
+
+
+# ----------------------------------------------------------------------------- placement
+
+
+def _hex_lattice(half_extent: np.ndarray, spacing: float) -> np.ndarray:
+    nx = int(np.ceil(half_extent[0] / spacing)) + 1
+    ny = int(np.ceil(half_extent[1] / (spacing * math.sqrt(3) / 2))) + 1
+    i, j = np.meshgrid(np.arange(-nx, nx + 1), np.arange(-ny, ny + 1), indexing="xy")
+    x = (i + 0.5 * (j % 2)) * spacing
+    y = j * spacing * math.sqrt(3) / 2
+    return np.stack([x.ravel(), y.ravel()], axis=1)
+
+
+def place_robots(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
+    """Start positions (N, 2), group by group: normally distributed over each start area
+    (standard deviations ``scenario.spreads`` along and across the travel direction),
+    without overlaps, inside the arena and clear of obstacles.
+
+    Raises ValueError when a start area cannot hold its group.
+    """
+    r = scenario.robot_radius
+    jitter = max(0.0, (scenario.spacing - 2.0 * r) / 2.0 - 1e-6)
+    xmin, ymin, xmax, ymax = scenario.arena
+    out = []
+    for g, size in enumerate(scenario.group_sizes):
+        heading = scenario.goals[g] - scenario.starts[g]
+        angle = math.atan2(heading[1], heading[0]) if np.any(heading) else 0.0
+        c, s = math.cos(angle), math.sin(angle)
+        sigma = scenario.spreads[g]
+        local = _hex_lattice(3.0 * sigma, scenario.spacing)
+        z = local / sigma
+        inside = np.sum(z**2, axis=1) <= 9.0
+        world = scenario.starts[g] + local @ np.array([[c, s], [-s, c]])
+        inside &= ((world[:, 0] >= xmin + r + jitter) & (world[:, 0] <= xmax - r - jitter)
+                   & (world[:, 1] >= ymin + r + jitter) & (world[:, 1] <= ymax - r - jitter))
+        for poly in scenario.obstacles:
+            lo, hi = poly.min(axis=0) - r - jitter, poly.max(axis=0) + r + jitter
+            inside &= ~np.all((world >= lo) & (world <= hi), axis=1)
+        sites = world[inside]
+        if len(sites) < size:
+            raise ValueError(
+                f"start_spread: the start area of group {g} holds {len(sites)} robots at "
+                f"spacing {scenario.spacing:.3g} m but the group has {size}")
+        # Gumbel top-k: a weighted sample without replacement, all at once
+        log_p = -0.5 * np.sum(z[inside] ** 2, axis=1)
+        keys = log_p + rng.gumbel(size=len(sites))
+        chosen = sites[np.argsort(-keys, kind="stable")[:size]]
+        if jitter > 0:
+            radius = jitter * np.sqrt(rng.uniform(size=size))
+            phi = rng.uniform(0.0, 2.0 * np.pi, size=size)
+            chosen = chosen + radius[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+        out.append(chosen)
+    return np.vstack(out)

@@ -1,0 +1,292 @@
+"""The array-native simulation: world, groups, scripted levels and metrics.
+
+``SwarmSim`` steps a pymunk world of robots and the groups' abstractions (ellipses). Each
+level takes its actions from outside or from its scripted controller:
+
+- group level: ``"avoidance"`` (the paper's eq. (5)-(7)) or ``"straight"`` (eq. (7)
+  without the deviation term); an external (G, 2) group acceleration replaces it;
+- robot level: ``"hierarchical"`` (eq. (4): the robots follow their group's ellipse) or
+  ``"flat"`` (the paper's comparison: own goals and local repulsion only); an external
+  (N, 2) command (acceleration, or velocity for the kinematic model) replaces it.
+
+There are no PettingZoo types here; every quantity is a numpy array indexed by robot or
+by group, and a step has no Python loop over robots.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_envs import control, geometry
+from swarm_envs.metrics import MetricsTracker, checkpoint_passed
+from swarm_envs.robots import make_robot_model
+from swarm_envs.scenarios import Scenario, make_scenario, place_robots
+from swarm_envs.world import World
+
+ROBOT_CONTROLLERS = ("hierarchical", "flat")
+GROUP_CONTROLLERS = ("avoidance", "straight")
+
+#: Robots start inside their group's abstraction by this much beyond their radius (m).
+ABSTRACTION_MARGIN = 0.3
+
+
+@dataclass(frozen=True)
+class SimStep:
+    """What one step returns: the step's metrics, and whether the episode ended."""
+
+    metrics: dict[str, float]
+    terminated: bool
+    truncated: bool
+
+
+def _check_action(name: str, value: object, shape: tuple[int, int]) -> np.ndarray:
+    arr = np.asarray(value)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.issubdtype(arr.dtype, np.floating) and not np.issubdtype(arr.dtype, np.integer):
+        raise TypeError(f"{name} must be a numeric array, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64)
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
+        raise ValueError(f"{name} has a non-finite value at row {bad}")
+    return arr
+
+
+class SwarmSim:
+    """A swarm of robots in groups, with the paper's two control levels.
+
+    Parameters
+    ----------
+    scenario : a ``Scenario`` or a registered scenario name.
+    robot_controller : scripted robot level, ``"hierarchical"`` or ``"flat"``.
+    group_controller : scripted group level, ``"avoidance"`` or ``"straight"``.
+    hierarchical, group, flat : gain overrides (dataclasses of ``control`` or dicts of
+        their fields) on top of the scenario's defaults.
+    **scenario_kwargs : keyword arguments of the named scenario.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario | str = "headon",
+        *,
+        robot_controller: str = "hierarchical",
+        group_controller: str = "avoidance",
+        hierarchical: control.HierarchicalGains | dict | None = None,
+        group: control.GroupGains | dict | None = None,
+        flat: control.FlatGains | dict | None = None,
+        **scenario_kwargs: object,
+    ) -> None:
+        if isinstance(scenario, str):
+            scenario = make_scenario(scenario, **scenario_kwargs)
+        elif scenario_kwargs:
+            raise ValueError("scenario keyword arguments need a scenario name, "
+                             f"got a Scenario and {sorted(scenario_kwargs)}")
+        if robot_controller not in ROBOT_CONTROLLERS:
+            raise ValueError(f"unknown robot_controller {robot_controller!r}; "
+                             f"valid: {', '.join(ROBOT_CONTROLLERS)}")
+        if group_controller not in GROUP_CONTROLLERS:
+            raise ValueError(f"unknown group_controller {group_controller!r}; "
+                             f"valid: {', '.join(GROUP_CONTROLLERS)}")
+        self.scenario = scenario
+        self.robot_controller = robot_controller
+        self.group_controller = group_controller
+        self.hierarchical_gains = control.resolve_gains(scenario.hierarchical, hierarchical,
+                                                        "hierarchical")
+        self.group_gains = control.resolve_gains(scenario.group, group, "group")
+        self.flat_gains = control.resolve_gains(scenario.flat, flat, "flat")
+
+        self.model = make_robot_model(scenario.robot_model, **scenario.model_params)
+        self.damping = scenario.robot_model != "kinematic"
+        self.n_robots = scenario.n_robots
+        self.n_groups = scenario.n_groups
+        self.group_of = scenario.group_of
+        self.radius = scenario.robot_radius
+        self.dt = scenario.dt
+        self.group_max_speed = self.group_gains.speed_ratio * scenario.max_speed
+        self.world = World(scenario.robot_radius, scenario.arena, scenario.obstacles,
+                           contact=scenario.contact, dt=scenario.dt)
+        self.tracker = MetricsTracker(self.group_of, self.n_groups, scenario.dt,
+                                      scenario.max_speed, scenario.robot_radius)
+        self._pair_i, self._pair_k = np.triu_indices(self.n_groups, k=1)
+        self.t = 0
+
+    # ------------------------------------------------------------------ state
+    @property
+    def positions(self) -> np.ndarray:
+        return self.world.positions
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return self.world.velocities
+
+    @property
+    def headings(self) -> np.ndarray:
+        return self.world.headings
+
+    def control_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """The points the controllers steer and their velocities, (N, 2) each."""
+        w = self.world
+        return (self.model.control_points(w.positions, w.headings),
+                self.model.control_velocities(w.velocities, w.headings,
+                                              w.angular_velocities))
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, seed: int | None = None) -> None:
+        """Place the robots, compute the groups' abstractions, clear the metrics."""
+        sc = self.scenario
+        rng = np.random.default_rng(seed)
+        positions = place_robots(sc, rng)
+        travel = sc.goals - sc.starts
+        headings = np.arctan2(travel[:, 1], travel[:, 0])[self.group_of]
+        self.world.reset(positions, headings)
+        self.ellipses = geometry.abstraction_from_points(
+            positions, self.group_of, self.n_groups, margin=self.radius + ABSTRACTION_MARGIN)
+        self.group_velocities = np.zeros((self.n_groups, 2))
+        self.group_goals = sc.goals.copy()
+        centres = self.ellipses[:, :2]
+        # the flat baseline keeps the formation: start offsets carried to the group goal
+        self.robot_goals = positions - centres[self.group_of] + self.group_goals[self.group_of]
+        if sc.goal_radius is not None:
+            self.goal_regions = np.zeros((self.n_groups, 5))
+            self.goal_regions[:, :2] = self.group_goals
+            self.goal_regions[:, 3:] = sc.goal_radius
+        else:
+            self.goal_regions = self.ellipses.copy()
+            self.goal_regions[:, :2] = self.group_goals
+            self.goal_regions[:, 3:] += self.radius
+        direction = self.group_goals - centres
+        length = np.linalg.norm(direction, axis=1)
+        self._checkpoint_origin = centres[self.group_of]
+        self._checkpoint_direction = (direction / np.maximum(length, 1e-12)[:, None])[
+            self.group_of]
+        self._checkpoint_distance = (sc.checkpoint_fraction * length)[self.group_of]
+        self.tracker.reset()
+        self.t = 0
+
+    # ------------------------------------------------------------------- step
+    def scripted_group_actions(self, controller: str | None = None,
+                               gains: control.GroupGains | None = None) -> np.ndarray:
+        """(G, 2) group accelerations of a scripted group level (eq. (7)); by default the
+        sim's own ``group_controller`` and gains."""
+        controller = controller or self.group_controller
+        gains = gains or self.group_gains
+        if controller == "straight" and gains.avoidance:
+            gains = control.replace_gains(gains, avoidance=False)
+        return control.group_control(self.ellipses, self.group_velocities, self.group_goals,
+                                     gains)
+
+    def neighbor_pairs(self, delta: float | None = None) -> np.ndarray:
+        """Robot pairs whose surface gap is within the local repulsion's sensing range
+        ``delta`` (default: that of the sim's robot controller): the spatial index."""
+        if delta is None:
+            delta = (self.flat_gains if self.robot_controller == "flat"
+                     else self.hierarchical_gains).repulsion.delta
+        return self.world.neighbor_pairs(delta + 2.0 * self.radius)
+
+    def scripted_robot_actions(
+        self,
+        pairs: np.ndarray | None = None,
+        controller: str | None = None,
+        gains: control.HierarchicalGains | control.FlatGains | None = None,
+    ) -> np.ndarray:
+        """(N, 2) robot commands of a scripted robot level (eq. (4) or the flat one); by
+        default the sim's own ``robot_controller`` and gains."""
+        controller = controller or self.robot_controller
+        if gains is None:
+            gains = self.flat_gains if controller == "flat" else self.hierarchical_gains
+        points, velocities = self.control_points()
+        if pairs is None:
+            pairs = self.neighbor_pairs(gains.repulsion.delta)
+        if controller == "flat":
+            return control.flat_robot_control(points, velocities, self.robot_goals, pairs,
+                                              self.radius, gains, self.damping)
+        return control.hierarchical_robot_control(
+            points, velocities, self.group_of, self.ellipses, self.group_velocities, pairs,
+            self.radius, gains, self.damping)
+
+    def step(self, robot_actions: np.ndarray | None = None,
+             group_actions: np.ndarray | None = None) -> SimStep:
+        """Advance one step of ``dt``; either level may be driven from outside.
+
+        Actions are validated before anything changes (shape, dtype, finiteness).
+        """
+        if robot_actions is not None:
+            robot_actions = _check_action("robot_actions", robot_actions, (self.n_robots, 2))
+        if group_actions is not None:
+            group_actions = _check_action("group_actions", group_actions, (self.n_groups, 2))
+
+        u_groups = self.scripted_group_actions() if group_actions is None else group_actions
+        self.ellipses, self.group_velocities = control.integrate_groups(
+            self.ellipses, self.group_velocities, u_groups, self.group_max_speed, self.dt)
+
+        pairs = self.neighbor_pairs()
+        u_robots = (self.scripted_robot_actions(pairs) if robot_actions is None
+                    else robot_actions)
+        w = self.world
+        vel_cmd, omega_cmd = self.model.command(u_robots, w.velocities, w.headings,
+                                                w.angular_velocities, self.dt)
+        result = w.step(vel_cmd, omega_cmd)
+        self.t += 1
+        metrics = self._measure(result, pairs)
+        terminated = bool(metrics["at_goal_fraction"] >= 1.0)
+        truncated = (not terminated) and self.t >= self.scenario.max_cycles
+        return SimStep(metrics, terminated, truncated)
+
+    # ---------------------------------------------------------------- metrics
+    def _overlap_area(self) -> float:
+        if self.n_groups < 2:
+            return 0.0
+        a, b = self.ellipses[self._pair_i], self.ellipses[self._pair_k]
+        close = geometry.bounding_circles_overlap(a, b)
+        if not close.any():
+            return 0.0
+        return float(geometry.overlap_area_batched(a[close], b[close]).sum())
+
+    def _measure(self, result, pairs: np.ndarray) -> dict[str, float]:
+        pos = self.world.positions
+        if len(pairs):
+            gaps = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1) - 2 * self.radius
+            clearance = float(gaps.min())
+        else:
+            clearance = float("inf")
+        return self.tracker.update(
+            positions=pos,
+            velocities=self.world.velocities,
+            passed=checkpoint_passed(pos, self._checkpoint_origin, self._checkpoint_direction,
+                                     self._checkpoint_distance),
+            at_goal=self.at_goal(),
+            inside_own=geometry.radial_distance(pos, self.ellipses[self.group_of]) < 0,
+            contact_pairs=result.contact_pairs,
+            stalled=result.stalled,
+            overlap_area=self._overlap_area(),
+            clearance=clearance,
+        )
+
+    def at_goal(self) -> np.ndarray:
+        """(N,) True for robots inside their group's goal region."""
+        return geometry.radial_distance(self.world.positions,
+                                        self.goal_regions[self.group_of]) < 0
+
+    def summary(self) -> dict:
+        """Episode metrics so far (see ``metrics.MetricsTracker.summary``)."""
+        return self.tracker.summary()
+
+
+def run_episode(sim: SwarmSim, seed: int | None = None, *, until: str = "passed",
+                max_steps: int | None = None) -> dict:
+    """Reset and run the scripted levels until every robot has passed its checkpoint
+    (``until="passed"``, the paper's time measure), or until the episode ends
+    (``until="end"``); returns the episode summary."""
+    if until not in ("passed", "end"):
+        raise ValueError(f"until must be 'passed' or 'end', got {until!r}")
+    sim.reset(seed)
+    limit = sim.scenario.max_cycles if max_steps is None else max_steps
+    for _ in range(limit):
+        out = sim.step()
+        if out.terminated or out.truncated:
+            break
+        if until == "passed" and out.metrics["passed_fraction"] >= 1.0:
+            break
+    return sim.summary()

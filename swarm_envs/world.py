@@ -1,0 +1,727 @@
+"""The pymunk world: robot bodies, arena walls, obstacles, contacts and one step.
+
+A :class:`World` holds N circular robots of one radius in a walled rectangle with static
+convex obstacles. Each step applies commanded linear and angular velocities (the output of
+a robot model, :mod:`swarm_envs.robots`) for one step of ``dt`` under one of two contact
+models:
+
+``"slide"``
+    pymunk's rigid contacts with low friction: touching robots slide past each other.
+    Commanded velocities are written to all bodies at once with ``pymunk.batch``, the
+    space is stepped, and the state is read back with ``pymunk.batch``.
+``"stall"``
+    The rule of the paper's simulator, Player/Stage: a robot whose next pose would overlap
+    another robot, a wall or an obstacle does not translate this step and its linear
+    velocity becomes zero; it still turns (a stalled unicycle can rotate in place).
+    Stage applies the rule robot by robot in index order; here it is resolved in a few
+    vectorised rounds over the proposed positions, so that a robot may move into space a
+    neighbour vacates in the same step (see :meth:`World.step`).
+
+Positions are in the world frame, headings in radians, unwrapped (they integrate the
+angular velocity and are never reduced to ``(-pi, pi]``). A step has no Python loop over
+robots; neighbour queries go through a KD-tree (``scipy.spatial.cKDTree``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from numbers import Real
+
+import numpy as np
+import pymunk
+import pymunk.batch as pbatch
+from scipy.spatial import cKDTree
+
+__all__ = [
+    "CONTACT_MODELS",
+    "ROBOT_COLLISION_TYPE",
+    "STATIC_COLLISION_TYPE",
+    "World",
+    "WorldStep",
+]
+
+#: The contact models :class:`World` accepts.
+CONTACT_MODELS: tuple[str, ...] = ("slide", "stall")
+#: ``pymunk.Shape.collision_type`` of the robots' circles (for users' collision handlers).
+ROBOT_COLLISION_TYPE = 1
+#: ``pymunk.Shape.collision_type`` of the walls and obstacles.
+STATIC_COLLISION_TYPE = 2
+
+_F = pbatch.BodyFields
+# The order pymunk.batch lays the fields out per body: x, y, angle, vx, vy, omega.
+_STATE_FIELDS = _F.POSITION | _F.ANGLE | _F.VELOCITY | _F.ANGULAR_VELOCITY
+_POSE_FIELDS = _F.POSITION | _F.ANGLE
+
+# Slide mode. pymunk moves bodies before it resolves contacts, so a velocity written
+# straight into a body pushes it into its contacts for one substep before the solver
+# reacts; a robot commanded into a neighbour every step would sit ~v*dt deep in it. Each
+# step therefore starts with a contact pass that leaves the poses where they are and only
+# lets the solver correct the commanded velocities (see World._step_slide). What remains
+# is the first impact of robots that were apart: a robot travels at most this fraction
+# of its radius per substep, so an impact at full speed overlaps by at most ~r/8 for a
+# moment (e.g. 4 substeps at 1 m/s, dt = 0.05 s, r = 0.2 m; one at slow speeds).
+_SUBSTEP_TRAVEL = 1.0 / 16.0
+_MAX_SUBSTEPS = 64
+# Fraction of an overlap left after one second: pymunk's default (0.0018) lets crowds
+# stay about twice as deep in each other.
+_COLLISION_BIAS = 1e-6
+_SOLVER_ITERATIONS = 10
+_MAX_STALL_ROUNDS = 50
+
+
+@dataclass(frozen=True)
+class WorldStep:
+    """What happened in one :meth:`World.step`.
+
+    Attributes
+    ----------
+    stalled : (N,) bool array
+        Stall mode: the robot was commanded to move but its translation was blocked this
+        step. Slide mode: all False.
+    contact_pairs : (M, 2) int array
+        Robot pairs ``(i, k)``, ``i < k``, rows sorted, in contact after the step: centre
+        distance minus ``2 r`` below :attr:`World.contact_tolerance`. In stall mode also
+        the pairs in which one robot's move was blocked by the other this step.
+    substeps : int
+        pymunk substeps taken (slide mode; 1 in stall mode, where pymunk only mirrors).
+    stall_rounds : int
+        Rounds of stall resolution (0 in slide mode).
+    """
+
+    stalled: np.ndarray
+    contact_pairs: np.ndarray
+    substeps: int = 1
+    stall_rounds: int = 0
+
+
+# ----------------------------------------------------------------------------- validation
+def _real(name: str, value: object) -> float:
+    # bool is an int subclass; a flag where a length belongs is always a mistake.
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return value
+
+
+def _positive(name: str, value: object) -> float:
+    value = _real(name, value)
+    if value <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    return value
+
+
+def _array(name: str, value: object, shape: tuple[int | None, ...]) -> np.ndarray:
+    """``value`` as a finite float64 array of ``shape`` (None matches any length)."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    if arr.ndim != len(shape) or any(s is not None and s != a
+                                     for s, a in zip(shape, arr.shape, strict=True)):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    arr = arr.astype(np.float64, copy=False)
+    finite = np.isfinite(arr)
+    if not finite.all():
+        bad = int(np.flatnonzero(~finite.reshape(arr.shape[0], -1).all(axis=1))[0])
+        raise ValueError(f"{name} must be finite (robot {bad} is not)")
+    return arr
+
+
+def _arena(arena: object, radius: float) -> tuple[float, float, float, float]:
+    if isinstance(arena, (str, bytes)) or not isinstance(arena, (Sequence, np.ndarray)):
+        raise TypeError("arena must be a sequence (xmin, ymin, xmax, ymax)")
+    if len(arena) != 4:
+        raise ValueError(f"arena must be (xmin, ymin, xmax, ymax), got {len(arena)} values")
+    xmin, ymin, xmax, ymax = (_real(f"arena[{i}]", v) for i, v in enumerate(arena))
+    if xmax - xmin <= 2 * radius or ymax - ymin <= 2 * radius:
+        raise ValueError(f"arena {(xmin, ymin, xmax, ymax)} must satisfy xmin < xmax and "
+                         f"ymin < ymax with room for a robot of radius {radius}")
+    return xmin, ymin, xmax, ymax
+
+
+def _obstacles(obstacles: object) -> tuple[np.ndarray, ...]:
+    """Validated convex polygons, counter-clockwise, as read-only (k, 2) arrays."""
+    if isinstance(obstacles, np.ndarray) and obstacles.ndim == 2:
+        raise TypeError("obstacles must be a sequence of (k, 2) vertex arrays, "
+                        "not a single array (wrap one polygon in a list)")
+    try:
+        items = list(obstacles)  # type: ignore[call-overload]
+    except TypeError:
+        raise TypeError("obstacles must be a sequence of (k, 2) vertex arrays") from None
+    polygons = []
+    for j, item in enumerate(items):
+        name = f"obstacles[{j}]"
+        verts = np.asarray(item)
+        if verts.dtype.kind not in "iuf":
+            raise TypeError(f"{name} must hold real numbers, got dtype {verts.dtype}")
+        if verts.ndim != 2 or verts.shape[1] != 2 or verts.shape[0] < 3:
+            raise ValueError(f"{name} must have shape (k, 2) with k >= 3, got {verts.shape}")
+        verts = verts.astype(np.float64)
+        if not np.isfinite(verts).all():
+            raise ValueError(f"{name} must be finite")
+        edges = np.roll(verts, -1, axis=0) - verts
+        lengths = np.hypot(edges[:, 0], edges[:, 1])
+        scale = float(lengths.max())
+        if lengths.min() <= 1e-12 * scale:
+            raise ValueError(f"{name} has a repeated vertex")
+        area = 0.5 * float(np.sum(verts[:, 0] * np.roll(verts[:, 1], -1)
+                                  - np.roll(verts[:, 0], -1) * verts[:, 1]))
+        if abs(area) <= 1e-12 * scale * scale:
+            raise ValueError(f"{name} has zero area")
+        if area < 0:
+            verts = verts[::-1].copy()
+            edges = np.roll(verts, -1, axis=0) - verts
+        nxt = np.roll(edges, -1, axis=0)
+        cross = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
+        turning = np.arctan2(cross, np.sum(edges * nxt, axis=1))
+        # All left turns adding up to one full turn: convex and simple (a pentagram turns
+        # left everywhere too, but twice around).
+        if (cross < -1e-9 * scale * scale).any() or abs(turning.sum() - 2 * np.pi) > 1e-6:
+            raise ValueError(f"{name} must be a convex polygon")
+        verts.flags.writeable = False
+        polygons.append(verts)
+    return tuple(polygons)
+
+
+def _readonly(arr: np.ndarray) -> np.ndarray:
+    arr.flags.writeable = False
+    return arr
+
+
+def _sorted_pairs(pairs: np.ndarray, n: int) -> np.ndarray:
+    """Unique rows ``(i, k)``, ``i < k``, sorted lexicographically, as read-only intp."""
+    if len(pairs) == 0:
+        return _readonly(np.empty((0, 2), dtype=np.intp))
+    lo = np.minimum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+    hi = np.maximum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+    code = np.unique(lo * n + hi)
+    return _readonly(np.stack([code // n, code % n], axis=1).astype(np.intp))
+
+
+# ----------------------------------------------------------------------------- world
+class World:
+    """N circular robots in a walled arena with static convex obstacles.
+
+    Parameters
+    ----------
+    radius : float
+        Robot radius (m), > 0.
+    arena : (xmin, ymin, xmax, ymax)
+        The walled rectangle. The walls are static pymunk segments of thickness
+        ``4 * radius`` whose inner faces lie exactly on the rectangle.
+    obstacles : sequence of (k, 2) arrays
+        Static convex polygons (vertices in either orientation; stored counter-clockwise).
+    contact : {"slide", "stall"}
+        The contact model (see the module docstring).
+    dt : float
+        Step length (s).
+    friction : float
+        Coulomb friction of robots, walls and obstacles (pymunk multiplies the two shapes'
+        values), >= 0. The default 0 lets touching robots slide freely.
+
+    Attributes
+    ----------
+    space : pymunk.Space
+        The pymunk mirror of the world; valid in both modes. Rebuilt by :meth:`reset`.
+    bodies : tuple of pymunk.Body
+        The robots' bodies in robot index order.
+    radius, arena, obstacles, contact, dt, friction
+        The validated parameters (``obstacles`` as read-only counter-clockwise arrays).
+    wall_thickness : float
+        ``4 * radius``: thickness of the wall segments behind the arena's border.
+    contact_tolerance : float
+        ``1e-2 * radius``: robots whose gap is below it are in contact.
+    overlap_tolerance : float
+        ``1e-3 * radius``: how deep start positions may overlap in :meth:`reset`.
+
+    Notes
+    -----
+    pymunk settings are fixed for determinism (no threads, no sleeping, 10 solver
+    iterations, ``collision_slop = 1e-3 * radius``): the same inputs give bitwise the same
+    trajectory, also across processes. Robot bodies have mass 1 and an infinite moment,
+    so contacts never spin them; their angular velocity is the commanded one.
+    """
+
+    def __init__(self, radius: float, arena: Sequence[float],
+                 obstacles: Sequence[np.ndarray] = (), contact: str = "slide",
+                 dt: float = 0.05, friction: float = 0.0) -> None:
+        self.radius = _positive("radius", radius)
+        self.arena = _arena(arena, self.radius)
+        self.obstacles = _obstacles(obstacles)
+        if not isinstance(contact, str):
+            raise TypeError(f"contact must be a str, got {type(contact).__name__}")
+        if contact not in CONTACT_MODELS:
+            raise ValueError(f"unknown contact model {contact!r}; valid models: "
+                             + ", ".join(repr(c) for c in CONTACT_MODELS))
+        self.contact = contact
+        self.dt = _positive("dt", dt)
+        self.friction = _real("friction", friction)
+        if self.friction < 0:
+            raise ValueError(f"friction must be >= 0, got {self.friction!r}")
+        self.contact_tolerance = 1e-2 * self.radius
+        self.overlap_tolerance = 1e-3 * self.radius
+        self.wall_thickness = 4.0 * self.radius
+        self._reset_done = False
+        self._install(np.empty((0, 2)), np.empty(0))
+
+    # ------------------------------------------------------------------ state
+    @property
+    def n_robots(self) -> int:
+        """Number of robots (0 before the first :meth:`reset`)."""
+        return int(self._pos.shape[0])
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 2) robot centres; a read-only array that later steps do not modify."""
+        return self._pos
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(N, 2) robot velocities after the last step (read-only, never modified)."""
+        return self._vel
+
+    @property
+    def headings(self) -> np.ndarray:
+        """(N,) robot headings in radians, unwrapped (read-only, never modified)."""
+        return self._heading
+
+    @property
+    def angular_velocities(self) -> np.ndarray:
+        """(N,) robot angular velocities (read-only, never modified)."""
+        return self._omega
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, positions: np.ndarray, headings: np.ndarray | None = None) -> None:
+        """Rebuild the space with robots at ``positions``, at rest.
+
+        Parameters
+        ----------
+        positions : (N, 2) array
+            Robot centres, N >= 1; each robot must lie inside the arena and clear of the
+            obstacles and of the other robots (up to :attr:`overlap_tolerance`).
+        headings : (N,) array, optional
+            Initial headings (rad); zeros by default.
+
+        Raises
+        ------
+        ValueError
+            For a wrong shape, a non-finite value, or a robot outside the arena or
+            overlapping an obstacle or another robot (naming the lowest such index).
+            The world is unchanged.
+        TypeError
+            For non-numeric input.
+        """
+        pos = _array("positions", positions, (None, 2))
+        if pos.shape[0] == 0:
+            raise ValueError("positions must hold at least one robot")
+        heading = (np.zeros(pos.shape[0]) if headings is None
+                   else _array("headings", headings, (pos.shape[0],)))
+        self._check_placement(pos)
+        self._install(pos.copy(), heading.copy())
+        self._reset_done = True
+
+    def _check_placement(self, pos: np.ndarray) -> None:
+        r, tol = self.radius, self.overlap_tolerance
+        wall, obstacle = self._static_clearances(pos)
+        out = wall < r - tol
+        into = (obstacle < r - tol) if obstacle.size else np.zeros((len(pos), 0), bool)
+        pairs = cKDTree(pos).query_pairs(2 * r - tol, output_type="ndarray")
+        if len(pairs):
+            d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+            pairs = pairs[d < 2 * r - tol]
+        bad_pair = np.zeros(len(pos), bool)
+        bad_pair[pairs[:, 0]] = True
+        bad = out | into.any(axis=1) | bad_pair
+        if not bad.any():
+            return
+        i = int(np.flatnonzero(bad)[0])
+        where = f"robot {i} at ({pos[i, 0]:.6g}, {pos[i, 1]:.6g})"
+        if out[i]:
+            raise ValueError(f"positions: {where} is not inside the arena {self.arena} "
+                             f"by the radius {r}")
+        if into[i].any():
+            raise ValueError(f"positions: {where} overlaps obstacle "
+                             f"{int(np.flatnonzero(into[i])[0])}")
+        k = int(pairs[pairs[:, 0] == i, 1].min())
+        raise ValueError(f"positions: {where} overlaps robot {k} (centre distance "
+                         f"{np.linalg.norm(pos[i] - pos[k]):.6g} < 2 * radius = {2 * r})")
+
+    def _install(self, pos: np.ndarray, heading: np.ndarray) -> None:
+        """Build the pymunk space for a validated state and make it current."""
+        r = self.radius
+        space = pymunk.Space(threaded=False)
+        space.gravity = (0.0, 0.0)
+        space.damping = 1.0
+        space.iterations = _SOLVER_ITERATIONS
+        space.sleep_time_threshold = math.inf
+        space.collision_slop = 1e-3 * r
+        space.collision_bias = _COLLISION_BIAS
+
+        # All static shapes hang on the space's one static body, so the batch buffers
+        # carry exactly one static row, after the robots.
+        static = space.static_body
+        w = 0.5 * self.wall_thickness
+        xmin, ymin, xmax, ymax = self.arena
+        corners = [(xmin - w, ymin - w), (xmax + w, ymin - w),
+                   (xmax + w, ymax + w), (xmin - w, ymax + w)]
+        shapes: list[pymunk.Shape] = [pymunk.Segment(static, corners[j], corners[(j + 1) % 4], w)
+                                      for j in range(4)]
+        shapes += [pymunk.Poly(static, [tuple(v) for v in poly]) for poly in self.obstacles]
+        for shape in shapes:
+            shape.friction = self.friction
+            shape.elasticity = 0.0
+            shape.collision_type = STATIC_COLLISION_TYPE
+
+        bodies = []
+        for (x, y), h in zip(pos.tolist(), heading.tolist(), strict=True):
+            body = pymunk.Body(1.0, math.inf)
+            body.position = (x, y)
+            body.angle = h
+            circle = pymunk.Circle(body, r)
+            circle.friction = self.friction
+            circle.elasticity = 0.0
+            circle.collision_type = ROBOT_COLLISION_TYPE
+            bodies.append(body)
+            shapes.append(circle)
+        space.add(*bodies, *shapes)
+
+        buf = pbatch.Buffer()
+        pbatch.get_space_bodies(space, _F.BODY_ID | _STATE_FIELDS, buf)
+        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp)
+        expected = np.array([b.id for b in bodies] + [static.id], dtype=np.uintp)
+        # The whole batch I/O relies on this order; fail loudly if pymunk ever changes it.
+        if ids.shape != expected.shape or not np.array_equal(ids, expected):
+            raise RuntimeError("pymunk.batch does not list the robot bodies in index order "
+                               "followed by the static body")
+        rows = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 6)
+
+        # Set-buffers wrap numpy arrays (zero copy): the static row keeps the static body's
+        # own state, so writing it back is a no-op.
+        n = len(bodies)
+        pose_rows = rows[:, 0:3].copy()
+        pose_buf = pbatch.Buffer()
+        pose_buf.set_float_buf(pose_rows)
+        state_rows = rows.copy()
+        state_buf = pbatch.Buffer()
+        state_buf.set_float_buf(state_rows)
+
+        self.space = space
+        self.bodies = tuple(bodies)
+        self._static_body = static
+        self._get_buf = buf
+        self._pose_rows, self._pose_buf = pose_rows, pose_buf
+        self._state_rows, self._state_buf = state_rows, state_buf
+        self._pos = _readonly(pos)
+        self._vel = _readonly(np.zeros((n, 2)))
+        self._heading = _readonly(heading)
+        self._omega = _readonly(np.zeros(n))
+        self._tree: cKDTree | None = None
+
+    # ------------------------------------------------------------------ geometry
+    def _static_clearances(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distances of ``points`` to the arena walls (N,) and obstacles (N, J).
+
+        Positive outside the solid, negative inside (the wall distance is negative outside
+        the arena rectangle; an obstacle distance is negative inside the polygon).
+        """
+        xmin, ymin, xmax, ymax = self.arena
+        x, y = points[:, 0], points[:, 1]
+        wall = np.minimum(np.minimum(x - xmin, xmax - x), np.minimum(y - ymin, ymax - y))
+        obstacle = np.empty((len(points), len(self.obstacles)))
+        for j, verts in enumerate(self.obstacles):
+            edge = np.roll(verts, -1, axis=0) - verts                      # (k, 2)
+            rel = points[:, None, :] - verts[None, :, :]                   # (N, k, 2)
+            t = np.clip(np.einsum("nkd,kd->nk", rel, edge) / np.sum(edge * edge, axis=1),
+                        0.0, 1.0)
+            gap = rel - t[:, :, None] * edge[None, :, :]
+            dist = np.sqrt(np.min(np.einsum("nkd,nkd->nk", gap, gap), axis=1))
+            # Counter-clockwise vertices: a point left of every edge is inside.
+            cross = edge[None, :, 0] * rel[:, :, 1] - edge[None, :, 1] * rel[:, :, 0]
+            obstacle[:, j] = np.where((cross >= 0).all(axis=1), -dist, dist)
+        return wall, obstacle
+
+    def _static_clearance(self, points: np.ndarray) -> np.ndarray:
+        wall, obstacle = self._static_clearances(points)
+        return np.minimum(wall, obstacle.min(axis=1)) if obstacle.size else wall
+
+    def _kdtree(self) -> cKDTree:
+        if self._tree is None:
+            self._tree = cKDTree(self._pos)
+        return self._tree
+
+    def _contacts(self) -> np.ndarray:
+        """Pairs whose gap is below the contact tolerance, at the current positions."""
+        reach = 2 * self.radius + self.contact_tolerance
+        pairs = self._kdtree().query_pairs(reach, output_type="ndarray")
+        if len(pairs):
+            pos = self._pos
+            d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+            pairs = pairs[d < reach]
+        return pairs
+
+    # ------------------------------------------------------------------ queries
+    def neighbor_pairs(self, max_distance: float) -> np.ndarray:
+        """Robot pairs whose centre distance is below ``max_distance``.
+
+        Parameters
+        ----------
+        max_distance : float
+            Centre-distance threshold (m), > 0 (strict: pairs at exactly this distance
+            are left out).
+
+        Returns
+        -------
+        (M, 2) intp array
+            Rows ``(i, k)`` with ``i < k``, sorted lexicographically (deterministic).
+        """
+        max_distance = _positive("max_distance", max_distance)
+        if self.n_robots < 2:
+            return np.empty((0, 2), dtype=np.intp)
+        pairs = self._kdtree().query_pairs(max_distance, output_type="ndarray")
+        if len(pairs):
+            pos = self._pos
+            d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+            pairs = pairs[d < max_distance]
+        out = _sorted_pairs(pairs, self.n_robots).copy()
+        return out
+
+    def clearances(self) -> np.ndarray:
+        """(N,) gap from each robot to its nearest other robot (``inf`` if alone).
+
+        The gap is the centre distance minus ``2 * radius``; negative means overlap.
+        """
+        if self.n_robots < 2:
+            return np.full(self.n_robots, np.inf)
+        d, _ = self._kdtree().query(self._pos, k=2)
+        return d[:, 1] - 2 * self.radius
+
+    def min_clearance(self) -> float:
+        """Smallest gap between any two robots (``inf`` with fewer than two robots)."""
+        gaps = self.clearances()
+        return float(gaps.min()) if gaps.size else math.inf
+
+    def static_clearances(self) -> np.ndarray:
+        """(N,) gap from each robot to the nearest wall or obstacle (negative: overlap)."""
+        return self._static_clearance(self._pos) - self.radius
+
+    def inside_arena(self, margin: float = 0.0) -> np.ndarray:
+        """(N,) True where a robot's disc lies inside the arena, allowing ``margin``.
+
+        Parameters
+        ----------
+        margin : float
+            How far (m, >= 0) a disc may reach into a wall and still count as inside.
+        """
+        margin = _real("margin", margin)
+        if margin < 0:
+            raise ValueError(f"margin must be >= 0, got {margin!r}")
+        return self._static_clearances(self._pos)[0] >= self.radius - margin
+
+    # ------------------------------------------------------------------ step
+    def step(self, vel_cmd: np.ndarray, omega_cmd: np.ndarray) -> WorldStep:
+        """Apply commanded velocities for one step of ``dt``.
+
+        Parameters
+        ----------
+        vel_cmd : (N, 2) array
+            Commanded world-frame linear velocities of the robot centres.
+        omega_cmd : (N,) array
+            Commanded angular velocities.
+
+        Returns
+        -------
+        WorldStep
+
+        Raises
+        ------
+        ValueError
+            For a wrong shape or a non-finite value (the world is unchanged).
+        TypeError
+            For non-numeric input.
+        RuntimeError
+            Before the first :meth:`reset`.
+
+        Notes
+        -----
+        Slide mode: the commands are written to the bodies (``pymunk.batch``) and pymunk
+        steps ``dt`` in ``n`` equal substeps of ``h = dt / n``,
+        ``n = ceil(max |vel_cmd| dt / (r / 16))`` clipped to ``[1, 64]``, after one contact
+        pass of length ``h`` that leaves the poses unchanged and lets the solver remove
+        the commanded motion into current contacts (pymunk moves bodies before solving
+        contacts, so without it a robot commanded into a neighbour every step would sit
+        about ``|v| h`` deep in it). Contacts may change the velocities within the step;
+        the state read back (``pymunk.batch``) is pymunk's. A free robot moves
+        ``vel_cmd * dt`` (bit for bit when ``n = 1``, i.e. below ``r / (16 dt)``). A
+        robot pushed into a contact stays within pymunk's slop (``1e-3 r``); an impact at
+        speed ``v`` overlaps by up to about ``2 v h`` (``r / 8``) until the next substeps
+        push the bodies apart. As a safety net, a robot whose centre has left the arena
+        rectangle (only possible far above ``64 r / (16 dt)``) is put back inside with its
+        outward velocity removed.
+
+        Stall mode: with ``P = pos + vel_cmd dt``, robots whose proposed disc overlaps a
+        wall or an obstacle stall; then, in rounds over ``X = where(moving, P, pos)``,
+        every overlapping pair in which one robot moves stalls that robot, and in a pair
+        where both move the higher index yields to the lower one (Stage updates robots in
+        index order) -- provided the lower one is not itself yielding or stalling in that
+        round, so stalls propagate down a chain rather than all at once. Rounds repeat
+        until no pair overlaps; after 50 rounds every moving robot still in an overlap
+        stalls, until none is. A pair already closer than ``2 r`` (within the reset
+        tolerance) only conflicts if it gets closer. Stalled robots keep their position
+        and get zero velocity; every heading integrates ``omega_cmd * dt``.
+        """
+        if not self._reset_done:
+            raise RuntimeError("World.step called before World.reset")
+        n = self.n_robots
+        vel = _array("vel_cmd", vel_cmd, (n, 2))
+        omega = _array("omega_cmd", omega_cmd, (n,))
+        if self.contact == "slide":
+            return self._step_slide(vel, omega)
+        return self._step_stall(vel, omega)
+
+    def _read_state(self, n: int) -> np.ndarray:
+        self._get_buf.clear()
+        pbatch.get_space_bodies(self.space, _STATE_FIELDS, self._get_buf)
+        return np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(-1, 6)[:n]
+
+    def _write_state(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray,
+                     omega: np.ndarray) -> None:
+        n = len(pos)
+        rows = self._state_rows
+        rows[:n, 0:2] = pos
+        rows[:n, 2] = heading
+        rows[:n, 3:5] = vel
+        rows[:n, 5] = omega
+        pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
+
+    def _step_slide(self, vel: np.ndarray, omega: np.ndarray) -> WorldStep:
+        n = self.n_robots
+        top = float(np.max(np.hypot(vel[:, 0], vel[:, 1])))
+        # The small allowance keeps a robot at exactly a multiple of the travel limit
+        # (e.g. at its speed cap) from taking an extra substep through rounding.
+        travel = top * self.dt / (_SUBSTEP_TRAVEL * self.radius)
+        substeps = int(min(_MAX_SUBSTEPS, max(1, math.ceil(travel * (1.0 - 1e-9)))))
+        h = self.dt / substeps
+        # Contact pass: start the bodies one substep behind their poses, so that pymunk's
+        # position update brings them back onto them; it then finds the contacts at the
+        # current poses and corrects the commanded velocities (no pushing into a touching
+        # neighbour). The exact poses are then restored, removing rounding.
+        pos, heading = self._pos, self._heading
+        self._write_state(pos - vel * h, heading - omega * h, vel, omega)
+        self.space.step(h)
+        self._pose_rows[:n, 0:2] = pos
+        self._pose_rows[:n, 2] = heading
+        pbatch.set_space_bodies(self.space, _POSE_FIELDS, self._pose_buf)
+        for _ in range(substeps):
+            self.space.step(h)
+        state = self._read_state(n)
+        pos, heading = state[:, 0:2].copy(), state[:, 2].copy()
+        new_vel, new_omega = state[:, 3:5].copy(), state[:, 5].copy()
+
+        xmin, ymin, xmax, ymax = self.arena
+        lo = np.array([xmin, ymin])
+        hi = np.array([xmax, ymax])
+        escaped = ((pos < lo) | (pos > hi)).any(axis=1)
+        if escaped.any():
+            r = self.radius
+            inner = np.clip(pos, lo + r, hi - r)
+            push = inner - pos
+            # Drop only the velocity component that points further out of the arena.
+            outward = (np.sign(push) * new_vel) < 0
+            new_vel = np.where(escaped[:, None] & outward, 0.0, new_vel)
+            pos = np.where(escaped[:, None], inner, pos)
+            self._write_state(pos, heading, new_vel, new_omega)
+
+        self._commit(pos, new_vel, heading, new_omega)
+        return WorldStep(stalled=_readonly(np.zeros(n, dtype=bool)),
+                         contact_pairs=_sorted_pairs(self._contacts(), n),
+                         substeps=substeps, stall_rounds=0)
+
+    def _step_stall(self, vel: np.ndarray, omega: np.ndarray) -> WorldStep:
+        n, r, dt = self.n_robots, self.radius, self.dt
+        pos = self._pos
+        proposed = pos + vel * dt
+        movers = np.flatnonzero((vel != 0.0).any(axis=1))
+        moving = np.zeros(n, dtype=bool)
+        moving[movers] = True
+
+        # Walls and obstacles do not move: one check at the proposed positions settles them.
+        # Like robot pairs, a robot already touching them may move if it does not go deeper.
+        clear_now = self._static_clearance(pos[movers])
+        clear_next = self._static_clearance(proposed[movers])
+        moving[movers[(clear_next < r) & (clear_next < clear_now)]] = False
+
+        # Every pair that can overlap in any round is close in some combination of current
+        # and proposed positions, so one KD-tree over both gives all candidates up front;
+        # the rounds then only recompute distances over those candidate pairs.
+        points = np.vstack([pos, proposed[movers]])
+        owner = np.concatenate([np.arange(n), movers])
+        found = cKDTree(points).query_pairs(2 * r, output_type="ndarray")
+        a, b = owner[found[:, 0]], owner[found[:, 1]]
+        cand = _sorted_pairs(np.stack([a, b], axis=1)[a != b], n)
+        ci, ck = cand[:, 0], cand[:, 1]
+        d_now = np.linalg.norm(pos[ci] - pos[ck], axis=1)
+
+        blocked: list[np.ndarray] = []
+        rounds = 0
+        while len(cand):
+            x = np.where(moving[:, None], proposed, pos)
+            d = np.linalg.norm(x[ci] - x[ck], axis=1)
+            # A pair where neither robot moves keeps d == d_now and never conflicts.
+            conflict = (d < 2 * r) & (d < d_now)
+            if not conflict.any():
+                break
+            rounds += 1
+            i, k = ci[conflict], ck[conflict]
+            mi, mk = moving[i], moving[k]
+            if rounds > _MAX_STALL_ROUNDS:
+                losers = np.concatenate([i[mi], k[mk]])
+                blocked.append(np.stack([i, k], axis=1))
+            else:
+                # A robot in conflict with a still robot stalls for certain: the still one
+                # stays put whatever else happens.
+                one = mi != mk
+                certain = np.where(mi[one], i[one], k[one])
+                # Among moving pairs the higher index yields, but only to a robot sure to
+                # keep moving this round (not yielding, not stalling itself).
+                both = mi & mk
+                unsure = np.zeros(n, dtype=bool)
+                unsure[k[both]] = True
+                unsure[certain] = True
+                yields = both & ~unsure[i]
+                losers = np.concatenate([certain, k[yields]])
+                blocked.append(np.stack([i[one | yields], k[one | yields]], axis=1))
+            moving[losers] = False
+
+        stalled = np.zeros(n, dtype=bool)
+        stalled[movers] = ~moving[movers]
+        new_pos = np.where(moving[:, None], proposed, pos)
+        new_vel = np.where(moving[:, None], vel, 0.0)
+        new_heading = self._heading + omega * dt
+
+        # Stepping pymunk from the old poses with the effective velocities refreshes its
+        # spatial index and arbiters; the exact state is written afterwards, so the space
+        # mirrors the world bit for bit.
+        self._write_state(pos, self._heading, new_vel, omega)
+        self.space.step(dt)
+        self._write_state(new_pos, new_heading, new_vel, omega)
+
+        self._commit(new_pos, new_vel, new_heading, omega.copy())
+        contacts = self._contacts()
+        if blocked:
+            contacts = np.vstack([contacts, *blocked])
+        return WorldStep(stalled=_readonly(stalled),
+                         contact_pairs=_sorted_pairs(contacts, n),
+                         substeps=1, stall_rounds=rounds)
+
+    def _commit(self, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray,
+                omega: np.ndarray) -> None:
+        # Fresh arrays each step: arrays handed out earlier stay valid snapshots.
+        self._pos = _readonly(pos)
+        self._vel = _readonly(vel)
+        self._heading = _readonly(heading)
+        self._omega = _readonly(omega)
+        self._tree = None

@@ -1,0 +1,262 @@
+"""Robot models: hand-checked commands, the offset-point kinematics and validation."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from swarm_envs.robots import (
+    ROBOT_MODELS,
+    Holonomic,
+    Kinematic,
+    Unicycle,
+    make_robot_model,
+)
+
+DT = 0.05
+
+
+def rest(n=1):
+    return np.zeros((n, 2)), np.zeros(n), np.zeros(n)
+
+
+# ----------------------------------------------------------------------------- holonomic
+def test_holonomic_small_inputs_give_exactly_v_plus_a_dt():
+    model = Holonomic()
+    u = np.array([[1.0, 0.5], [-2.0, 1.0]])
+    vel = np.array([[0.1, 0.2], [0.3, -0.4]])
+    v, w = model.command(u, vel, np.array([0.3, -1.0]), np.array([0.0, 2.0]), DT)
+    assert np.array_equal(v, vel + u * DT)
+    assert np.array_equal(w, np.zeros(2))
+
+
+def test_holonomic_acceleration_is_clipped_to_max_accel():
+    model = Holonomic(max_speed=10.0, max_accel=4.0)
+    vel, heading, omega = rest()
+    # |u| = 50 along (0.6, 0.8): clipped to 4, so the velocity after 0.1 s is 0.4 there.
+    v, _ = model.command(np.array([[30.0, 40.0]]), vel, heading, omega, 0.1)
+    np.testing.assert_allclose(v, [[0.24, 0.32]], rtol=1e-12)
+
+
+def test_holonomic_speed_is_clipped_keeping_direction():
+    model = Holonomic(max_speed=1.0)
+    v, _ = model.command(np.array([[3.0, 4.0], [4.0, 0.0]]),
+                         np.array([[0.6, 0.8], [0.9, 0.0]]), np.zeros(2), np.zeros(2), DT)
+    np.testing.assert_allclose(v, [[0.6, 0.8], [1.0, 0.0]], rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, rtol=1e-12)
+
+
+def test_holonomic_control_point_is_the_centre_and_a_copy():
+    model = Holonomic()
+    pos = np.array([[1.0, 2.0], [3.0, 4.0]])
+    pts = model.control_points(pos, np.array([0.5, 1.0]))
+    assert np.array_equal(pts, pos) and not np.shares_memory(pts, pos)
+    vel = np.array([[0.1, 0.0], [0.0, 0.2]])
+    assert np.array_equal(model.control_velocities(vel, np.zeros(2), np.ones(2)), vel)
+    assert model.name == "holonomic" and model.input_kind == "acceleration"
+
+
+# ----------------------------------------------------------------------------- kinematic
+def test_kinematic_velocity_is_u_clipped():
+    model = Kinematic(max_speed=1.0)
+    vel, heading, omega = rest(2)
+    v, w = model.command(np.array([[3.0, 4.0], [0.1, -0.2]]), vel, heading, omega, DT)
+    np.testing.assert_allclose(v[0], [0.6, 0.8], rtol=1e-12)
+    assert np.array_equal(v[1], [0.1, -0.2])
+    assert np.array_equal(w, [0.0, 0.0])
+    # The damping-free controller needs to know u is a velocity here.
+    assert model.input_kind == "velocity" and model.name == "kinematic"
+
+
+# ----------------------------------------------------------------------------- unicycle
+def test_unicycle_command_along_heading_is_pure_forward_motion():
+    model = Unicycle()
+    h = 0.3
+    u = 2.0 * np.array([[np.cos(h), np.sin(h)]])
+    v, w = model.command(u, np.zeros((1, 2)), np.array([h]), np.zeros(1), DT)
+    # v_p' = u dt = 0.1 along the heading: forward speed 0.1, no turning.
+    np.testing.assert_allclose(v, 0.1 * np.array([[np.cos(h), np.sin(h)]]), atol=1e-15)
+    assert abs(w[0]) < 1e-14
+
+
+def test_unicycle_backward_command_drives_backward():
+    model = Unicycle()
+    v, w = model.command(np.array([[-2.0, 0.0]]), np.zeros((1, 2)), np.zeros(1),
+                         np.zeros(1), DT)
+    np.testing.assert_allclose(v, [[-0.1, 0.0]], atol=1e-15)
+    assert abs(w[0]) < 1e-14
+
+
+def test_unicycle_lateral_command_turns_towards_it():
+    model = Unicycle(offset=0.15)
+    # Heading +x; u to the left (+y) gives v_p' = (0, 0.1): v = 0, w = 0.1 / 0.15 > 0.
+    u = np.array([[0.0, 2.0], [0.0, -2.0], [-2.0, 0.0]])
+    heading = np.array([0.0, 0.0, np.pi / 2])          # the third faces +y; -x is its left
+    v, w = model.command(u, np.zeros((3, 2)), heading, np.zeros(3), DT)
+    np.testing.assert_allclose(w, [0.1 / 0.15, -0.1 / 0.15, 0.1 / 0.15], rtol=1e-12)
+    np.testing.assert_allclose(v, 0.0, atol=1e-15)
+
+
+def test_unicycle_joint_saturation_keeps_v_over_w():
+    model = Unicycle(max_speed=0.7, max_omega=2.5, offset=0.15)
+    # vel (0.6, 0), w 2: v_p = (0.6, 0.3); + u dt = (0.2, 0.2) -> v_p' = (0.8, 0.5):
+    # v = 0.8, w = 0.5 / 0.15 = 10/3; scale = max(1, 0.8/0.7, (10/3)/2.5) = 4/3.
+    v, w = model.command(np.array([[2.0, 2.0]]), np.array([[0.6, 0.0]]), np.zeros(1),
+                         np.array([2.0]), 0.1)
+    np.testing.assert_allclose(v, [[0.6, 0.0]], rtol=1e-12)
+    np.testing.assert_allclose(w, [2.5], rtol=1e-12)
+    assert v[0, 0] / w[0] == pytest.approx(0.8 / (10.0 / 3.0), rel=1e-12)
+
+
+def test_unicycle_saturation_limits_speed_and_turn_rate():
+    model = Unicycle(max_speed=0.7, max_omega=2.5)
+    rng = np.random.default_rng(0)
+    n = 500
+    heading = rng.uniform(-np.pi, np.pi, n)
+    fwd = rng.uniform(-2, 2, n)
+    vel = fwd[:, None] * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+    v, w = model.command(rng.normal(0, 20, (n, 2)), vel, heading, rng.normal(0, 5, n), DT)
+    speed = np.linalg.norm(v, axis=1)
+    assert (speed <= 0.7 + 1e-12).all() and (np.abs(w) <= 2.5 + 1e-12).all()
+    # The commanded velocity is along the heading (no sideways slip).
+    cross = np.cos(heading) * v[:, 1] - np.sin(heading) * v[:, 0]
+    np.testing.assert_allclose(cross, 0.0, atol=1e-12)
+
+
+def test_unicycle_control_point_moves_exactly_as_commanded_when_unsaturated():
+    model = Unicycle(max_speed=10.0, max_omega=100.0)
+    rng = np.random.default_rng(1)
+    n = 200
+    heading = rng.uniform(-np.pi, np.pi, n)
+    vel = rng.uniform(-0.5, 0.5, n)[:, None] * np.stack([np.cos(heading), np.sin(heading)], 1)
+    omega = rng.uniform(-1, 1, n)
+    u = rng.uniform(-2.5, 2.5, (n, 2))              # |u| < max_accel = 4
+    v, w = model.command(u, vel, heading, omega, DT)
+    before = model.control_velocities(vel, heading, omega)
+    after = model.control_velocities(v, heading, w)
+    np.testing.assert_allclose(after, before + u * DT, atol=1e-12)
+
+
+@pytest.mark.parametrize("fwd, omega", [(0.5, 1.3), (-0.3, -2.0), (0.4, 0.0)])
+def test_unicycle_control_point_and_velocity_match_rigid_motion(fwd, omega):
+    model = Unicycle(offset=0.15)
+    c0, h0 = np.array([1.0, -2.0]), 0.7
+
+    def pose(t):
+        # Exact unicycle motion: an arc of radius fwd / omega (a line when omega = 0).
+        h = h0 + omega * t
+        if omega == 0.0:
+            c = c0 + fwd * t * np.array([np.cos(h0), np.sin(h0)])
+        else:
+            c = c0 + fwd / omega * np.array([np.sin(h) - np.sin(h0), np.cos(h0) - np.cos(h)])
+        return c[None], np.array([h])
+
+    eps = 1e-6
+    p_plus = model.control_points(*pose(eps))
+    p_minus = model.control_points(*pose(-eps))
+    fd = (p_plus - p_minus) / (2 * eps)
+    centre_vel = fwd * np.array([[np.cos(h0), np.sin(h0)]])
+    analytic = model.control_velocities(centre_vel, np.array([h0]), np.array([omega]))
+    np.testing.assert_allclose(analytic, fd, atol=1e-8)
+    np.testing.assert_allclose(model.control_points(c0[None], np.array([h0])),
+                               [c0 + 0.15 * np.array([np.cos(h0), np.sin(h0)])], rtol=1e-14)
+
+
+def test_unicycle_control_velocity_is_rigid_body_velocity_for_any_centre_velocity():
+    # A contact may push the centre sideways; the offset point still moves rigidly.
+    model = Unicycle(offset=0.2)
+    c0, vel, h0, omega = np.array([0.0, 0.0]), np.array([0.3, -0.7]), -1.1, 0.9
+
+    def point(t):
+        return model.control_points((c0 + vel * t)[None], np.array([h0 + omega * t]))
+
+    eps = 1e-6
+    fd = (point(eps) - point(-eps)) / (2 * eps)
+    np.testing.assert_allclose(
+        model.control_velocities(vel[None], np.array([h0]), np.array([omega])), fd, atol=1e-8)
+
+
+def test_inputs_are_not_modified():
+    model = Unicycle()
+    u = np.array([[5.0, 5.0]])
+    vel = np.array([[0.3, 0.0]])
+    heading, omega = np.array([0.2]), np.array([1.0])
+    copies = [a.copy() for a in (u, vel, heading, omega)]
+    model.command(u, vel, heading, omega, DT)
+    for a, b in zip((u, vel, heading, omega), copies, strict=True):
+        assert np.array_equal(a, b)
+
+
+# ----------------------------------------------------------------------------- factory
+@pytest.mark.parametrize("name, cls", [("holonomic", Holonomic), ("kinematic", Kinematic),
+                                       ("unicycle", Unicycle)])
+def test_factory_builds_each_model(name, cls):
+    model = make_robot_model(name, max_speed=0.5)
+    assert type(model) is cls and model.name == name and model.max_speed == 0.5
+    assert ROBOT_MODELS[name] is cls
+
+
+def test_factory_passes_parameters():
+    model = make_robot_model("unicycle", offset=0.2, max_omega=3.0)
+    assert model == Unicycle(offset=0.2, max_omega=3.0)
+
+
+def test_unknown_model_name_lists_valid_ones():
+    with pytest.raises(ValueError, match="'tank'.*'holonomic', 'kinematic', 'unicycle'"):
+        make_robot_model("tank")
+    with pytest.raises(TypeError, match="str"):
+        make_robot_model(3)
+
+
+def test_unknown_parameter_is_named():
+    with pytest.raises(TypeError, match="'offset'"):
+        make_robot_model("holonomic", offset=0.1)
+
+
+# ----------------------------------------------------------------------------- validation
+@pytest.mark.parametrize("kwargs, culprit", [
+    ({"max_speed": -1.0}, "max_speed"), ({"max_speed": 0.0}, "max_speed"),
+    ({"max_accel": float("nan")}, "max_accel"), ({"max_omega": float("inf")}, "max_omega"),
+    ({"offset": 0.0}, "offset"),
+])
+def test_bad_parameters_are_named(kwargs, culprit):
+    with pytest.raises(ValueError, match=culprit):
+        Unicycle(**kwargs)
+
+
+def test_non_numeric_parameters_raise_type_error():
+    with pytest.raises(TypeError, match="max_speed"):
+        Holonomic(max_speed="1")
+    with pytest.raises(TypeError, match="max_speed"):
+        Kinematic(max_speed=True)
+
+
+def test_models_are_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        Holonomic().max_speed = 2.0
+
+
+@pytest.mark.parametrize("model", [Holonomic(), Kinematic(), Unicycle()])
+def test_bad_command_inputs_are_named(model):
+    vel, heading, omega = rest(2)
+    u = np.zeros((2, 2))
+    with pytest.raises(ValueError, match="u must have shape"):
+        model.command(np.zeros((2, 3)), vel, heading, omega, DT)
+    with pytest.raises(ValueError, match="vel must have shape"):
+        model.command(u, np.zeros((3, 2)), heading, omega, DT)
+    with pytest.raises(ValueError, match="heading must have shape"):
+        model.command(u, vel, np.zeros(3), omega, DT)
+    with pytest.raises(ValueError, match="omega must have shape"):
+        model.command(u, vel, heading, np.zeros((2, 1)), DT)
+    with pytest.raises(ValueError, match=r"u must be finite \(robot 1"):
+        model.command(np.array([[0.0, 0.0], [np.nan, 0.0]]), vel, heading, omega, DT)
+    with pytest.raises(ValueError, match="vel must be finite"):
+        model.command(u, np.array([[np.inf, 0.0], [0.0, 0.0]]), heading, omega, DT)
+    with pytest.raises(ValueError, match="dt"):
+        model.command(u, vel, heading, omega, 0.0)
+    with pytest.raises(TypeError, match="u must hold real numbers"):
+        model.command(np.array([["a", "b"], ["c", "d"]]), vel, heading, omega, DT)
+    with pytest.raises(ValueError, match="pos must have shape"):
+        model.control_points(np.zeros(2), heading)
+    with pytest.raises(ValueError, match="omega must be finite"):
+        model.control_velocities(vel, heading, np.array([0.0, np.nan]))

@@ -1,0 +1,485 @@
+"""The pymunk world: slide and stall contacts, obstacles, batch I/O, determinism, errors."""
+
+import hashlib
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pymunk
+import pymunk.batch as pbatch
+import pytest
+from scipy.spatial.distance import pdist
+
+from swarm_envs.robots import Holonomic, Unicycle
+from swarm_envs.world import CONTACT_MODELS, World, WorldStep
+
+R = 0.2
+DT = 0.05
+ARENA = (-5.0, -5.0, 5.0, 5.0)
+BOX = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
+REPO = Path(__file__).resolve().parents[1]
+
+
+def make(positions, contact="slide", arena=ARENA, obstacles=(), headings=None, **kw):
+    world = World(R, arena, obstacles, contact=contact, dt=DT, **kw)
+    world.reset(np.asarray(positions, float), headings)
+    return world
+
+
+def min_gap(pos):
+    return pdist(pos).min() - 2 * R if len(pos) > 1 else np.inf
+
+
+def jittered_grid(n, spacing, seed, half=None):
+    """n robots on a jittered grid centred on the origin (no two closer than 2 R)."""
+    side = int(np.ceil(np.sqrt(n)))
+    ij = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n]
+    rng = np.random.default_rng(seed)
+    slack = (spacing - 2 * R) / 2
+    pos = (ij - (side - 1) / 2) * spacing + rng.uniform(-0.9, 0.9, (n, 2)) * slack
+    return pos
+
+
+def random_velocities(rng, n, top):
+    angle = rng.uniform(-np.pi, np.pi, n)
+    speed = top * np.sqrt(rng.uniform(0, 1, n))
+    return speed[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+
+# ----------------------------------------------------------------------------- slide
+def test_free_robot_moves_exactly_v_dt_per_step():
+    world = make([[0.0, 0.0], [3.0, 3.0]])
+    vel = np.array([[0.2, -0.1], [-0.15, 0.05]])          # slow enough for one substep
+    expected = world.positions.copy()
+    for _ in range(40):
+        result = world.step(vel, np.zeros(2))
+        expected = expected + vel * DT
+        assert result.substeps == 1
+        assert np.array_equal(world.positions, expected)
+        assert np.array_equal(world.velocities, vel)
+        assert result.contact_pairs.shape == (0, 2)
+        assert not result.stalled.any()
+
+
+def test_fast_free_robot_takes_substeps_and_still_moves_v_dt():
+    world = make([[0.0, 0.0]])
+    vel = np.array([[1.0, 0.0]])
+    for k in range(1, 21):
+        result = world.step(vel, np.array([0.5]))
+        assert result.substeps == 4                          # 0.05 m a step, r / 16 a substep
+        np.testing.assert_allclose(world.positions, [[k * 0.05, 0.0]], atol=1e-12)
+        np.testing.assert_allclose(world.headings, [k * 0.5 * DT], atol=1e-12)
+        np.testing.assert_allclose(world.angular_velocities, [0.5])
+
+
+def test_head_on_robots_collide_without_passing_through():
+    world = make([[-1.03, 0.0], [1.0, 0.0]])
+    vel = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    touched = False
+    for k in range(80):
+        result = world.step(vel, np.zeros(2))
+        pos = world.positions
+        assert pos[0, 0] < pos[1, 0]
+        # The impact at full speed overlaps by at most about r / 8 for a moment; driven
+        # into each other every step after that, they stay at pymunk's slop.
+        assert min_gap(pos) > (-0.15 * R if k < 40 else -2e-3 * R)
+        touched |= bool((result.contact_pairs == [0, 1]).all(axis=1).any())
+    assert touched
+    np.testing.assert_allclose(world.positions[:, 1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(world.positions.mean(axis=0), [-0.015, 0.0], atol=1e-9)
+
+
+def test_head_on_robots_under_a_controller_barely_overlap():
+    # A double integrator pushing with its full acceleration adds a dt of speed per step.
+    world = make([[-1.03, 0.0], [1.0, 0.0]])
+    model = Holonomic()
+    u = np.array([[4.0, 0.0], [-4.0, 0.0]])
+    for k in range(150):
+        v, w = model.command(u, world.velocities, world.headings, world.angular_velocities, DT)
+        world.step(v, w)
+        assert min_gap(world.positions) > (-0.1 * R if k < 100 else -2e-3 * R)
+    assert min_gap(world.positions) < world.contact_tolerance
+
+
+def test_offset_robots_slide_past_each_other():
+    world = make([[-1.5, 0.05], [1.5, -0.05]])
+    vel = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    for _ in range(80):
+        world.step(vel, np.zeros(2))
+        assert min_gap(world.positions) > -0.2 * R
+    pos = world.positions
+    assert pos[0, 0] > pos[1, 0] + 1.0                      # they got past each other
+    assert pos[0, 1] > 0.05 and pos[1, 1] < -0.05            # each swerved to its own side
+
+
+def test_robots_never_leave_the_arena():
+    arena = (-3.0, -3.0, 3.0, 3.0)
+    world = make(jittered_grid(50, 0.7, seed=0), arena=arena)
+    rng = np.random.default_rng(1)
+    vel = random_velocities(rng, 50, 2.0)
+    for k in range(2000):
+        if k % 20 == 0:
+            vel = random_velocities(rng, 50, 2.0)
+        world.step(vel, rng.normal(0, 1, 50))
+        assert np.isfinite(world.positions).all()
+        # Discs stay within the walls up to the short overlap of an impact.
+        assert world.inside_arena(margin=0.15 * R).all()
+
+
+def test_absurd_speed_cannot_tunnel_through_a_wall():
+    world = make([[0.0, 0.0]])
+    for _ in range(5):
+        world.step(np.array([[1e5, 3e4]]), np.zeros(1))
+        assert world.inside_arena(margin=R).all()
+        assert np.isfinite(world.positions).all()
+
+
+def test_batch_buffers_are_in_robot_index_order():
+    pos = jittered_grid(30, 0.6, seed=3)
+    world = make(pos, headings=np.linspace(0, 1, 30))
+    buf = pbatch.Buffer()
+    fields = pbatch.BodyFields
+    pbatch.get_space_bodies(world.space, fields.BODY_ID | fields.POSITION, buf)
+    ids = list(memoryview(buf.int_buf()).cast("P"))
+    assert ids[:30] == [b.id for b in world.bodies]
+    assert ids[30:] == [world.space.static_body.id]          # the one static body comes last
+    xy = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 2)
+    assert np.array_equal(xy[:30], pos)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        world.step(random_velocities(rng, 30, 1.0), rng.normal(0, 1, 30))
+    body_state = np.array([[*b.position, b.angle, *b.velocity] for b in world.bodies])
+    np.testing.assert_array_equal(body_state[:, :2], world.positions)
+    np.testing.assert_array_equal(body_state[:, 2], world.headings)
+    np.testing.assert_array_equal(body_state[:, 3:], world.velocities)
+    static = world.space.static_body
+    assert tuple(static.position) == (0.0, 0.0) and tuple(static.velocity) == (0.0, 0.0)
+
+
+def test_slide_contact_pairs_use_the_tolerance():
+    gap_in, gap_out = 0.5 * 1e-2 * R, 2e-2 * R
+    world = make([[0.0, 0.0], [2 * R + gap_in, 0.0], [0.0, 2 * R + gap_out], [3.0, 3.0]])
+    result = world.step(np.zeros((4, 2)), np.zeros(4))
+    assert result.contact_pairs.tolist() == [[0, 1]]
+    assert world.contact_tolerance == pytest.approx(1e-2 * R)
+
+
+# ----------------------------------------------------------------------------- stall
+def test_stall_robot_driven_into_a_wall_stops_before_it():
+    world = make([[0.0, 0.0]], contact="stall", arena=(-2.0, -2.0, 2.0, 2.0))
+    vel = np.array([[1.0, 0.0]])
+    stalled_at = None
+    for k in range(60):
+        result = world.step(vel, np.zeros(1))
+        x = world.positions[0, 0]
+        assert x + R <= 2.0                                   # never into the wall
+        if result.stalled[0]:
+            stalled_at = k if stalled_at is None else stalled_at
+            assert np.array_equal(world.velocities, [[0.0, 0.0]])
+            assert x + R + 1.0 * DT > 2.0                     # the next move would overlap
+        else:
+            assert np.array_equal(world.velocities, vel)
+    assert stalled_at is not None
+    assert world.static_clearances()[0] >= 0.0
+
+
+def test_stall_head_on_robots_stop_before_touching():
+    world = make([[-1.03, 0.0], [1.0, 0.0]], contact="stall")
+    vel = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    blocked = False
+    for _ in range(40):
+        result = world.step(vel, np.zeros(2))
+        assert min_gap(world.positions) >= 0.0
+        if result.stalled.any():
+            blocked = True
+            assert [0, 1] in result.contact_pairs.tolist()
+    assert blocked and world.step(vel, np.zeros(2)).stalled.all()
+    assert np.array_equal(world.velocities, np.zeros((2, 2)))
+    assert min_gap(world.positions) < 2 * 1.0 * DT           # they got as close as they could
+
+
+@pytest.mark.parametrize("leader_index", [0, 1])
+def test_stall_follower_moves_into_vacated_space(leader_index):
+    # The follower is 0.01 m behind: against the leader's current pose its 0.05 m move would
+    # overlap, against its next pose it does not. Either index order must let it move.
+    leader, follower = [0.0, 0.0], [-(2 * R + 0.01), 0.0]
+    pos = [leader, follower] if leader_index == 0 else [follower, leader]
+    world = make(pos, contact="stall")
+    vel = np.array([[1.0, 0.0], [1.0, 0.0]])
+    start = world.positions.copy()
+    for k in range(1, 31):
+        result = world.step(vel, np.zeros(2))
+        assert not result.stalled.any()
+        np.testing.assert_allclose(world.positions, start + [k * DT, 0.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_stall_row_moving_together_keeps_moving(direction):
+    n = 10
+    pos = np.stack([np.arange(n) * (2 * R + 0.02) - 2.0, np.zeros(n)], axis=1)
+    world = make(pos, contact="stall", arena=(-10.0, -2.0, 10.0, 2.0))
+    vel = np.tile([direction * 1.0, 0.0], (n, 1))
+    for _ in range(40):
+        assert not world.step(vel, np.zeros(n)).stalled.any()
+    np.testing.assert_allclose(world.positions, pos + [direction * 40 * DT, 0.0], atol=1e-9)
+
+
+def test_stall_lower_index_wins_a_contested_spot():
+    world = make([[-0.5, 0.0], [0.0, -0.5]], contact="stall")
+    result = world.step(np.array([[8.0, 0.0], [0.0, 8.0]]), np.zeros(2))
+    assert result.stalled.tolist() == [False, True]
+    np.testing.assert_allclose(world.positions, [[-0.1, 0.0], [0.0, -0.5]], atol=1e-12)
+    assert result.contact_pairs.tolist() == [[0, 1]]
+
+
+def test_stall_does_not_propagate_further_than_needed():
+    # Robot 1 yields to 0; robot 2 only conflicted with 1's proposed position, which 1 no
+    # longer takes, so 2 moves (stalling all robots in any overlap would stop it too).
+    pos = [[0.0, 0.0], [1.0, 0.0], [0.65, 0.45]]
+    world = make(pos, contact="stall")
+    result = world.step(np.array([[6.0, 0.0], [-7.0, 0.0], [0.0, -3.0]]), np.zeros(3))
+    assert result.stalled.tolist() == [False, True, False]
+    np.testing.assert_allclose(world.positions, [[0.3, 0.0], [1.0, 0.0], [0.65, 0.3]],
+                               atol=1e-12)
+    assert min_gap(world.positions) >= 0.0
+
+
+def test_stalled_unicycle_still_turns():
+    # Facing the wall and touching it: any forward motion is blocked, turning is not.
+    world = make([[2.0 - R, 0.0]], contact="stall", arena=(-2.0, -2.0, 2.0, 2.0))
+    model = Unicycle()
+    u = np.array([[4.0, 4.0]])                               # forward and to the left
+    headings = [world.headings[0]]
+    for _ in range(10):
+        v, w = model.command(u, world.velocities, world.headings, world.angular_velocities, DT)
+        assert v[0, 0] > 0 and w[0] > 0
+        result = world.step(v, w)
+        assert result.stalled[0]
+        assert np.array_equal(world.positions, [[2.0 - R, 0.0]])
+        np.testing.assert_allclose(world.headings, [headings[-1] + w[0] * DT], rtol=1e-14)
+        headings.append(world.headings[0])
+    assert headings[-1] > 0.2
+
+
+def test_stall_dense_random_scene_never_overlaps():
+    n = 200
+    pos = jittered_grid(n, 0.45, seed=4)
+    arena = (-3.8, -3.8, 3.8, 3.8)
+    world = make(pos, contact="stall", arena=arena)
+    rng = np.random.default_rng(5)
+    moved_fraction = []
+    for _ in range(500):
+        vel = random_velocities(rng, n, 1.5)
+        before = world.positions
+        result = world.step(vel, rng.normal(0, 1, n))
+        after = world.positions
+        assert min_gap(after) >= -1e-9
+        assert (world.static_clearances() >= -1e-9).all()
+        stalled = result.stalled
+        assert np.array_equal(after[stalled], before[stalled])
+        assert np.array_equal(after[~stalled], before[~stalled] + vel[~stalled] * DT)
+        assert np.array_equal(world.velocities[stalled], np.zeros((stalled.sum(), 2)))
+        moved_fraction.append(1 - stalled.mean())
+    # Crowded, but the rule is not "stop everyone near anyone".
+    assert np.mean(moved_fraction) > 0.5
+
+
+def test_stall_mirrors_state_into_pymunk():
+    world = make(jittered_grid(40, 0.5, seed=6), contact="stall", arena=(-2, -2, 2, 2))
+    rng = np.random.default_rng(7)
+    for _ in range(30):
+        world.step(random_velocities(rng, 40, 1.0), rng.normal(0, 1, 40))
+    body_state = np.array([[*b.position, b.angle, *b.velocity, b.angular_velocity]
+                           for b in world.bodies])
+    np.testing.assert_array_equal(body_state[:, :2], world.positions)
+    np.testing.assert_array_equal(body_state[:, 2], world.headings)
+    np.testing.assert_array_equal(body_state[:, 3:5], world.velocities)
+    np.testing.assert_array_equal(body_state[:, 5], world.angular_velocities)
+    # The spatial index is current: a point query finds the robot under it.
+    hit = world.space.point_query_nearest(tuple(world.positions[7]), 0.0, pymunk.ShapeFilter())
+    assert hit is not None and hit.shape.body is world.bodies[7]
+
+
+# ----------------------------------------------------------------------------- obstacles
+@pytest.mark.parametrize("contact", CONTACT_MODELS)
+@pytest.mark.parametrize("offset", [0.0, 0.3])
+def test_robots_cannot_pass_through_a_box(contact, offset):
+    world = make([[-2.0, offset], [2.0, -offset]], contact=contact, obstacles=[BOX])
+    vel = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    tol = 0.0 if contact == "stall" else 0.2 * R
+    for _ in range(100):
+        world.step(vel, np.zeros(2))
+        assert (world.static_clearances() >= -tol).all()
+    x = world.positions[:, 0]
+    if offset == 0.0:
+        assert x[0] < -0.5 and x[1] > 0.5                   # held in front of the box
+    assert np.isfinite(world.positions).all()
+
+
+def test_box_obstacle_clearance_is_signed():
+    world = make([[-2.0, 0.0], [0.0, 1.0], [1.5, 1.5]], obstacles=[BOX[::-1]])
+    np.testing.assert_allclose(world.static_clearances(),
+                               [1.5 - R, 0.5 - R, np.hypot(1.0, 1.0) - R], rtol=1e-12)
+    # Stored counter-clockwise whatever the input orientation.
+    assert np.array_equal(world.obstacles[0], BOX)
+
+
+# ----------------------------------------------------------------------------- queries
+def test_neighbor_pairs_hand_checked():
+    pos = [[0.0, 0.0], [0.5, 0.0], [0.0, 1.0], [2.0, 2.0], [2.0, 2.55]]
+    world = make(pos)
+    assert world.neighbor_pairs(0.6).tolist() == [[0, 1], [3, 4]]
+    assert world.neighbor_pairs(1.2).tolist() == [[0, 1], [0, 2], [1, 2], [3, 4]]
+    assert world.neighbor_pairs(0.5).tolist() == []          # 0.5 itself is not below 0.5
+    assert world.neighbor_pairs(0.5 + 1e-9).tolist() == [[0, 1]]
+    pairs = world.neighbor_pairs(0.4)
+    assert pairs.shape == (0, 2) and pairs.dtype.kind == "i"
+    np.testing.assert_allclose(world.clearances(), [0.1, 0.1, 1 - 0.4, 0.15, 0.15], atol=1e-12)
+    assert world.min_clearance() == pytest.approx(0.1)
+    with pytest.raises(ValueError, match="max_distance"):
+        world.neighbor_pairs(-1.0)
+
+
+def test_neighbor_pairs_are_sorted_and_complete():
+    pos = jittered_grid(300, 0.5, seed=8)
+    world = make(pos, arena=(-6, -6, 6, 6))
+    pairs = world.neighbor_pairs(1.0)
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+    i, k = np.nonzero(np.triu(d < 1.0, k=1))
+    assert np.array_equal(pairs, np.stack([i, k], axis=1))
+
+
+def test_state_arrays_are_read_only_snapshots():
+    world = make([[0.0, 0.0]])
+    pos = world.positions
+    with pytest.raises(ValueError):
+        pos[0, 0] = 1.0
+    world.step(np.array([[0.1, 0.0]]), np.zeros(1))
+    assert np.array_equal(pos, [[0.0, 0.0]])                # an earlier snapshot is unchanged
+    for arr in (world.positions, world.velocities, world.headings, world.angular_velocities):
+        assert arr.dtype == np.float64 and not arr.flags.writeable
+
+
+# ----------------------------------------------------------------------------- determinism
+def run_trajectory(contact, steps=300, n=60, seed=9):
+    world = make(jittered_grid(n, 0.5, seed=seed), contact=contact,
+                 arena=(-3.5, -3.5, 3.5, 3.5), obstacles=[0.4 * BOX + [3.0, 0.0]])
+    rng = np.random.default_rng(seed)
+    model = Holonomic()
+    digest = hashlib.sha256()
+    for _ in range(steps):
+        v, w = model.command(rng.normal(0, 4, (n, 2)), world.velocities, world.headings,
+                             world.angular_velocities, DT)
+        result = world.step(v, rng.normal(0, 1, n) if contact == "stall" else w)
+        for arr in (world.positions, world.velocities, world.headings, result.stalled,
+                    result.contact_pairs):
+            digest.update(np.ascontiguousarray(arr).tobytes())
+    return digest.hexdigest()
+
+
+@pytest.mark.parametrize("contact", CONTACT_MODELS)
+def test_same_inputs_give_identical_trajectories(contact):
+    assert run_trajectory(contact) == run_trajectory(contact)
+
+
+def test_trajectories_are_identical_across_processes():
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); sys.path.insert(0, sys.argv[2]);"
+            "from test_world import run_trajectory;"
+            "print(run_trajectory('slide', 100), run_trajectory('stall', 100))")
+    env = dict(os.environ, PYTHONHASHSEED="123")
+    out = subprocess.run([sys.executable, "-c", code, str(REPO), str(REPO / "tests")],
+                         capture_output=True, text=True, env=env, check=True, timeout=120)
+    assert out.stdout.split() == [run_trajectory("slide", 100), run_trajectory("stall", 100)]
+
+
+# ----------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("contact", CONTACT_MODELS)
+def test_bad_step_input_is_rejected_and_changes_nothing(contact):
+    world = make([[0.0, 0.0], [1.0, 0.0]], contact=contact)
+    world.step(np.array([[0.1, 0.0], [0.0, 0.1]]), np.array([0.0, 1.0]))
+    state = [a.copy() for a in (world.positions, world.velocities, world.headings,
+                                world.angular_velocities)]
+    bodies = [(tuple(b.position), tuple(b.velocity)) for b in world.bodies]
+    cases = [
+        ((np.zeros((2, 3)), np.zeros(2)), ValueError, "vel_cmd must have shape"),
+        ((np.zeros((3, 2)), np.zeros(2)), ValueError, "vel_cmd must have shape"),
+        ((np.zeros((2, 2)), np.zeros(3)), ValueError, "omega_cmd must have shape"),
+        ((np.array([[0.0, 0.0], [np.nan, 0.0]]), np.zeros(2)), ValueError,
+         r"vel_cmd must be finite \(robot 1"),
+        ((np.zeros((2, 2)), np.array([np.inf, 0.0])), ValueError, "omega_cmd must be finite"),
+        ((np.array([["a", "b"], ["c", "d"]]), np.zeros(2)), TypeError, "vel_cmd"),
+        ((np.zeros((2, 2), dtype=bool), np.zeros(2)), TypeError, "vel_cmd"),
+    ]
+    for args, exc, match in cases:
+        with pytest.raises(exc, match=match):
+            world.step(*args)
+    for before, after in zip(state, (world.positions, world.velocities, world.headings,
+                                     world.angular_velocities), strict=True):
+        assert np.array_equal(before, after)
+    assert bodies == [(tuple(b.position), tuple(b.velocity)) for b in world.bodies]
+
+
+def test_bad_reset_is_rejected_and_changes_nothing():
+    world = make([[0.0, 0.0], [1.0, 0.0]], obstacles=[BOX + [3.0, 0.0]])
+    space, pos = world.space, world.positions
+    cases = [
+        ([[0.0, 0.0], [0.3, 0.0], [1.0, 1.0]], "robot 0 .* overlaps robot 1"),
+        ([[0.0, 0.0], [1.0, 1.0], [1.3, 1.0]], "robot 1 .* overlaps robot 2"),
+        ([[0.0, 0.0], [4.9, 0.0]], "robot 1 .* not inside the arena"),
+        ([[0.0, 0.0], [6.0, 0.0]], "robot 1 .* not inside the arena"),
+        ([[0.0, 0.0], [2.4, 0.0]], "robot 1 .* overlaps obstacle 0"),
+        ([[0.0, np.nan]], r"positions must be finite \(robot 0"),
+        ([[0.0, 0.0, 0.0]], "positions must have shape"),
+        (np.zeros((0, 2)), "at least one robot"),
+    ]
+    for positions, match in cases:
+        with pytest.raises(ValueError, match=match):
+            world.reset(np.asarray(positions, float))
+    with pytest.raises(ValueError, match="headings must have shape"):
+        world.reset(np.zeros((1, 2)), np.zeros(2))
+    assert world.space is space and world.positions is pos and world.n_robots == 2
+
+
+def test_touching_start_positions_are_accepted():
+    world = make([[0.0, 0.0], [2 * R, 0.0], [4 * R - 0.5 * 1e-3 * R, 0.0]], contact="stall")
+    assert world.n_robots == 3
+    # Already slightly overlapping robots may separate but not get closer.
+    result = world.step(np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 0.0]]), np.zeros(3))
+    assert not result.stalled.any()
+
+
+@pytest.mark.parametrize("kwargs, exc, match", [
+    ({"contact": "bounce"}, ValueError, "'bounce'.*'slide', 'stall'"),
+    ({"contact": 1}, TypeError, "contact"),
+    ({"radius": 0.0}, ValueError, "radius"),
+    ({"radius": "0.2"}, TypeError, "radius"),
+    ({"arena": (0, 0, 0.3, 5)}, ValueError, "arena"),
+    ({"arena": (0, 0, 5)}, ValueError, "arena"),
+    ({"arena": (0, 0, 5, np.nan)}, ValueError, r"arena\[3\]"),
+    ({"dt": -0.1}, ValueError, "dt"),
+    ({"friction": -1.0}, ValueError, "friction"),
+    ({"obstacles": [np.array([[0, 0], [1, 0]])]}, ValueError, r"obstacles\[0\]"),
+    ({"obstacles": [BOX, np.array([[0, 0], [2, 0], [1, 0.2], [1, 2]])]}, ValueError,
+     r"obstacles\[1\] must be a convex polygon"),
+    ({"obstacles": [np.array([[0, 0], [1, 0], [2, 0]])]}, ValueError, "zero area"),
+    ({"obstacles": BOX}, TypeError, "obstacles"),
+])
+def test_bad_world_parameters_are_named(kwargs, exc, match):
+    args = {"radius": R, "arena": ARENA} | kwargs
+    with pytest.raises(exc, match=match):
+        World(**args)
+
+
+def test_step_before_reset_raises():
+    with pytest.raises(RuntimeError, match="reset"):
+        World(R, ARENA).step(np.zeros((0, 2)), np.zeros(0))
+
+
+def test_world_step_is_a_frozen_dataclass():
+    world = make([[0.0, 0.0]])
+    result = world.step(np.zeros((1, 2)), np.zeros(1))
+    assert isinstance(result, WorldStep)
+    with pytest.raises(AttributeError):
+        result.stalled = None
