@@ -106,6 +106,8 @@ class GroupGains:
         (the paper's remark: otherwise groups sharing a goal circle forever).
     speed_ratio : the group's speed cap as a fraction of the robots' top speed, so that the
         abstraction never outruns its robots.
+    max_accel : norm cap of the group acceleration (m/s^2), applied to scripted and
+        external group actions alike.
     avoidance : False gives groups that go straight to their goals (no eq. (5)-(6)).
     """
 
@@ -115,11 +117,12 @@ class GroupGains:
     goal_saturation: float = 1.0
     r_goal: float = 3.0
     speed_ratio: float = 0.9
+    max_accel: float = 2.0
     avoidance: bool = True
 
     def __post_init__(self) -> None:
-        _check_positive(self, ("k3", "k4", "k_goal", "goal_saturation", "r_goal", "speed_ratio"),
-                        allow_zero=("k3", "k4", "r_goal"))
+        _check_positive(self, ("k3", "k4", "k_goal", "goal_saturation", "r_goal", "speed_ratio",
+                               "max_accel"), allow_zero=("k3", "k4", "r_goal"))
 
 
 def replace_gains(gains, **changes):
@@ -418,12 +421,15 @@ def integrate_groups(
     accelerations: np.ndarray,
     max_speed: float,
     dt: float,
+    max_accel: float = np.inf,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Group dynamics ``g'' = u^g`` (the model under eq. (7)), speed capped at
-    ``max_speed`` so that the abstraction never outruns its robots.
+    """Group dynamics ``g'' = u^g`` (the model under eq. (7)), the acceleration's norm
+    capped at ``max_accel`` and the speed at ``max_speed`` so that the abstraction never
+    outruns its robots.
 
     Returns the new (G, 5) ellipses and (G, 2) velocities; shape and orientation unchanged.
     """
+    accelerations = _clip_norm(accelerations, max_accel)
     new_velocities = _clip_norm(velocities + accelerations * dt, max_speed)
     new = ellipses.copy()
     new[:, :2] += new_velocities * dt

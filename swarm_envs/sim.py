@@ -98,7 +98,7 @@ class SwarmSim:
         self.flat_gains = control.resolve_gains(scenario.flat, flat, "flat")
 
         self.model = make_robot_model(scenario.robot_model, **scenario.model_params)
-        self.damping = scenario.robot_model != "kinematic"
+        self.damping = self.model.input_kind == "acceleration"
         self.n_robots = scenario.n_robots
         self.n_groups = scenario.n_groups
         self.group_of = scenario.group_of
@@ -219,7 +219,8 @@ class SwarmSim:
 
         u_groups = self.scripted_group_actions() if group_actions is None else group_actions
         self.ellipses, self.group_velocities = control.integrate_groups(
-            self.ellipses, self.group_velocities, u_groups, self.group_max_speed, self.dt)
+            self.ellipses, self.group_velocities, u_groups, self.group_max_speed, self.dt,
+            self.group_gains.max_accel)
 
         pairs = self.neighbor_pairs()
         u_robots = (self.scripted_robot_actions(pairs) if robot_actions is None
