@@ -101,10 +101,10 @@ def table(runs: list[dict], sizes: list[int], model: str, contact: str) -> str:
         bm, bs, bc = stats(runs, policy="local_repulsion", **where)
         cells = [f"{hm:.0f} ± {hs:.0f}" + (f" ({hc}c)" if hc else ""),
                  f"{bm:.0f} ± {bs:.0f}" + (f" ({bc}c)" if bc else "")]
-        stall = (f"{mean_of(runs, 'stall_fraction', policy='hierarchical', **where):.3f} / "
-                 f"{mean_of(runs, 'stall_fraction', policy='local_repulsion', **where):.3f}")
-        inter = (f"{mean_of(runs, 'intergroup_collisions', policy='hierarchical', **where):.1f}"
-                 f" / {mean_of(runs, 'intergroup_collisions', policy='local_repulsion', **where):.1f}")
+        stall, inter = (" / ".join(f"{mean_of(runs, key, policy=p, **where):{fmt}}"
+                                   for p in ("hierarchical", "local_repulsion"))
+                        for key, fmt in (("stall_fraction", ".3f"),
+                                         ("intergroup_collisions", ".1f")))
         lines.append(f"| {sc} | {n} | {g} | {cells[0]} | {cells[1]} | "
                      f"{100 * gain(runs, **where):+.1f} % | {stall} | {inter} |")
     return "\n".join(lines) + "\n"

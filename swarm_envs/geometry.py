@@ -421,7 +421,7 @@ def _check_points(points: ArrayLike) -> FloatArray:
 
 
 def _abstraction(
-    points: FloatArray, c: float, margin: float, min_semi_axis: float
+    points: FloatArray, c: float, margin: float, min_semi_axis: float, circular: bool = False
 ) -> FloatArray:
     """One group's [x, y, theta, s, t] from already-validated arguments."""
     mu = points.mean(axis=0)
@@ -431,6 +431,8 @@ def _abstraction(
     lam, vec = np.linalg.eigh(cov)
     lam = np.maximum(lam, 0.0)
     major = vec[:, 1]
+    if circular:
+        lam = np.full(2, lam.mean())
     if lam[1] - lam[0] <= 1e-12 * lam[1]:
         theta = 0.0  # isotropic: any orientation is right, pick a deterministic one
     else:
@@ -474,8 +476,12 @@ def abstraction_from_points(
     coverage: float = 0.99,
     margin: float = 0.0,
     min_semi_axis: float | None = None,
+    circular: bool = False,
 ) -> FloatArray:
     """Ellipse abstraction of every group at once; see ``Ellipse.from_points``.
+
+    With ``circular`` the two variances are replaced by their mean: every group becomes a
+    circle (the paper's best case with more than two groups, its Fig. 6).
 
     Parameters
     ----------
@@ -509,7 +515,8 @@ def abstraction_from_points(
     counts = np.bincount(lab, minlength=n_groups)
     if (counts == 0).any():
         raise ValueError(f"labels: groups {np.flatnonzero(counts == 0).tolist()} have no points")
-    return np.stack([_abstraction(p[lab == j], c, margin, min_semi_axis) for j in range(n_groups)])
+    return np.stack([_abstraction(p[lab == j], c, margin, min_semi_axis, circular)
+                     for j in range(n_groups)])
 
 
 # ---------------------------------------------------------------------------------------

@@ -54,6 +54,7 @@ class Scenario:
     spacing : lattice spacing of the start placement (centre to centre).
     goal_radius : if set, a robot is at its goal inside this disk around its group's goal;
         otherwise inside its start abstraction translated to the goal.
+    circular_groups : abstract every group as a circle (the paper's Fig. 6 setup).
     hierarchical, group, flat : default gains of the scripted controllers.
     """
 
@@ -73,6 +74,7 @@ class Scenario:
     obstacles: tuple[np.ndarray, ...] = ()
     spacing: float = 0.0
     goal_radius: float | None = None
+    circular_groups: bool = False
     hierarchical: HierarchicalGains = field(default_factory=HierarchicalGains)
     group: GroupGains = field(default_factory=GroupGains)
     flat: FlatGains = field(default_factory=FlatGains)
@@ -153,7 +155,7 @@ def _gains_for(robot_model: str, contact: str, crossing: bool = False
     if contact == "stall":
         rep = RepulsionGains(k_r=1.0, delta=2.0, cap=12.0)
         hier = HierarchicalGains(k1=12.0, k2=2.0, repulsion=rep)
-        group = GroupGains(k3=2.0 if crossing else 0.5, speed_ratio=0.7)
+        group = GroupGains(k3=2.0, speed_ratio=1.0)
     elif robot_model == "unicycle":
         rep = (RepulsionGains(k_r=0.05, delta=1.2, cap=4.0) if crossing
                else RepulsionGains(k_r=0.2, delta=0.6, cap=4.0))
@@ -275,7 +277,7 @@ def crossing(n_robots: int = 40, n_groups: int = 4, robot_radius: float = 0.25,
         raise ValueError(f"n_groups must be >= 2 for crossing, got {common['n_groups']}")
     starts = _ring(common["n_groups"], _float_param("radius", radius))
     return _build("crossing", common, starts, -starts, start_spread, 1.0, spacing, 4.0,
-                  max_speed, True,
+                  max_speed, True, circular_groups=True,
                   checkpoint_fraction=_float_param("checkpoint_fraction",
                                                    checkpoint_fraction, high=1.0))
 
@@ -364,7 +366,8 @@ def scale(n_robots: int = 1000, n_groups: int = 8, robot_radius: float = 0.25,
     # neighbouring start areas must not touch: chord between centres > two group radii
     ring = max(4.0 * group_radius, 1.3 * group_radius / math.sin(math.pi / len(sizes)))
     starts = _ring(common["n_groups"], ring)
-    return _build("scale", common, starts, -starts, None, 1.0, spacing, 2.0, max_speed, True)
+    return _build("scale", common, starts, -starts, None, 1.0, spacing, 2.0, max_speed, True,
+                  circular_groups=True)
 
 
 SCENARIOS: dict[str, Callable[..., Scenario]] = {

@@ -54,6 +54,15 @@ def _check_action(name: str, value: object, shape: tuple[int, int]) -> np.ndarra
     return arr
 
 
+def _support(ellipses: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Support function of each ellipse (G, 5) along unit directions (G, 2): how far its
+    border reaches from its centre in that direction."""
+    c, s = np.cos(ellipses[:, 2]), np.sin(ellipses[:, 2])
+    along = directions[:, 0] * c + directions[:, 1] * s
+    across = -directions[:, 0] * s + directions[:, 1] * c
+    return np.hypot(ellipses[:, 3] * along, ellipses[:, 4] * across)
+
+
 class SwarmSim:
     """A swarm of robots in groups, with the paper's two control levels.
 
@@ -142,7 +151,8 @@ class SwarmSim:
         headings = np.arctan2(travel[:, 1], travel[:, 0])[self.group_of]
         self.world.reset(positions, headings)
         self.ellipses = geometry.abstraction_from_points(
-            positions, self.group_of, self.n_groups, margin=self.radius + ABSTRACTION_MARGIN)
+            positions, self.group_of, self.n_groups, margin=self.radius + ABSTRACTION_MARGIN,
+            circular=sc.circular_groups)
         self.group_velocities = np.zeros((self.n_groups, 2))
         self.group_goals = sc.goals.copy()
         centres = self.ellipses[:, :2]
@@ -158,10 +168,16 @@ class SwarmSim:
             self.goal_regions[:, 3:] += self.radius
         direction = self.group_goals - centres
         length = np.linalg.norm(direction, axis=1)
+        unit = direction / np.maximum(length, 1e-12)[:, None]
+        # the line lies at checkpoint_fraction of the way, or before the goal region where
+        # that reaches further back, so that no robot can arrive without passing it
+        reach = _support(self.goal_regions, -unit) + self.radius
+        self.checkpoint_distance = np.minimum(sc.checkpoint_fraction * length, length - reach)
+        self.checkpoint_origin = centres
+        self.checkpoint_direction = unit
         self._checkpoint_origin = centres[self.group_of]
-        self._checkpoint_direction = (direction / np.maximum(length, 1e-12)[:, None])[
-            self.group_of]
-        self._checkpoint_distance = (sc.checkpoint_fraction * length)[self.group_of]
+        self._checkpoint_direction = unit[self.group_of]
+        self._checkpoint_distance = self.checkpoint_distance[self.group_of]
         self.tracker.reset()
         self.t = 0
 

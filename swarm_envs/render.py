@@ -1,0 +1,502 @@
+"""Drawing a ``SwarmSim`` state: an RGB array, or a window, with pygame-ce.
+
+``Renderer.render(sim)`` draws on an off-screen ``pygame.Surface`` (no display needed) and
+returns an ``(H, W, 3)`` uint8 array; ``render(sim, mode="human")`` also shows the frame
+in a pygame window (headless with ``SDL_VIDEODRIVER=dummy``). What a frame shows, from the
+bottom up:
+
+- the arena floor and, on top of everything in the world, its walls;
+- each group's goal region (a faint dashed outline), its goal (a cross) and its checkpoint
+  line (the segment normal to its start-to-goal direction at the scenario's
+  ``checkpoint_fraction`` of the way: the paper's time measure);
+- the obstacles (filled polygons);
+- each group's abstraction, the ellipse, as an outline in the group's colour;
+- the robots, filled circles in their group's colour, with a heading tick for unicycles;
+- a line of text (scenario, step, time, robots passed) when a font is available.
+
+The world-to-pixel transform (``Viewport``) fits the arena into the frame with a margin,
+keeps the aspect ratio and puts y up. Coordinates are transformed as arrays; more than
+``fast_threshold`` robots are stamped into the pixel array at once (``pygame.surfarray``)
+instead of drawn one circle at a time.
+
+pygame-ce is an optional dependency (the ``render`` extra); it is imported when the first
+``Renderer`` is made.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from swarm_envs.sim import SwarmSim
+
+__all__ = ["PALETTE", "RENDER_MODES", "Renderer", "Viewport", "group_colors"]
+
+RENDER_MODES = ("rgb_array", "human")
+
+#: Okabe-Ito's colour-blind-safe palette without its black (kept for obstacles and text),
+#: ordered so that the first groups get the most distinct hues.
+PALETTE: tuple[tuple[int, int, int], ...] = (
+    (0, 114, 178),    # blue
+    (213, 94, 0),     # vermillion
+    (0, 158, 115),    # bluish green
+    (230, 159, 0),    # orange
+    (86, 180, 233),   # sky blue
+    (204, 121, 167),  # reddish purple
+    (240, 228, 66),   # yellow
+)
+
+BACKGROUND = (222, 222, 222)
+FLOOR = (255, 255, 255)
+WALL = (60, 60, 60)
+OBSTACLE = (120, 120, 120)
+TEXT = (20, 20, 20)
+TICK = (25, 25, 25)
+
+_pygame: ModuleType | None = None
+
+
+def _import_pygame() -> ModuleType:
+    global _pygame
+    if _pygame is None:
+        os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+        try:
+            import pygame
+        except ImportError as exc:  # pragma: no cover - depends on the installation
+            raise ImportError("rendering needs pygame-ce: pip install 'swarm_envs[render]'"
+                              ) from exc
+        _pygame = pygame
+    return _pygame
+
+
+def group_colors(n_groups: int) -> np.ndarray:
+    """(G, 3) uint8 colours of ``n_groups`` groups.
+
+    The palette cycles; each further cycle is darker, then lighter, than the one before,
+    so up to ``3 * len(PALETTE)`` groups have distinct colours.
+    """
+    if n_groups < 0:
+        raise ValueError(f"n_groups must be >= 0, got {n_groups}")
+    base = np.asarray(PALETTE, dtype=np.float64)
+    g = np.arange(n_groups)
+    colors = base[g % len(base)]
+    cycle = (g // len(base)) % 3
+    colors = np.where((cycle == 1)[:, None], 0.6 * colors, colors)
+    colors = np.where((cycle == 2)[:, None], colors + 0.5 * (255.0 - colors), colors)
+    return np.rint(colors).astype(np.uint8)
+
+
+def _tint(color: tuple[int, int, int] | np.ndarray, amount: float) -> tuple[int, int, int]:
+    """``color`` blended towards white by ``amount`` in [0, 1]."""
+    c = np.asarray(color, dtype=np.float64)
+    return tuple(int(v) for v in np.rint(c + amount * (255.0 - c)))  # type: ignore[return-value]
+
+
+def _shade(color: tuple[int, int, int] | np.ndarray, factor: float) -> tuple[int, int, int]:
+    """``color`` darkened to ``factor`` of its value."""
+    c = np.asarray(color, dtype=np.float64)
+    return tuple(int(v) for v in np.rint(factor * c))  # type: ignore[return-value]
+
+
+def _ellipse_outlines(ellipses: np.ndarray, n: int) -> np.ndarray:
+    """(G, n, 2) world points on the borders of ellipses (G, 5) ``[x, y, theta, s, t]``."""
+    tau = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    x, y, theta, s, t = (ellipses[:, k, None] for k in range(5))
+    lx, ly = s * np.cos(tau), t * np.sin(tau)
+    c, sn = np.cos(theta), np.sin(theta)
+    return np.stack([x + c * lx - sn * ly, y + sn * lx + c * ly], axis=-1)
+
+
+def _support(ellipses: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """(G,) half-widths of ellipses (G, 5) along unit world directions (G, 2)."""
+    theta, s, t = ellipses[:, 2], ellipses[:, 3], ellipses[:, 4]
+    c, sn = np.cos(theta), np.sin(theta)
+    local_x = c * directions[:, 0] + sn * directions[:, 1]
+    local_y = -sn * directions[:, 0] + c * directions[:, 1]
+    return np.sqrt((s * local_x) ** 2 + (t * local_y) ** 2)
+
+
+@dataclass(frozen=True)
+class Viewport:
+    """The world-to-pixel transform of a frame: the arena fitted with a margin, y up.
+
+    Attributes
+    ----------
+    arena : (xmin, ymin, xmax, ymax) in metres.
+    width, height : frame size in pixels.
+    margin : minimum free border around the arena, in pixels.
+    """
+
+    arena: tuple[float, float, float, float]
+    width: int
+    height: int
+    margin: int
+
+    @property
+    def scale(self) -> float:
+        """Pixels per metre (the same along x and y)."""
+        xmin, ymin, xmax, ymax = self.arena
+        return min((self.width - 2 * self.margin) / (xmax - xmin),
+                   (self.height - 2 * self.margin) / (ymax - ymin))
+
+    @property
+    def offset(self) -> tuple[float, float]:
+        """Pixel position of the arena's top-left corner ``(xmin, ymax)``."""
+        xmin, ymin, xmax, ymax = self.arena
+        s = self.scale
+        return (0.5 * (self.width - s * (xmax - xmin)), 0.5 * (self.height - s * (ymax - ymin)))
+
+    def to_pixels(self, points: np.ndarray) -> np.ndarray:
+        """Continuous pixel coordinates ``(col, row)`` of world points (..., 2).
+
+        Pixel ``(col, row)`` covers ``[col, col + 1) x [row, row + 1)``; drawing rounds
+        to the nearest integer (``to_pixel_indices``).
+        """
+        p = np.asarray(points, dtype=np.float64)
+        xmin, _, _, ymax = self.arena
+        s = self.scale
+        ox, oy = self.offset
+        return np.stack([ox + s * (p[..., 0] - xmin), oy + s * (ymax - p[..., 1])], axis=-1)
+
+    def to_pixel_indices(self, points: np.ndarray) -> np.ndarray:
+        """Integer pixel coordinates ``(col, row)`` of world points (..., 2), as drawn.
+
+        A frame from ``Renderer.render`` is indexed ``frame[row, col]``.
+        """
+        return np.rint(self.to_pixels(points)).astype(np.int64)
+
+    def arena_rect(self) -> tuple[int, int, int, int]:
+        """``(left, top, width, height)`` of the arena in pixels."""
+        xmin, ymin, xmax, ymax = self.arena
+        (left, top), (right, bottom) = self.to_pixel_indices(
+            np.array([[xmin, ymax], [xmax, ymin]]))
+        return int(left), int(top), int(right - left), int(bottom - top)
+
+
+class Renderer:
+    """Draws ``SwarmSim`` states to RGB arrays or to a pygame window.
+
+    Parameters
+    ----------
+    width, height : frame size in pixels.
+    margin : minimum free border around the arena, in pixels (the text line sits in it).
+    render_fps : frame rate the human window is held to (``None``: as fast as drawn).
+    show_ellipses, show_goals, show_checkpoints, show_text : layers to draw.
+    show_headings : draw a heading tick on each robot; ``None`` (default) draws them for
+        unicycle robots only (the other models' headings carry no meaning).
+    fast_threshold : above this many robots, robots are stamped as pixel discs into the
+        frame's pixel array (vectorised) instead of drawn as circles one by one, and
+        heading ticks are left out.
+    ellipse_points : vertices of each drawn ellipse.
+    caption : window title in human mode.
+
+    Notes
+    -----
+    Rendering only reads the simulation's state. pygame has one display per process, so
+    only one ``Renderer`` at a time should use ``mode="human"``.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES)}
+
+    def __init__(
+        self,
+        width: int = 640,
+        height: int = 640,
+        *,
+        margin: int = 20,
+        render_fps: float | None = 30.0,
+        show_ellipses: bool = True,
+        show_goals: bool = True,
+        show_checkpoints: bool = True,
+        show_text: bool = True,
+        show_headings: bool | None = None,
+        fast_threshold: int = 2000,
+        ellipse_points: int = 96,
+        caption: str = "swarm_envs",
+    ) -> None:
+        for name, value, low in (("width", width, 16), ("height", height, 16),
+                                 ("ellipse_points", ellipse_points, 8)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if not 0 <= margin < min(width, height) // 2:
+            raise ValueError(f"margin must be in [0, {min(width, height) // 2}), got {margin}")
+        if render_fps is not None and not render_fps > 0:
+            raise ValueError(f"render_fps must be > 0 or None, got {render_fps!r}")
+        self.pygame = _import_pygame()
+        self.width, self.height, self.margin = int(width), int(height), int(margin)
+        self.render_fps = render_fps
+        self.show_ellipses = show_ellipses
+        self.show_goals = show_goals
+        self.show_checkpoints = show_checkpoints
+        self.show_text = show_text
+        self.show_headings = show_headings
+        self.fast_threshold = int(fast_threshold)
+        self.ellipse_points = int(ellipse_points)
+        self.caption = caption
+        self.surface = self.pygame.Surface((self.width, self.height))
+        self._font: Any = None
+        self._font_tried = False
+        self._window: Any = None
+        self._clock: Any = None
+
+    # ------------------------------------------------------------------ transform
+    def viewport(self, sim: SwarmSim) -> Viewport:
+        """The world-to-pixel transform for ``sim``'s arena in this renderer's frame."""
+        arena = tuple(float(v) for v in sim.scenario.arena)
+        return Viewport(arena, self.width, self.height, self.margin)  # type: ignore[arg-type]
+
+    def world_to_pixel(self, sim: SwarmSim, points: np.ndarray) -> np.ndarray:
+        """Integer pixel coordinates ``(col, row)`` at which world points (..., 2) of
+        ``sim`` are drawn; index a frame as ``frame[row, col]``."""
+        return self.viewport(sim).to_pixel_indices(points)
+
+    def group_colors(self, sim: SwarmSim) -> np.ndarray:
+        """(G, 3) uint8 colour of each of ``sim``'s groups."""
+        return group_colors(sim.n_groups)
+
+    # ------------------------------------------------------------------- drawing
+    def render(self, sim: SwarmSim, mode: str = "rgb_array") -> np.ndarray | None:
+        """Draw ``sim``'s state.
+
+        Parameters
+        ----------
+        sim : a ``SwarmSim`` after ``reset``.
+        mode : ``"rgb_array"`` returns the frame; ``"human"`` shows it in a window (opened
+            on first use) held to ``render_fps`` and returns ``None``.
+
+        Returns
+        -------
+        frame : (height, width, 3) uint8 array, or ``None`` in human mode.
+        """
+        if mode not in RENDER_MODES:
+            raise ValueError(f"unknown render mode {mode!r}; valid: {', '.join(RENDER_MODES)}")
+        self.draw(sim)
+        if mode == "human":
+            self._show()
+            return None
+        return self.frame()
+
+    def frame(self) -> np.ndarray:
+        """The last drawn frame as a (height, width, 3) uint8 array (a copy)."""
+        raw = self.pygame.image.tobytes(self.surface, "RGB")
+        return np.frombuffer(raw, dtype=np.uint8).reshape(self.height, self.width, 3).copy()
+
+    def draw(self, sim: SwarmSim) -> Any:
+        """Draw ``sim``'s state on the off-screen surface and return the surface."""
+        if not hasattr(sim, "ellipses"):
+            raise RuntimeError("the simulation has no state yet: call sim.reset() first")
+        pg = self.pygame
+        surf = self.surface
+        view = self.viewport(sim)
+        colors = self.group_colors(sim)
+        arena = pg.Rect(view.arena_rect())
+        surf.fill(BACKGROUND)
+        surf.fill(FLOOR, arena)
+        surf.set_clip(arena)
+        try:
+            if self.show_goals:
+                self._draw_goal_regions(sim, view, colors)
+            if self.show_checkpoints:
+                self._draw_checkpoints(sim, view, colors)
+            if self.show_goals:
+                self._draw_goal_markers(sim, view, colors)
+            self._draw_obstacles(sim, view)
+            if self.show_ellipses:
+                self._draw_ellipses(sim, view, colors)
+            self._draw_robots(sim, view, colors)
+        finally:
+            surf.set_clip(None)
+        wall = max(2, int(round(0.15 * view.scale)))
+        pg.draw.rect(surf, WALL, arena.inflate(2 * wall, 2 * wall), width=wall)
+        if self.show_text:
+            self._draw_text(sim)
+        return surf
+
+    def _draw_goal_regions(self, sim: SwarmSim, view: Viewport, colors: np.ndarray) -> None:
+        regions = np.asarray(getattr(sim, "goal_regions", None)
+                             if getattr(sim, "goal_regions", None) is not None else [])
+        if regions.size == 0:
+            return
+        outlines = view.to_pixels(_ellipse_outlines(regions, self.ellipse_points))
+        draw_line = self.pygame.draw.line
+        for g, pts in enumerate(outlines):
+            color = _tint(colors[g], 0.45)
+            nxt = np.roll(pts, -1, axis=0)
+            for a, b in zip(pts[::2].tolist(), nxt[::2].tolist(), strict=True):  # dashes
+                draw_line(self.surface, color, a, b, 1)
+
+    def checkpoint_segments(self, sim: SwarmSim) -> np.ndarray:
+        """(G, 2, 2) world endpoints of each group's checkpoint line.
+
+        The line is normal to the group's start-to-goal direction at
+        ``checkpoint_fraction`` of the way, taken from the sim's checkpoints (set at
+        ``reset``, from the start abstraction's centre) or else from the scenario's starts
+        and goals; it is as long as the group's goal region is wide, plus a metre.
+        """
+        sc = sim.scenario
+        origin = getattr(sim, "_checkpoint_origin", None)
+        if origin is not None:
+            _, first = np.unique(np.asarray(sim.group_of), return_index=True)
+            direction = np.asarray(sim._checkpoint_direction)[first]
+            point = origin[first] + direction * np.asarray(sim._checkpoint_distance)[first,
+                                                                                     None]
+        else:
+            travel = np.asarray(sc.goals, float) - np.asarray(sc.starts, float)
+            length = np.linalg.norm(travel, axis=1)
+            direction = travel / np.maximum(length, 1e-12)[:, None]
+            point = sc.starts + sc.checkpoint_fraction * travel
+        normal = np.stack([-direction[:, 1], direction[:, 0]], axis=1)
+        regions = getattr(sim, "goal_regions", None)
+        if regions is not None:
+            half = _support(np.asarray(regions), normal) + 1.0
+        else:
+            half = np.full(len(point), 3.0 * float(np.max(sc.spreads)) + 1.0)
+        return np.stack([point - half[:, None] * normal, point + half[:, None] * normal],
+                        axis=1)
+
+    def _draw_checkpoints(self, sim: SwarmSim, view: Viewport, colors: np.ndarray) -> None:
+        segments = view.to_pixels(self.checkpoint_segments(sim))
+        for g, (a, b) in enumerate(segments.tolist()):
+            self.pygame.draw.line(self.surface, _tint(colors[g], 0.3), a, b, 2)
+
+    def _draw_goal_markers(self, sim: SwarmSim, view: Viewport, colors: np.ndarray) -> None:
+        goals = getattr(sim, "group_goals", None)
+        goals = sim.scenario.goals if goals is None else goals
+        size = 6
+        for g, (x, y) in enumerate(view.to_pixel_indices(goals).tolist()):
+            color = _shade(colors[g], 0.8)
+            self.pygame.draw.line(self.surface, color, (x - size, y - size),
+                                  (x + size, y + size), 3)
+            self.pygame.draw.line(self.surface, color, (x - size, y + size),
+                                  (x + size, y - size), 3)
+
+    def _draw_obstacles(self, sim: SwarmSim, view: Viewport) -> None:
+        for poly in sim.scenario.obstacles:
+            pts = view.to_pixels(np.asarray(poly, float)).tolist()
+            self.pygame.draw.polygon(self.surface, OBSTACLE, pts)
+            self.pygame.draw.polygon(self.surface, WALL, pts, 1)
+
+    def _draw_ellipses(self, sim: SwarmSim, view: Viewport, colors: np.ndarray) -> None:
+        outlines = view.to_pixels(_ellipse_outlines(np.asarray(sim.ellipses),
+                                                    self.ellipse_points))
+        for g, pts in enumerate(outlines.tolist()):
+            self.pygame.draw.polygon(self.surface, _shade(colors[g], 0.85), pts, 2)
+
+    def _draw_robots(self, sim: SwarmSim, view: Viewport, colors: np.ndarray) -> None:
+        pos = np.asarray(sim.positions, dtype=np.float64)
+        centres = view.to_pixel_indices(pos)
+        robot_colors = colors[np.asarray(sim.group_of)]
+        radius = float(sim.scenario.robot_radius) * view.scale
+        if len(pos) > self.fast_threshold:
+            self._stamp_robots(centres, robot_colors, radius)
+            return
+        r_px = max(1, int(round(radius)))
+        outline = r_px >= 4
+        circle = self.pygame.draw.circle
+        for c, col in zip(centres.tolist(), robot_colors.tolist(), strict=True):
+            circle(self.surface, col, c, r_px)
+            if outline:
+                circle(self.surface, _shade(col, 0.55), c, r_px, 1)
+        headings = self.show_headings
+        if headings is None:
+            headings = sim.scenario.robot_model == "unicycle"
+        if headings and r_px >= 3:
+            h = np.asarray(sim.headings, dtype=np.float64)
+            tips = centres + np.rint(r_px * np.stack([np.cos(h), -np.sin(h)], axis=1))
+            width = 2 if r_px >= 8 else 1
+            line = self.pygame.draw.line
+            for a, b in zip(centres.tolist(), tips.astype(np.int64).tolist(), strict=True):
+                line(self.surface, TICK, a, b, width)
+
+    def _stamp_robots(self, centres: np.ndarray, robot_colors: np.ndarray,
+                      radius: float) -> None:
+        """Write every robot as a pixel disc into the surface's pixel array at once."""
+        r = max(0, int(round(radius)))
+        dx, dy = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij")
+        keep = dx**2 + dy**2 <= max(r * r, 0) + r  # a rounder small disc
+        offsets = np.stack([dx[keep], dy[keep]], axis=1)
+        pix = (centres[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+        cols = np.repeat(robot_colors, len(offsets), axis=0)
+        left, top, w, h = self.surface.get_clip() if self.surface.get_clip() else (
+            0, 0, self.width, self.height)
+        ok = ((pix[:, 0] >= left) & (pix[:, 0] < left + w)
+              & (pix[:, 1] >= top) & (pix[:, 1] < top + h))
+        pixels = self.pygame.surfarray.pixels3d(self.surface)  # (W, H, 3) view, locks
+        try:
+            pixels[pix[ok, 0], pix[ok, 1]] = cols[ok]
+        finally:
+            del pixels
+
+    def _get_font(self) -> Any:
+        if not self._font_tried:
+            self._font_tried = True
+            try:
+                if not self.pygame.font.get_init():
+                    self.pygame.font.init()
+                self._font = self.pygame.font.Font(None, max(12, self.margin - 2))
+            except Exception:  # no font support headless: draw no text
+                self._font = None
+        return self._font
+
+    def _draw_text(self, sim: SwarmSim) -> None:
+        font = self._get_font()
+        if font is None:
+            return
+        sc = sim.scenario
+        text = (f"{sc.name}  t = {sim.t}  ({sim.t * sc.dt:.1f} s)  "
+                f"N = {sim.n_robots}  G = {sim.n_groups}")
+        passed = self._passed_fraction(sim)
+        if passed is not None:
+            text += f"  passed {100 * passed:.0f}%"
+        try:
+            label = font.render(text, True, TEXT)
+        except Exception:  # a broken font backend must not stop rendering
+            return
+        self.surface.blit(label, (4, max(0, (self.margin - label.get_height()) // 2)))
+
+    @staticmethod
+    def _passed_fraction(sim: SwarmSim) -> float | None:
+        passes = getattr(getattr(sim, "tracker", None), "pass_iteration", None)
+        if passes is None or len(passes) == 0:
+            return None
+        return float(np.mean(np.asarray(passes) > 0))
+
+    # --------------------------------------------------------------------- window
+    def _show(self) -> None:
+        pg = self.pygame
+        if self._window is None:
+            pg.display.init()
+            self._window = pg.display.set_mode((self.width, self.height))
+            pg.display.set_caption(self.caption)
+            self._clock = pg.time.Clock()
+        self._window.blit(self.surface, (0, 0))
+        pg.display.flip()
+        for event in pg.event.get():
+            if event.type == pg.QUIT:
+                self.close()
+                return
+        if self.render_fps is not None:
+            self._clock.tick(self.render_fps)
+
+    @property
+    def window_open(self) -> bool:
+        """Whether the human-mode window is open."""
+        return self._window is not None
+
+    def close(self) -> None:
+        """Close the human-mode window (if open); the renderer can still draw frames."""
+        if self._window is not None:
+            self.pygame.display.quit()
+            self._window = None
+            self._clock = None
+
+    def __del__(self) -> None:  # pragma: no cover - interpreter shutdown order varies
+        try:
+            self.close()
+        except Exception:
+            pass
