@@ -6,6 +6,7 @@ ellipse, the paper's grouping potential, local repulsion and inter-group congest
 avoidance, and congestion metrics.
 """
 
+from swarm_envs.env import SwarmEnv, env, parallel_env, register_environments
 from swarm_envs.geometry import Ellipse, intersect
 from swarm_envs.scenarios import SCENARIOS, Scenario, make_scenario
 from swarm_envs.sim import SimStep, SwarmSim, run_episode
@@ -17,9 +18,15 @@ __all__ = [
     "Ellipse",
     "Scenario",
     "SimStep",
+    "SwarmEnv",
     "SwarmSim",
     "intersect",
+    "env",
     "make_scenario",
+    "parallel_env",
+    "register_environments",
     "run_episode",
     "__version__",
 ]
+
+register_environments()

@@ -13,7 +13,7 @@ batched ellipse intersection inside ``geometry``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, is_dataclass
 
 import numpy as np
 
@@ -28,6 +28,12 @@ def _check_positive(obj: object, names: tuple[str, ...], allow_zero: tuple[str, 
         if not np.isfinite(value) or value < 0 or (value == 0 and name not in allow_zero):
             raise ValueError(f"{type(obj).__name__}.{name} must be a positive finite number, "
                              f"got {value!r}")
+
+
+def _check_repulsion(obj: object) -> None:
+    if not isinstance(obj.repulsion, RepulsionGains):
+        raise TypeError(f"{type(obj).__name__}.repulsion must be a RepulsionGains, got "
+                        f"{type(obj.repulsion).__name__} (replace_gains converts a dict)")
 
 
 @dataclass(frozen=True)
@@ -71,6 +77,7 @@ class HierarchicalGains:
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k1", "k2", "wall_ratio"), allow_zero=("k2",))
+        _check_repulsion(self)
         if self.gamma is not None:
             _check_positive(self, ("gamma",))
 
@@ -91,6 +98,7 @@ class FlatGains:
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k_goal", "goal_saturation", "k2"), allow_zero=("k2",))
+        _check_repulsion(self)
 
 
 @dataclass(frozen=True)
@@ -126,13 +134,18 @@ class GroupGains:
 
 
 def replace_gains(gains, **changes):
-    """``dataclasses.replace`` that names an unknown field in its error."""
+    """``dataclasses.replace`` that names an unknown field in its error; a dict given for a
+    nested gains field (``repulsion``) changes some of that field's values."""
     valid = {f.name for f in fields(gains)}
     for key in changes:
         if key not in valid:
             raise ValueError(f"{type(gains).__name__} has no parameter {key!r}; "
                              f"valid: {sorted(valid)}")
-    return type(gains)(**{**{f.name: getattr(gains, f.name) for f in fields(gains)}, **changes})
+    current = {f.name: getattr(gains, f.name) for f in fields(gains)}
+    for key, value in changes.items():
+        if isinstance(value, dict) and is_dataclass(current[key]):
+            changes[key] = replace_gains(current[key], **value)
+    return type(gains)(**{**current, **changes})
 
 
 def resolve_gains(default, value, name: str = "gains"):
@@ -260,7 +273,9 @@ def grouping_force(
         np.where((phi < 0)[..., None], outward, bowl),
     )
     near = own | (phi < 3.0 / np.sqrt(gam))
-    force = np.where(near[..., None], force, 0.0)
+    # grad phi has an angular part that grows like 1/r near the centre of an elongated
+    # ellipse; bounding each group's term keeps k1 the peak force there too
+    force = _clip_norm(np.where(near[..., None], force, 0.0), 1.0)
     return k1 * force.sum(axis=1).reshape(n, 2)
 
 
@@ -348,15 +363,19 @@ def deviation_forces(
     fg = np.zeros((g, 2))
     if g < 2:
         return fg, fg.copy()
-    m_idx, n_idx = np.nonzero(~np.eye(g, dtype=bool))
-    a, b = ellipses[m_idx], ellipses[n_idx]
-    close = geometry.bounding_circles_overlap(a, b)
-    m_idx, n_idx, a, b = m_idx[close], n_idx[close], a[close], b[close]
-    if len(m_idx) == 0:
+    i, j = np.triu_indices(g, k=1)
+    close = geometry.bounding_circles_overlap(ellipses[i], ellipses[j])
+    i, j = i[close], j[close]
+    if len(i) == 0:
         return fg, fg.copy()
-    points, valid, coincident = geometry.intersect_batched(a, b)
+    # the crossing points of a pair are the same seen from either group: solve once
+    points, valid, coincident = geometry.intersect_batched(ellipses[i], ellipses[j])
     count = valid.sum(axis=1)
     centroid = (points * valid[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
+    m_idx, n_idx = np.concatenate([i, j]), np.concatenate([j, i])
+    count, coincident = np.tile(count, 2), np.tile(coincident, 2)
+    centroid = np.tile(centroid, (2, 1))
+    a, b = ellipses[m_idx], ellipses[n_idx]
     mu_m, mu_n = a[:, :2], b[:, :2]
 
     to_goal = goals[m_idx] - mu_m

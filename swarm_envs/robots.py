@@ -91,7 +91,9 @@ def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
     """Scale the rows of ``v`` whose norm exceeds ``limit`` down to ``limit``."""
     norm = np.hypot(v[:, 0], v[:, 1])
     # Dividing only where the norm is over the limit keeps small rows bit-exact.
-    scale = np.where(norm > limit, limit / np.maximum(norm, np.finfo(float).tiny), 1.0)
+    over = norm > limit
+    scale = np.ones_like(norm)
+    scale[over] = limit / norm[over]
     return v * scale[:, None]
 
 

@@ -15,11 +15,13 @@ spare space.
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from swarm_envs.control import FlatGains, GroupGains, HierarchicalGains, RepulsionGains
 
@@ -147,26 +149,27 @@ def _default_spread(group_size: int, spacing: float, fill: float = 0.45) -> floa
 
 def _gains_for(robot_model: str, contact: str, crossing: bool = False
                ) -> tuple[HierarchicalGains, GroupGains, FlatGains]:
-    """Default gains per robot and contact model (DESIGN 3, the parameters that worked).
+    """Default gains per robot and contact model, tuned with the same effort for both
+    methods (the README's "Reproducing the paper" lists how).
 
-    Both methods get the same tuning effort; the flat baseline's repulsion is the
-    well-tuned one (robots keep their distance rather than push into a frozen wall).
+    Both methods share the local repulsion F_r. Under ``stall`` contacts it is strong and
+    long-ranged (k_r 1, delta 2 m, cap 12, three times the flat baseline's goal
+    attraction of 4): robots keep their distance instead of pushing into the frozen wall
+    that a weaker repulsion produces (the README's sensitivity sweep shows that regime).
+    Groups move at the robots' top speed; the wall's peak force k1 is 12 m/s^2.
     """
     if contact == "stall":
         rep = RepulsionGains(k_r=1.0, delta=2.0, cap=12.0)
-        hier = HierarchicalGains(k1=12.0, k2=2.0, repulsion=rep)
-        group = GroupGains(k3=2.0, speed_ratio=1.0)
+    elif robot_model == "unicycle" and crossing:
+        rep = RepulsionGains(k_r=0.05, delta=1.2, cap=4.0)
     elif robot_model == "unicycle":
-        rep = (RepulsionGains(k_r=0.05, delta=1.2, cap=4.0) if crossing
-               else RepulsionGains(k_r=0.2, delta=0.6, cap=4.0))
-        hier = HierarchicalGains(k1=12.0, k2=2.0, repulsion=rep)
-        group = GroupGains(k3=2.0 if crossing else 0.5, speed_ratio=1.0)
+        rep = RepulsionGains(k_r=0.2, delta=0.6, cap=4.0)
     else:
         rep = RepulsionGains(k_r=0.05, delta=0.6, cap=4.0)
-        hier = HierarchicalGains(k1=12.0, k2=2.0, repulsion=rep)
-        group = GroupGains(k3=1.0 if crossing else 0.5, speed_ratio=0.9)
-    flat_rep = rep
-    flat = FlatGains(k_goal=4.0, goal_saturation=1.0, k2=2.0, repulsion=flat_rep)
+    sliding_unicycle_headon = robot_model == "unicycle" and contact == "slide" and not crossing
+    hier = HierarchicalGains(k1=12.0, k2=2.0, repulsion=rep)
+    group = GroupGains(k3=0.5 if sliding_unicycle_headon else 2.0, speed_ratio=1.0)
+    flat = FlatGains(k_goal=4.0, goal_saturation=1.0, k2=2.0, repulsion=rep)
     return hier, group, flat
 
 
@@ -385,8 +388,6 @@ def make_scenario(name: str, **kwargs: object) -> Scenario:
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}")
     factory = SCENARIOS[name]
-    import inspect
-
     valid = set(inspect.signature(factory).parameters)
     unknown = sorted(set(kwargs) - valid)
     if unknown:
@@ -446,4 +447,13 @@ def place_robots(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
             phi = rng.uniform(0.0, 2.0 * np.pi, size=size)
             chosen = chosen + radius[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
         out.append(chosen)
-    return np.vstack(out)
+    positions = np.vstack(out)
+    if scenario.n_groups > 1:
+        group_of = scenario.group_of
+        pairs = cKDTree(positions).query_pairs(2.0 * r, output_type="ndarray")
+        clash = pairs[group_of[pairs[:, 0]] != group_of[pairs[:, 1]]]
+        if len(clash):
+            a, b = group_of[clash[0]]
+            raise ValueError(f"start areas of groups {a} and {b} overlap: place the groups "
+                             "further apart (distance / radius) or shrink start_spread")
+    return positions

@@ -179,6 +179,8 @@ class SwarmSim:
         self._checkpoint_direction = unit[self.group_of]
         self._checkpoint_distance = self.checkpoint_distance[self.group_of]
         self.tracker.reset()
+        self.last_world_step = None
+        self.last_at_goal = self.at_goal()
         self.t = 0
 
     # ------------------------------------------------------------------- step
@@ -228,23 +230,26 @@ class SwarmSim:
 
         Actions are validated before anything changes (shape, dtype, finiteness).
         """
+        if not hasattr(self, "ellipses"):
+            raise RuntimeError("SwarmSim.step called before reset()")
         if robot_actions is not None:
             robot_actions = _check_action("robot_actions", robot_actions, (self.n_robots, 2))
         if group_actions is not None:
             group_actions = _check_action("group_actions", group_actions, (self.n_groups, 2))
 
+        # both levels act on the same observed state, as an external policy does
+        pairs = self.neighbor_pairs()
         u_groups = self.scripted_group_actions() if group_actions is None else group_actions
+        u_robots = (self.scripted_robot_actions(pairs) if robot_actions is None
+                    else robot_actions)
         self.ellipses, self.group_velocities = control.integrate_groups(
             self.ellipses, self.group_velocities, u_groups, self.group_max_speed, self.dt,
             self.group_gains.max_accel)
-
-        pairs = self.neighbor_pairs()
-        u_robots = (self.scripted_robot_actions(pairs) if robot_actions is None
-                    else robot_actions)
         w = self.world
         vel_cmd, omega_cmd = self.model.command(u_robots, w.velocities, w.headings,
                                                 w.angular_velocities, self.dt)
         result = w.step(vel_cmd, omega_cmd)
+        self.last_world_step = result
         self.t += 1
         metrics = self._measure(result, pairs)
         terminated = bool(metrics["at_goal_fraction"] >= 1.0)
@@ -263,8 +268,13 @@ class SwarmSim:
 
     def _measure(self, result, pairs: np.ndarray) -> dict[str, float]:
         pos = self.world.positions
-        if len(pairs):
-            gaps = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1) - 2 * self.radius
+        self.last_at_goal = self.at_goal()
+        # The pre-step neighbour pairs plus the pairs now in contact hold the closest pair
+        # whenever its gap is below delta - 2 v_max dt or below the contact tolerance.
+        candidates = np.vstack([pairs.reshape(-1, 2), result.contact_pairs.reshape(-1, 2)])
+        if len(candidates):
+            gaps = (np.linalg.norm(pos[candidates[:, 0]] - pos[candidates[:, 1]], axis=1)
+                    - 2 * self.radius)
             clearance = float(gaps.min())
         else:
             clearance = float("inf")
@@ -273,7 +283,7 @@ class SwarmSim:
             velocities=self.world.velocities,
             passed=checkpoint_passed(pos, self._checkpoint_origin, self._checkpoint_direction,
                                      self._checkpoint_distance),
-            at_goal=self.at_goal(),
+            at_goal=self.last_at_goal,
             inside_own=geometry.radial_distance(pos, self.ellipses[self.group_of]) < 0,
             contact_pairs=result.contact_pairs,
             stalled=result.stalled,

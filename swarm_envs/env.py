@@ -1,0 +1,677 @@
+"""The PettingZoo face of ``swarm_envs``: a ``ParallelEnv`` over ``SwarmSim``.
+
+``parallel_env(scenario, control, **kwargs)`` builds the parallel environment, ``env(...)``
+its AEC form (``parallel_to_aec`` with PettingZoo's order enforcing and an immediate
+per-agent action check). ``register_environments()`` registers every scenario as
+``swarm_envs/<scenario>-v0`` in PettingZoo's registries (both ``"parallel"`` and
+``"aec"``); ``import swarm_envs`` does it, after which
+``pettingzoo.make("parallel", "swarm_envs/headon-v0", n_robots=20)`` works.
+
+The dict face is kept thin: actions are validated and stacked into one (N, 2) / (G, 2)
+array in a fixed agent order, the simulation steps once, and the observation, reward and
+info dicts are built from pre-sliced rows of (N, D) / (G, D) arrays.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from itertools import repeat
+from typing import Any
+
+import gymnasium
+import numpy as np
+import pettingzoo
+from gymnasium import spaces
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import BaseWrapper, OrderEnforcingWrapper
+from scipy.spatial import cKDTree
+
+from swarm_envs import rewards as rw
+from swarm_envs.observations import ObservationBuilder
+from swarm_envs.scenarios import SCENARIOS, Scenario, make_scenario
+from swarm_envs.sim import SwarmSim
+
+__all__ = [
+    "CONTROL_MODES",
+    "SHAPE_LIMITS",
+    "SwarmEnv",
+    "env",
+    "parallel_env",
+    "register_environments",
+]
+
+#: The levels an env can expose as agents.
+CONTROL_MODES: tuple[str, ...] = ("robots", "groups", "both")
+
+#: Rate limits and bounds of the optional group shape control (``shape_control=True``):
+#: rotation rate (rad/s), strain rate of each semi-axis (1/s, exponential), each
+#: semi-axis's range as a factor of its value at reset, and the smallest area as a
+#: fraction of the area at reset.
+SHAPE_LIMITS: dict[str, float] = {
+    "rotation_rate": 0.5,
+    "strain_rate": 0.25,
+    "min_factor": 0.5,
+    "max_factor": 2.0,
+    "min_area_factor": 0.75,
+}
+
+_NUMERIC_KINDS = frozenset("fiu")
+
+
+def _action_error(agent: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as an array of ``shape`` with a real numeric dtype, or a clear error
+    naming ``agent``."""
+    if value is None:
+        raise ValueError(f"action for agent {agent!r} is None; a live agent must act "
+                         f"(an array of shape {shape})")
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # ragged sequences and the like
+        raise ValueError(f"action for agent {agent!r} is not an array of shape {shape}: "
+                         f"{value!r}") from exc
+    if arr.dtype.kind not in _NUMERIC_KINDS:
+        raise TypeError(f"action for agent {agent!r} must hold real numbers (float or int), "
+                        f"got dtype {arr.dtype}")
+    if arr.shape != shape:
+        raise ValueError(f"action for agent {agent!r} must have shape {shape}, "
+                         f"got {arr.shape}")
+    return arr
+
+
+class SwarmEnv(pettingzoo.ParallelEnv):
+    """Robot-swarm navigation under congestion (Santos & Chaimowicz, IROS 2011).
+
+    Description
+    -----------
+    Robots (pymunk circles with real contacts) split into groups must each reach their
+    group's goal; each group is abstracted as an ellipse ``a_j = (mu, theta, s, t)``.
+    Depending on ``control``, the agents are the robots (``robot_<i>``: the groups' ellipses
+    follow the paper's group controller, eq. (5)-(7)), the groups (``group_<j>``, the
+    high-level agents: the robots follow their ellipse with eq. (4)), or both at once,
+    each kind with its own spaces. The agent set is fixed for the episode.
+
+    Observation Space
+    -----------------
+    ``Box(low, high, (D,), float32)``, fixed size and local (see ``swarm_envs.observations``
+    for the layouts as tables, and ``env.robot_layout`` / ``env.group_layout`` to read
+    fields by name). All vectors are world-frame differences (translation invariant), in
+    metres and m/s; values are clipped into the bounds (lengths to twice the arena
+    diagonal, velocities to four times the top speed). With K = ``n_neighbors`` (8) and
+    M = ``n_nearby_groups`` (3):
+
+    ===============  =========  ========================================================
+    robot field      shape      content
+    ===============  =========  ========================================================
+    velocity         (2,)       its control point's velocity
+    pos_in_group     (2,)       itself - its group's centre
+    group_shape      (4,)       own group cos theta, sin theta, s, t
+    group_velocity   (2,)       own group's velocity
+    goal             (2,)       own goal - itself
+    group_goal       (2,)       group goal - itself
+    heading          (2,)       cos, sin of its heading
+    neighbors        (K, 6)     nearest robots within ``sensing_radius``: dx, dy, dvx, dvy,
+                                same_group, mask (0 for padding)
+    nearby_groups    (M, 9)     other groups, nearest border first: dx, dy, cos, sin, s, t,
+                                vx, vy, mask
+    ===============  =========  ========================================================
+
+    Robot D = 16 + 6 K + 9 M (91). Group D = 11 + 9 M (38):
+
+    ===============  =========  ========================================================
+    group field      shape      content
+    ===============  =========  ========================================================
+    goal             (2,)       goal - centre
+    velocity         (2,)       group velocity
+    shape            (4,)       cos theta, sin theta, s, t
+    nearby_groups    (M, 9)     other groups, nearest centre first: dx, dy, cos, sin, s,
+                                t, vx, vy, mask
+    robots           (3,)       fraction of its robots inside its ellipse, their mean
+                                radial distance to its border (m), fraction at goal
+    ===============  =========  ========================================================
+
+    Action Space
+    ------------
+    ``Box(-1, 1, (2,), float32)`` for every agent, scaled to the model's limits:
+
+    - robot: the commanded acceleration ``a * max_accel`` (holonomic and unicycle models;
+      for the unicycle it is the acceleration of its offset point), or the commanded
+      velocity ``a * max_speed`` for the kinematic model; the robot model then caps the
+      norm (``|u| <= max_accel`` or ``max_speed``);
+    - group: the acceleration of its centre ``a * group.max_accel`` (norm-capped at
+      ``max_accel``; the group's speed is capped at ``speed_ratio * max_speed``).
+      With ``shape_control=True`` group actions are ``(5,)``: ``(ax, ay, rotation,
+      stretch_s, stretch_t)``, the last three changing theta at up to
+      ``SHAPE_LIMITS["rotation_rate"]`` rad/s and each semi-axis by up to
+      ``strain_rate`` per second (exponentially), within ``[min_factor, max_factor]`` of
+      its value at reset and an area of at least ``min_area_factor`` of the reset area
+      (expansion, contraction and rotation: the paper's future work).
+
+    Finite out-of-range actions are clipped to ``[-1, 1]``. NaN or infinite values, wrong
+    shapes, non-numeric dtypes (bool, str, object), unknown agent names and missing
+    agents raise an error naming the culprit; the whole action dict is checked before
+    anything changes.
+
+    Rewards
+    -------
+    A weighted sum of terms (``swarm_envs.rewards``); weights are set with
+    ``reward_weights={...}`` (defaults in ``rewards.DEFAULT_WEIGHTS``):
+
+    - robots: ``progress`` (m towards its own goal this step, +1.0), ``contact`` (robot
+      contacts begun this step involving it, -0.5), ``stall`` (slower than 10 % of top
+      speed and not at goal, -0.01), ``arrival`` (first step at its goal, +2.0);
+    - groups: ``group_progress`` (m of the centre towards the goal, +1.0), ``overlap``
+      (intersection area with other groups times dt, m^2 s, -0.05), ``robot_mean`` (mean
+      reward of its robots, +1.0).
+
+    Contacts are the world's robot pairs in contact after the step (a pair counts when it
+    starts touching). Until ``SwarmSim`` exposes its last ``WorldStep``, they are found
+    from the positions (centres closer than ``2 r + contact_tolerance``), which is exact
+    under ``contact="slide"``; under ``"stall"`` the world also counts the pairs in which
+    one robot's move was blocked, so the term may then count fewer than the metrics.
+
+    ``infos[agent]["reward_terms"]`` holds the agent's unweighted terms,
+    ``infos[agent]["metrics"]`` the step's congestion metrics (``metrics.STEP_KEYS``; one
+    dict shared by all agents), and at the end of the episode
+    ``infos[agent]["episode_metrics"]`` the episode's ``SwarmSim.summary()`` (shared).
+
+    Starting State
+    --------------
+    Each group's robots are drawn from a normal distribution over its start area without
+    overlaps (``scenarios.place_robots``), at rest, facing their group's goal; each
+    group's ellipse is computed from its robots (Belta & Kumar), so that every robot
+    starts inside by ``r + 0.3`` m. ``reset(seed=s)`` places the robots exactly as
+    ``SwarmSim.reset(s)``; ``reset()`` without a seed continues from the last seed.
+
+    Episode End
+    -----------
+    Termination when every robot is inside its group's goal region (``SimStep.terminated``;
+    every group is at its goal); truncation after ``max_cycles`` steps (the scenario's
+    default unless given). All agents end together: after the final step
+    ``env.agents`` is empty and ``step`` raises until ``reset``.
+
+    Arguments
+    ---------
+    scenario : a name of ``swarm_envs.SCENARIOS`` (headon, crossing, epuck, shared_goal,
+        bottleneck, scale) or a ``Scenario``.
+    control : ``"robots"``, ``"groups"`` or ``"both"``.
+    max_cycles : steps before truncation (default: the scenario's).
+    render_mode : None, ``"rgb_array"`` or ``"human"``.
+    n_neighbors, n_nearby_groups : K and M of the observations (8 and 3).
+    sensing_radius : neighbour range (m); default the robot controller's repulsion range
+        ``delta + 2 r``.
+    reward_weights : dict of term name to weight, updating the defaults.
+    shape_control : add group shape actions (needs group agents).
+    robot_controller, group_controller : the scripted level that is not controlled
+        (``"hierarchical"`` / ``"flat"`` and ``"avoidance"`` / ``"straight"``).
+    hierarchical, group, flat : gain overrides for ``SwarmSim``.
+    **scenario_kwargs : keyword arguments of the scenario (``n_robots``, ``n_groups``,
+        ``robot_model``, ``contact``, ...), validated by the scenario.
+
+    Version History
+    ---------------
+    v0: initial release.
+    """
+
+    metadata: dict[str, Any] = {
+        "name": "swarm_envs/headon-v0",
+        "render_modes": ["rgb_array", "human"],
+        "render_fps": 20,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "headon",
+        control: str = "robots",
+        *,
+        max_cycles: int | None = None,
+        render_mode: str | None = None,
+        n_neighbors: int = 8,
+        n_nearby_groups: int = 3,
+        sensing_radius: float | None = None,
+        reward_weights: Mapping[str, float] | None = None,
+        shape_control: bool = False,
+        robot_controller: str = "hierarchical",
+        group_controller: str = "avoidance",
+        hierarchical: Any = None,
+        group: Any = None,
+        flat: Any = None,
+        **scenario_kwargs: Any,
+    ) -> None:
+        if not isinstance(control, str) or control not in CONTROL_MODES:
+            raise ValueError(f"unknown control {control!r}; valid: {', '.join(CONTROL_MODES)}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"unknown render_mode {render_mode!r}; valid: None, "
+                             f"{', '.join(self.metadata['render_modes'])}")
+        if not isinstance(shape_control, (bool, np.bool_)):
+            raise ValueError(f"shape_control must be True or False, got {shape_control!r}")
+        if shape_control and control == "robots":
+            raise ValueError("shape_control needs group agents: use control='groups' or "
+                             "'both'")
+        if max_cycles is not None and (isinstance(max_cycles, bool) or not isinstance(
+                max_cycles, (int, np.integer)) or max_cycles < 1):
+            raise ValueError(f"max_cycles must be an integer >= 1, got {max_cycles!r}")
+        if isinstance(scenario, str):
+            if scenario not in SCENARIOS:
+                raise ValueError(f"unknown scenario {scenario!r}; valid: "
+                                 f"{', '.join(SCENARIOS)}")
+            if max_cycles is not None:
+                scenario_kwargs["max_cycles"] = int(max_cycles)
+            scenario = make_scenario(scenario, **scenario_kwargs)
+        elif isinstance(scenario, Scenario):
+            if scenario_kwargs:
+                raise ValueError("scenario keyword arguments need a scenario name, got a "
+                                 f"Scenario and {sorted(scenario_kwargs)}")
+            if max_cycles is not None:
+                scenario = dataclasses.replace(scenario, max_cycles=int(max_cycles))
+        else:
+            raise ValueError(f"scenario must be a scenario name or a Scenario, got "
+                             f"{type(scenario).__name__}")
+
+        self.sim = SwarmSim(scenario, robot_controller=robot_controller,
+                            group_controller=group_controller, hierarchical=hierarchical,
+                            group=group, flat=flat)
+        self.scenario = scenario
+        self.control = control
+        self.render_mode = render_mode
+        self.max_cycles = int(scenario.max_cycles)
+        self.shape_control = bool(shape_control)
+        self.reward_weights = rw.resolve_weights(reward_weights)
+        self.metadata = {**type(self).metadata, "name": f"swarm_envs/{scenario.name}-v0"}
+        self.observer = ObservationBuilder(self.sim, n_neighbors, n_nearby_groups,
+                                           sensing_radius)
+        self.robot_layout = self.observer.robot_layout
+        self.group_layout = self.observer.group_layout
+
+        sim = self.sim
+        self.n_robots, self.n_groups = sim.n_robots, sim.n_groups
+        self.robot_agents: list[str] = [f"robot_{i}" for i in range(self.n_robots)]
+        self.group_agents: list[str] = [f"group_{j}" for j in range(self.n_groups)]
+        self._robots_act = control in ("robots", "both")
+        self._groups_act = control in ("groups", "both")
+        self.possible_agents: list[str] = ((self.robot_agents if self._robots_act else [])
+                                           + (self.group_agents if self._groups_act else []))
+        self._agent_kind = {**dict.fromkeys(self.robot_agents, "robot"),
+                            **dict.fromkeys(self.group_agents, "group")}
+        self._possible_set = frozenset(self.possible_agents)
+        self.agents: list[str] = []
+
+        # action scaling: acceleration (or velocity for the kinematic model) per unit
+        model = sim.model
+        self.robot_action_scale = float(model.max_speed if model.input_kind == "velocity"
+                                        else model.max_accel)
+        self.group_action_scale = float(sim.group_gains.max_accel)
+        self._group_action_dim = 5 if self.shape_control else 2
+        self._action_shape = {"robot": (2,), "group": (self._group_action_dim,)}
+        self._obs_spaces: dict[str, spaces.Box] = {}
+        self._act_spaces: dict[str, spaces.Box] = {}
+        self._space_bounds = {
+            "robot": (self.observer.robot_low, self.observer.robot_high),
+            "group": (self.observer.group_low, self.observer.group_high),
+        }
+        # the holonomic and kinematic models steer the body centres themselves
+        self._points_are_positions = sim.scenario.robot_model != "unicycle"
+        self._slow_speed = sim.tracker.slow_fraction * sim.tracker.max_speed
+        self._seed_rng: np.random.Generator | None = None
+        self._renderer: Any = None
+        self._has_reset = False
+        self.state_space = self._make_state_space()
+
+    # ------------------------------------------------------------------- spaces
+    def observation_space(self, agent: str) -> spaces.Box:
+        """The agent's observation space (the same object on every call)."""
+        space = self._obs_spaces.get(agent)
+        if space is None:
+            low, high = self._space_bounds[self._kind(agent)]
+            space = spaces.Box(low, high, dtype=np.float32)
+            self._obs_spaces[agent] = space
+        return space
+
+    def action_space(self, agent: str) -> spaces.Box:
+        """The agent's action space (the same object on every call)."""
+        space = self._act_spaces.get(agent)
+        if space is None:
+            shape = self._action_shape[self._kind(agent)]
+            space = spaces.Box(-1.0, 1.0, shape, dtype=np.float32)
+            self._act_spaces[agent] = space
+        return space
+
+    def _kind(self, agent: str) -> str:
+        if agent not in self._possible_set:
+            raise KeyError(f"unknown agent {agent!r}; this env's agents are "
+                           f"{self._agent_summary()}")
+        return self._agent_kind[agent]
+
+    def _agent_summary(self) -> str:
+        parts = []
+        if self._robots_act:
+            parts.append(f"robot_0 .. robot_{self.n_robots - 1}")
+        if self._groups_act:
+            parts.append(f"group_0 .. group_{self.n_groups - 1}")
+        return " and ".join(parts)
+
+    # -------------------------------------------------------------------- reset
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        """Start an episode; ``options`` is accepted and ignored.
+
+        ``seed`` gives the same start as ``SwarmSim.reset(seed)``; without one, the
+        episode's seed is drawn from the generator of the last seed (fresh entropy if
+        there never was one).
+        """
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+            self._seed_rng = np.random.default_rng(int(seed))
+            episode_seed = int(seed)
+        else:
+            if self._seed_rng is None:
+                self._seed_rng = np.random.default_rng()
+            episode_seed = int(self._seed_rng.integers(2**63 - 1))
+        sim = self.sim
+        sim.reset(episode_seed)
+        self._t = 0
+        self._reset_ellipses = sim.ellipses.copy()
+        self._robot_distance = np.linalg.norm(sim.robot_goals - sim.positions, axis=1)
+        self._group_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2], axis=1)
+        self._arrived = np.zeros(self.n_robots, dtype=bool)
+        self._contact_keys = np.empty(0, dtype=np.int64)
+        self.agents = list(self.possible_agents)
+        self._has_reset = True
+        obs = self._observations(sim.last_at_goal if self._groups_act else None)
+        infos: dict[str, dict[str, Any]] = {agent: {} for agent in self.agents}
+        return obs, infos
+
+    # --------------------------------------------------------------------- step
+    def check_action(self, agent: str, action: object) -> np.ndarray:
+        """Validate one agent's action without stepping; returns it clipped to [-1, 1] as
+        float64. Raises ValueError or TypeError naming the agent."""
+        if agent not in self._possible_set:
+            raise ValueError(f"unknown agent {agent!r}; this env's agents are "
+                             f"{self._agent_summary()}")
+        if agent not in self.agents:
+            raise ValueError(f"agent {agent!r} is not live (the episode has ended; call "
+                             f"reset())")
+        arr = _action_error(agent, action, self._action_shape[self._agent_kind[agent]])
+        arr = arr.astype(np.float64)
+        if not np.isfinite(arr).all():
+            raise ValueError(f"action for agent {agent!r} is not finite: {arr.tolist()}")
+        return np.clip(arr, -1.0, 1.0)
+
+    def _stack(self, names: list[str], actions: Mapping[str, object], shape: tuple[int, ...]
+               ) -> np.ndarray:
+        """The actions of ``names`` as one (n, d) float64 array clipped to [-1, 1]."""
+        values = [actions[a] for a in names]
+        for j, v in enumerate(values):
+            if type(v) is not np.ndarray or v.shape != shape or v.dtype.kind not in "fiu":
+                values[j] = _action_error(names[j], v, shape)
+        arr = np.array(values, dtype=np.float64)
+        finite = np.isfinite(arr)
+        if not finite.all():
+            row = int(np.flatnonzero(~finite.all(axis=1))[0])
+            raise ValueError(f"action for agent {names[row]!r} is not finite: "
+                             f"{arr[row].tolist()}")
+        return np.clip(arr, -1.0, 1.0, out=arr)
+
+    def _parse_actions(self, actions: Mapping[str, object]
+                       ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        if not isinstance(actions, Mapping):
+            raise TypeError(f"actions must be a dict of agent name to action, got "
+                            f"{type(actions).__name__}")
+        # live agents are all the possible agents (they end together), so a dict of the
+        # right length holding only known names holds every agent
+        if len(actions) != len(self.agents) or not self._possible_set.issuperset(actions):
+            unknown = [a for a in actions if a not in self._possible_set]
+            if unknown:
+                shown = ", ".join(repr(a) for a in unknown[:5])
+                raise ValueError(f"unknown agent(s) in actions: {shown}"
+                                 f"{' ...' if len(unknown) > 5 else ''}; this env's agents "
+                                 f"are {self._agent_summary()}")
+            missing = [a for a in self.agents if a not in actions]
+            shown = ", ".join(repr(a) for a in missing[:5])
+            raise ValueError(f"actions missing for agent(s) {shown}"
+                             f"{f' and {len(missing) - 5} more' if len(missing) > 5 else ''}"
+                             "; every live agent must act every step")
+        robot = (self._stack(self.robot_agents, actions, (2,)) if self._robots_act
+                 else None)
+        group = (self._stack(self.group_agents, actions, (self._group_action_dim,))
+                 if self._groups_act else None)
+        return robot, group
+
+    def _shaped_ellipses(self, shape_actions: np.ndarray) -> np.ndarray:
+        """The ellipses after one step of shape control (rotation, stretch), rate-limited
+        and bounded (``SHAPE_LIMITS``)."""
+        lim, dt = SHAPE_LIMITS, self.sim.dt
+        e = self.sim.ellipses.copy()
+        e[:, 2] += shape_actions[:, 0] * lim["rotation_rate"] * dt
+        start = self._reset_ellipses[:, 3:5]
+        axes = e[:, 3:5] * np.exp(shape_actions[:, 1:3] * lim["strain_rate"] * dt)
+        axes = np.clip(axes, lim["min_factor"] * start, lim["max_factor"] * start)
+        floor = lim["min_area_factor"] * start[:, 0] * start[:, 1]
+        grow = np.sqrt(np.maximum(1.0, floor / (axes[:, 0] * axes[:, 1])))
+        e[:, 3:5] = np.clip(axes * grow[:, None], lim["min_factor"] * start,
+                            lim["max_factor"] * start)
+        return e
+
+    def step(self, actions: Mapping[str, object]) -> tuple[
+            dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool],
+            dict[str, dict[str, Any]]]:
+        """Apply every live agent's action for one step of ``dt``.
+
+        The whole dict is validated first; a bad action raises (naming the agent) and
+        leaves the environment as it was.
+        """
+        if not self._has_reset:
+            raise RuntimeError("reset() must be called before step()")
+        if not self.agents:
+            raise RuntimeError("the episode has ended (every agent is done); call reset()")
+        robot_a, group_a = self._parse_actions(actions)
+        sim = self.sim
+        robot_u = None if robot_a is None else robot_a * self.robot_action_scale
+        group_u = None
+        old_ellipses = sim.ellipses
+        if group_a is not None:
+            group_u = group_a[:, :2] * self.group_action_scale
+            if self.shape_control:
+                sim.ellipses = self._shaped_ellipses(group_a[:, 2:])
+        try:
+            out = sim.step(robot_actions=robot_u, group_actions=group_u)
+        except Exception:
+            sim.ellipses = old_ellipses
+            raise
+        self._t += 1
+        terminated = bool(out.terminated)
+        truncated = (not terminated) and self._t >= self.max_cycles
+
+        # ---- rewards
+        positions = sim.positions
+        at_goal = sim.last_at_goal
+        distance = np.linalg.norm(sim.robot_goals - positions, axis=1)
+        velocities = sim.velocities
+        speeds = np.hypot(velocities[:, 0], velocities[:, 1])
+        tree = cKDTree(positions) if self.n_robots > 1 else None
+        begun, self._contact_keys = rw.begun_contacts_per_robot(
+            self._contact_pairs(), self._contact_keys, self.n_robots)
+        robot_terms = rw.robot_terms(self._robot_distance, distance, begun, speeds, at_goal,
+                                     self._arrived, self._slow_speed)
+        robot_reward = rw.weighted_sum(robot_terms, rw.ROBOT_TERMS, self.reward_weights)
+        self._robot_distance = distance
+        self._arrived |= at_goal
+
+        metrics = out.metrics
+        ended = terminated or truncated
+        summary = sim.summary() if ended else None
+        names = self.agents
+        rewards: dict[str, float] = {}
+        infos: dict[str, dict[str, Any]] = {}
+        if self._robots_act:
+            rewards.update(zip(self.robot_agents, robot_reward.tolist(), strict=True))
+            infos.update(self._infos(self.robot_agents, rw.ROBOT_TERMS, robot_terms,
+                                     metrics, summary))
+        if self._groups_act:
+            g_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2], axis=1)
+            g_terms = rw.group_terms(self._group_distance, g_distance,
+                                     rw.group_overlap_areas(sim.ellipses), sim.dt,
+                                     robot_reward, sim.group_of)
+            self._group_distance = g_distance
+            g_reward = rw.weighted_sum(g_terms, rw.GROUP_TERMS, self.reward_weights)
+            rewards.update(zip(self.group_agents, g_reward.tolist(), strict=True))
+            infos.update(self._infos(self.group_agents, rw.GROUP_TERMS, g_terms, metrics,
+                                     summary))
+        else:
+            self._group_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2],
+                                                  axis=1)
+
+        obs = self._observations(at_goal, tree)
+        terminations = dict.fromkeys(names, terminated)
+        truncations = dict.fromkeys(names, truncated)
+        if ended:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    @staticmethod
+    def _infos(names: list[str], term_names: tuple[str, ...], terms: np.ndarray,
+               metrics: dict[str, float], summary: dict | None) -> dict[str, dict]:
+        term_dicts = map(dict, map(zip, repeat(term_names), terms.tolist()))
+        if summary is None:
+            return {a: {"reward_terms": rt, "metrics": metrics}
+                    for a, rt in zip(names, term_dicts, strict=True)}
+        return {a: {"reward_terms": rt, "metrics": metrics, "episode_metrics": summary}
+                for a, rt in zip(names, term_dicts, strict=True)}
+
+    def _contact_pairs(self) -> np.ndarray:
+        """Robot pairs in contact after the step, as the world reports them (under
+        ``stall`` these include the pairs in which one robot's move was blocked)."""
+        return self.sim.last_world_step.contact_pairs
+
+    def _observations(self, at_goal: np.ndarray | None, tree: cKDTree | None = None
+                      ) -> dict[str, np.ndarray]:
+        """The observation dict; ``tree`` is a cKDTree on the robots' positions, reused
+        for the neighbour query when the control points are the positions."""
+        obs: dict[str, np.ndarray] = {}
+        if self._robots_act:
+            if tree is not None and not self._points_are_positions:
+                tree = None
+            rows = self.observer.robots(self.sim, tree)
+            obs.update(zip(self.robot_agents, rows, strict=True))
+        if self._groups_act:
+            rows = self.observer.groups(self.sim, at_goal)
+            obs.update(zip(self.group_agents, rows, strict=True))
+        return obs
+
+    # ------------------------------------------------------------ array faces
+    def robot_observations(self) -> np.ndarray:
+        """(N, D) float32 observations of every robot now (robot agents or not)."""
+        return self.observer.robots(self.sim)
+
+    def group_observations(self) -> np.ndarray:
+        """(G, D) float32 observations of every group now (group agents or not)."""
+        return self.observer.groups(self.sim)
+
+    # -------------------------------------------------------------------- state
+    def _make_state_space(self) -> spaces.Box:
+        n, g = self.n_robots, self.n_groups
+        xmin, ymin, xmax, ymax = self.scenario.arena
+        reach = max(abs(xmin), abs(ymin), abs(xmax), abs(ymax)) + self.observer.length_bound
+        v, length = self.observer.speed_bound, self.observer.length_bound
+        per_robot = [reach, reach, v, v, 1.0, 1.0]
+        per_group_high = [reach, reach, 1.0, 1.0, length, length, v, v, reach, reach]
+        per_group_low = [-reach, -reach, -1.0, -1.0, 0.0, 0.0, -v, -v, -reach, -reach]
+        high = np.concatenate([np.tile(per_robot, n), np.tile(per_group_high, g)])
+        low = np.concatenate([-np.tile(per_robot, n), np.tile(per_group_low, g)])
+        return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+    def state(self) -> np.ndarray:
+        """Global state for centralised critics, float32: per robot ``x, y, vx, vy, cos,
+        sin`` (heading), then per group ``x, y, cos, sin`` (theta), ``s, t, vx, vy`` and its
+        goal ``x, y``; absolute world coordinates, clipped into ``state_space``."""
+        if not self._has_reset:
+            raise RuntimeError("reset() must be called before state()")
+        sim = self.sim
+        h = sim.headings
+        robots = np.column_stack([sim.positions, sim.velocities, np.cos(h), np.sin(h)])
+        e = sim.ellipses
+        groups = np.column_stack([e[:, :2], np.cos(e[:, 2]), np.sin(e[:, 2]), e[:, 3:5],
+                                  sim.group_velocities, sim.group_goals])
+        out = np.concatenate([robots.ravel(), groups.ravel()]).astype(np.float32)
+        return np.clip(out, self.state_space.low, self.state_space.high, out=out)
+
+    # ------------------------------------------------------------------- render
+    def render(self) -> np.ndarray | None:
+        """Draw the current state with ``swarm_envs.render.Renderer``: an (H, W, 3) uint8
+        frame in ``"rgb_array"`` mode, a window in ``"human"`` mode (returns None)."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass "
+                                  "render_mode='rgb_array' or 'human' to the env")
+            return None
+        if not self._has_reset:
+            raise RuntimeError("reset() must be called before render()")
+        if self._renderer is None:
+            try:
+                from swarm_envs.render import Renderer
+            except ImportError as exc:
+                raise NotImplementedError(
+                    "rendering needs swarm_envs.render and pygame-ce "
+                    "(pip install 'swarm_envs[render]')") from exc
+            self._renderer = Renderer(render_fps=self.metadata["render_fps"],
+                                      caption=self.metadata["name"])
+        return self._renderer.render(self.sim, self.render_mode)
+
+    def close(self) -> None:
+        """Close the render window, if any."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __repr__(self) -> str:
+        return (f"SwarmEnv({self.scenario.name!r}, control={self.control!r}, "
+                f"n_robots={self.n_robots}, n_groups={self.n_groups})")
+
+
+class ActionCheckWrapper(BaseWrapper):
+    """AEC wrapper that validates each action when it is given (the parallel env only
+    sees the actions at the end of a cycle): an action with NaN or infinity, a wrong
+    shape or dtype raises at once, naming the agent, and is not stored. Finite
+    out-of-range actions pass (the env clips them), unlike PettingZoo's
+    ``AssertOutOfBoundsWrapper``."""
+
+    def step(self, action: Any) -> None:
+        agent = self.env.agent_selection
+        done = self.env.terminations[agent] or self.env.truncations[agent]
+        if not (done and action is None):
+            self.env.unwrapped.check_action(agent, action)
+        self.env.step(action)
+
+    def __str__(self) -> str:
+        return str(self.env)
+
+
+def parallel_env(scenario: str | Scenario = "headon", control: str = "robots",
+                 **kwargs: Any) -> SwarmEnv:
+    """The parallel environment; see ``SwarmEnv`` for the arguments."""
+    return SwarmEnv(scenario, control, **kwargs)
+
+
+def env(scenario: str | Scenario = "headon", control: str = "robots",
+        **kwargs: Any) -> pettingzoo.AECEnv:
+    """The AEC environment: ``parallel_env`` through ``parallel_to_aec``, with an
+    immediate per-agent action check inside PettingZoo's ``OrderEnforcingWrapper``."""
+    par = SwarmEnv(scenario, control, **kwargs)
+    return OrderEnforcingWrapper(ActionCheckWrapper(parallel_to_aec_wrapper(par)))
+
+
+def register_environments() -> list[str]:
+    """Register every scenario as ``swarm_envs/<scenario>-v0`` in PettingZoo's parallel
+    and AEC registries (skipping ids already there); returns the ids."""
+    ids = []
+    for name in SCENARIOS:
+        env_id = f"swarm_envs/{name}-v0"
+        for kind, entry in (("parallel", "swarm_envs.env:parallel_env"),
+                            ("aec", "swarm_envs.env:env")):
+            registry = (pettingzoo.parallel_registry if kind == "parallel"
+                        else pettingzoo.aec_registry)
+            if env_id not in registry:
+                pettingzoo.register(kind, env_id, entry_point=entry, kwargs={"scenario": name})
+        ids.append(env_id)
+    return ids

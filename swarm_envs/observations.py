@@ -1,0 +1,537 @@
+"""Fixed-size local observations of robots and groups (DESIGN 6), as array functions.
+
+What a robot of the paper knows: its own motion, its group's abstraction ``a_j`` and its
+place in it, its goals, its K nearest neighbours within a sensing radius and the
+abstractions of the M nearest other groups. What a group (the high-level agent) knows:
+its own abstraction and goal, the M nearest other groups, and summaries of its robots.
+
+Every function here works on whole arrays: one call returns the observations of all
+robots, (N, D) float32, or of all groups, (G, D) float32, with one ``scipy`` cKDTree query
+for every robot's K nearest neighbours and no Python loop over robots. An
+``ObservationLayout`` names the fields, so that policies read them by name
+(``layout.get(obs, "neighbors")``, ``layout.column(obs, "neighbors", "mask")``).
+
+Conventions
+-----------
+- All vectors are in the world frame and relative: an observation uses only differences
+  of positions, so it is unchanged when the whole scene is translated. Lengths are in
+  metres, velocities in m/s, angles as (cos, sin).
+- "Relative position of X" is ``X - observer``: the vector from the observer to X. The
+  robot's observer point is its control point (``SwarmSim.control_points()``, the point
+  its controller steers: the body centre for the holonomic and kinematic models, the
+  offset point for the unicycle); every robot position below is a control point.
+- An ellipse's orientation is given as (cos theta, sin theta) of the sim's theta; theta
+  and theta + pi describe the same ellipse (its semi-axes s, t stay with their axes).
+- Padding rows (fewer than K neighbours in range, fewer than M other groups) are all
+  zeros, including their mask, which is 1 for a real entry and 0 for padding.
+- Observations are clipped into their ``Box`` bounds (``ObservationBuilder.low/high``):
+  lengths to ``+-length_bound`` (default twice the arena diagonal), velocities to
+  ``+-speed_bound`` (default four times the robots' top speed). Inside the arena the
+  clip never binds; it keeps a group an outside policy drove far away inside the space.
+
+Robot observation (K = ``n_neighbors``, default 8; M = ``n_nearby_groups``, default 3;
+the size is 16 + 6 K + 9 M, 91 by default)
+
+=================  ========  ==============================================================
+field              shape     content
+=================  ========  ==============================================================
+velocity           (2,)      velocity of the robot's control point
+pos_in_group       (2,)      robot - its group's centre (the robot's place in ``a_j``)
+group_shape        (4,)      own group: cos theta, sin theta, s, t (semi-axes, m)
+group_velocity     (2,)      own group's velocity
+goal               (2,)      own goal - robot (the flat baseline's goal, ``robot_goals``)
+group_goal         (2,)      own group's goal - robot
+heading            (2,)      cos, sin of the robot's heading
+neighbors          (K, 6)    K nearest robots within ``sensing_radius``, nearest first:
+                             dx, dy (neighbour - robot), dvx, dvy (neighbour's velocity -
+                             robot's), same_group (1 or 0), mask
+nearby_groups      (M, 9)    M other groups whose border is nearest (smallest radial
+                             distance ``phi`` of the robot to the border), nearest first:
+                             dx, dy (centre - robot), cos, sin (theta), s, t, vx, vy
+                             (the group's velocity), mask
+=================  ========  ==============================================================
+
+Group observation (size 11 + 9 M, 38 by default)
+
+=================  ========  ==============================================================
+field              shape     content
+=================  ========  ==============================================================
+goal               (2,)      goal - group centre
+velocity           (2,)      group velocity
+shape              (4,)      cos theta, sin theta, s, t
+nearby_groups      (M, 9)    M other groups with the nearest centres, nearest first: dx, dy
+                             (centre - own centre), cos, sin, s, t, vx, vy, mask
+robots             (3,)      inside (fraction of its robots inside its ellipse),
+                             mean_phi (mean signed radial distance of its robots to its
+                             border, m, negative inside), at_goal (fraction at their goal)
+=================  ========  ==============================================================
+
+The group summaries use the robots' body centres, as the metrics do (``cohesion``,
+``at_goal``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from swarm_envs import geometry
+
+if TYPE_CHECKING:
+    from swarm_envs.sim import SwarmSim
+
+__all__ = [
+    "GROUP_COLUMNS",
+    "NEIGHBOR_COLUMNS",
+    "ROBOT_SUMMARY_COLUMNS",
+    "Field",
+    "ObservationBuilder",
+    "ObservationLayout",
+    "group_layout",
+    "group_observations",
+    "robot_layout",
+    "robot_observations",
+]
+
+#: Columns of one neighbour entry of a robot observation.
+NEIGHBOR_COLUMNS: tuple[str, ...] = ("dx", "dy", "dvx", "dvy", "same_group", "mask")
+#: Columns of one other-group entry (robot and group observations alike).
+GROUP_COLUMNS: tuple[str, ...] = ("dx", "dy", "cos", "sin", "s", "t", "vx", "vy", "mask")
+#: Columns of a group observation's robot summaries.
+ROBOT_SUMMARY_COLUMNS: tuple[str, ...] = ("inside", "mean_phi", "at_goal")
+
+# What each column measures, for the bounds: "length", "speed", "unit" ([-1, 1]) or
+# "fraction" ([0, 1]); "positive_length" for semi-axes ([0, L]).
+_KIND = {
+    "dx": "length", "dy": "length", "dvx": "speed", "dvy": "speed", "vx": "speed",
+    "vy": "speed", "cos": "unit", "sin": "unit", "s": "positive_length",
+    "t": "positive_length", "same_group": "fraction", "mask": "fraction",
+    "inside": "fraction", "mean_phi": "length", "at_goal": "fraction",
+}
+
+
+@dataclass(frozen=True)
+class Field:
+    """One named field of an observation vector.
+
+    Attributes
+    ----------
+    name : field name.
+    start, stop : the field's columns in the flat observation, ``obs[..., start:stop]``.
+    shape : the field's shape per agent, e.g. ``(2,)`` or ``(K, 6)`` (row-major).
+    columns : names along the field's last axis.
+    description : what it holds.
+    """
+
+    name: str
+    start: int
+    stop: int
+    shape: tuple[int, ...]
+    columns: tuple[str, ...]
+    description: str
+
+    @property
+    def slice(self) -> slice:
+        """``slice(start, stop)`` into the flat observation."""
+        return slice(self.start, self.stop)
+
+    @property
+    def size(self) -> int:
+        return self.stop - self.start
+
+
+class ObservationLayout:
+    """The named fields of a flat observation vector, in order.
+
+    Parameters
+    ----------
+    fields : sequence of ``(name, shape, columns, description)``; the fields are laid out
+        one after the other, each row-major.
+    """
+
+    def __init__(self, fields: list[tuple[str, tuple[int, ...], tuple[str, ...], str]]) -> None:
+        built, start = [], 0
+        for name, shape, columns, description in fields:
+            if shape[-1] != len(columns):
+                raise ValueError(f"field {name!r}: {len(columns)} column names for shape "
+                                 f"{shape}")
+            size = math.prod(shape)
+            built.append(Field(name, start, start + size, tuple(shape), tuple(columns),
+                               description))
+            start += size
+        self.fields: tuple[Field, ...] = tuple(built)
+        self.size: int = start
+        self._by_name = {f.name: f for f in self.fields}
+
+    def __getitem__(self, name: str) -> Field:
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise KeyError(f"no observation field {name!r}; fields: {self.names}") from None
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._by_name
+
+    def __len__(self) -> int:
+        return len(self.fields)
+
+    def __repr__(self) -> str:
+        return f"ObservationLayout({', '.join(f'{f.name}{f.shape}' for f in self.fields)})"
+
+    @property
+    def names(self) -> list[str]:
+        return [f.name for f in self.fields]
+
+    def slices(self) -> list[tuple[str, slice]]:
+        """``[(name, slice), ...]`` in order."""
+        return [(f.name, f.slice) for f in self.fields]
+
+    def get(self, obs: np.ndarray, name: str) -> np.ndarray:
+        """The field ``name`` of one observation ``(D,)`` or a batch ``(..., D)``, shaped
+        ``(..., *field.shape)`` (a view where possible)."""
+        f = self[name]
+        obs = np.asarray(obs)
+        return obs[..., f.start:f.stop].reshape(obs.shape[:-1] + f.shape)
+
+    def column(self, obs: np.ndarray, name: str, column: str) -> np.ndarray:
+        """One named column of a field, e.g. ``column(obs, "neighbors", "mask")`` gives the
+        ``(..., K)`` neighbour masks."""
+        f = self[name]
+        if column not in f.columns:
+            raise KeyError(f"field {name!r} has no column {column!r}; columns: {f.columns}")
+        return self.get(obs, name)[..., f.columns.index(column)]
+
+    def table(self) -> str:
+        """The layout as a markdown table (field, columns, shape, content)."""
+        lines = ["| field | columns | shape | content |", "|---|---|---|---|"]
+        for f in self.fields:
+            lines.append(f"| {f.name} | {f.start}:{f.stop} | {f.shape} | {f.description} |")
+        return "\n".join(lines)
+
+    def bounds(self, length_bound: float, speed_bound: float) -> tuple[np.ndarray, np.ndarray]:
+        """float32 ``(low, high)`` for a ``Box``: lengths within ``+-length_bound`` (m),
+        semi-axes within ``[0, length_bound]``, velocities within ``+-speed_bound``,
+        cos/sin within ``[-1, 1]``, flags, masks and fractions within ``[0, 1]``."""
+        ranges = {"length": (-length_bound, length_bound),
+                  "positive_length": (0.0, length_bound),
+                  "speed": (-speed_bound, speed_bound),
+                  "unit": (-1.0, 1.0), "fraction": (0.0, 1.0)}
+        low = np.empty(self.size, dtype=np.float32)
+        high = np.empty(self.size, dtype=np.float32)
+        for f in self.fields:
+            lo = np.array([ranges[_KIND[c]][0] for c in f.columns], dtype=np.float32)
+            hi = np.array([ranges[_KIND[c]][1] for c in f.columns], dtype=np.float32)
+            reps = f.size // len(f.columns)
+            low[f.slice] = np.tile(lo, reps)
+            high[f.slice] = np.tile(hi, reps)
+        return low, high
+
+
+def robot_layout(n_neighbors: int = 8, n_nearby_groups: int = 3) -> ObservationLayout:
+    """The layout of a robot observation (see the module docstring's table)."""
+    return ObservationLayout([
+        ("velocity", (2,), ("vx", "vy"), "velocity of the robot's control point"),
+        ("pos_in_group", (2,), ("dx", "dy"), "robot - its group's centre"),
+        ("group_shape", (4,), ("cos", "sin", "s", "t"),
+         "own group's orientation (cos, sin theta) and semi-axes"),
+        ("group_velocity", (2,), ("vx", "vy"), "own group's velocity"),
+        ("goal", (2,), ("dx", "dy"), "own goal - robot"),
+        ("group_goal", (2,), ("dx", "dy"), "own group's goal - robot"),
+        ("heading", (2,), ("cos", "sin"), "cos, sin of the robot's heading"),
+        ("neighbors", (n_neighbors, 6), NEIGHBOR_COLUMNS,
+         "nearest robots within the sensing radius, nearest first"),
+        ("nearby_groups", (n_nearby_groups, 9), GROUP_COLUMNS,
+         "other groups with the nearest borders, nearest first"),
+    ])
+
+
+def group_layout(n_nearby_groups: int = 3) -> ObservationLayout:
+    """The layout of a group observation (see the module docstring's table)."""
+    return ObservationLayout([
+        ("goal", (2,), ("dx", "dy"), "goal - group centre"),
+        ("velocity", (2,), ("vx", "vy"), "group velocity"),
+        ("shape", (4,), ("cos", "sin", "s", "t"), "orientation (cos, sin theta), semi-axes"),
+        ("nearby_groups", (n_nearby_groups, 9), GROUP_COLUMNS,
+         "other groups with the nearest centres, nearest first"),
+        ("robots", (3,), ROBOT_SUMMARY_COLUMNS,
+         "fraction inside the ellipse, mean radial distance, fraction at goal"),
+    ])
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _nearest_groups(distance: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices ``(A, m)`` of the m smallest finite entries of each row of ``distance``
+    (A, G) in ascending order (ties by index), and their validity mask."""
+    a, g = distance.shape
+    take = min(m, g)
+    if take == 0:
+        return np.zeros((a, m), dtype=np.intp), np.zeros((a, m), dtype=bool)
+    order = np.argsort(distance, axis=1, kind="stable")[:, :take]
+    valid = np.isfinite(np.take_along_axis(distance, order, axis=1))
+    if take < m:
+        order = np.concatenate([order, np.zeros((a, m - take), dtype=order.dtype)], axis=1)
+        valid = np.concatenate([valid, np.zeros((a, m - take), dtype=bool)], axis=1)
+    return order, valid
+
+
+def _group_entries(index: np.ndarray, valid: np.ndarray, origin: np.ndarray,
+                   ellipses: np.ndarray, group_velocities: np.ndarray) -> np.ndarray:
+    """``(A, m, 9)`` other-group entries (GROUP_COLUMNS) relative to ``origin`` (A, 2)."""
+    e = ellipses[index]  # (A, m, 5)
+    out = np.empty(index.shape + (9,))
+    out[..., 0:2] = e[..., 0:2] - origin[:, None, :]
+    out[..., 2] = np.cos(e[..., 2])
+    out[..., 3] = np.sin(e[..., 2])
+    out[..., 4:6] = e[..., 3:5]
+    out[..., 6:8] = group_velocities[index]
+    out[..., 8] = 1.0
+    out *= valid[..., None]
+    return out
+
+
+def _shape_columns(ellipses: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.cos(ellipses[:, 2]), np.sin(ellipses[:, 2]), ellipses[:, 3],
+                            ellipses[:, 4]])
+
+
+# ------------------------------------------------------------------------ observations
+
+
+def robot_observations(
+    points: np.ndarray,
+    velocities: np.ndarray,
+    headings: np.ndarray,
+    group_of: np.ndarray,
+    ellipses: np.ndarray,
+    group_velocities: np.ndarray,
+    robot_goals: np.ndarray,
+    group_goals: np.ndarray,
+    *,
+    n_neighbors: int = 8,
+    n_nearby_groups: int = 3,
+    sensing_radius: float = math.inf,
+    low: np.ndarray | None = None,
+    high: np.ndarray | None = None,
+    tree: cKDTree | None = None,
+) -> np.ndarray:
+    """Observations of every robot, ``(N, D)`` float32 in ``robot_layout`` order.
+
+    Parameters
+    ----------
+    points, velocities : (N, 2) the robots' control points and their velocities.
+    headings : (N,) robot headings (rad).
+    group_of : (N,) int group of each robot.
+    ellipses : (G, 5) group abstractions ``[x, y, theta, s, t]``.
+    group_velocities : (G, 2) group velocities.
+    robot_goals : (N, 2) each robot's own goal.
+    group_goals : (G, 2) each group's goal.
+    n_neighbors : K, neighbour slots.
+    n_nearby_groups : M, other-group slots.
+    sensing_radius : neighbours farther than this (centre to centre, m) are masked out.
+    low, high : optional float32 bounds (``ObservationLayout.bounds``) to clip into.
+    tree : optional ``cKDTree`` already built on ``points`` (saves building one).
+
+    Returns
+    -------
+    (N, 16 + 6 K + 9 M) float32 array.
+    """
+    n = len(points)
+    g = len(ellipses)
+    k, m = n_neighbors, n_nearby_groups
+    own = ellipses[group_of]
+    out = np.empty((n, 16 + 6 * k + 9 * m), dtype=np.float32)
+    out[:, 0:2] = velocities
+    out[:, 2:4] = points - own[:, 0:2]
+    out[:, 4] = np.cos(own[:, 2])
+    out[:, 5] = np.sin(own[:, 2])
+    out[:, 6:8] = own[:, 3:5]
+    out[:, 8:10] = group_velocities[group_of]
+    out[:, 10:12] = robot_goals - points
+    out[:, 12:14] = group_goals[group_of] - points
+    out[:, 14] = np.cos(headings)
+    out[:, 15] = np.sin(headings)
+
+    # K nearest neighbours: one KD-tree query for all robots (k + 1 to skip the robot
+    # itself, which need not come first when two control points coincide).
+    if k > 0:
+        if n > 1:
+            if tree is None:
+                tree = cKDTree(points)
+            dist, idx = tree.query(points, k=k + 1, distance_upper_bound=sensing_radius)
+            dist = dist.reshape(n, k + 1)
+            idx = idx.reshape(n, k + 1)
+            rows = np.arange(n)
+            if np.array_equal(idx[:, 0], rows):
+                idx = idx[:, 1:]
+            else:
+                # a stable sort moves the robot itself to the back, keeping distance order
+                keep = np.argsort(idx == rows[:, None], axis=1, kind="stable")[:, :k]
+                idx = np.take_along_axis(idx, keep, axis=1)
+            valid = idx < n  # missing neighbours come back as index n (distance inf)
+            # one gather of [x, y, vx, vy, group] rows, minus the robot's own row
+            state = np.empty((n, 6))
+            state[:, 0:2] = points
+            state[:, 2:4] = velocities
+            state[:, 4] = group_of
+            state[:, 5] = 0.0
+            nb = state[np.where(valid, idx, 0)]
+            nb -= state[:, None, :]
+            nb[..., 4] = nb[..., 4] == 0.0
+            nb[..., 5] = 1.0
+            nb *= valid[..., None]
+            out[:, 16:16 + 6 * k] = nb.reshape(n, 6 * k)
+        else:
+            out[:, 16:16 + 6 * k] = 0.0
+
+    # M other groups with the nearest borders (radial distance phi), own group excluded.
+    if m > 0:
+        phi = geometry.radial_distance(points[:, None, :], ellipses[None, :, :])  # (N, G)
+        phi[np.arange(n), group_of] = np.inf
+        index, valid = _nearest_groups(phi, m) if g > 1 else (
+            np.zeros((n, m), dtype=np.intp), np.zeros((n, m), dtype=bool))
+        entries = _group_entries(index, valid, points, ellipses, group_velocities)
+        out[:, 16 + 6 * k:] = entries.reshape(n, 9 * m)
+
+    if low is not None and high is not None:
+        np.clip(out, low, high, out=out)
+    return out
+
+
+def group_observations(
+    ellipses: np.ndarray,
+    group_velocities: np.ndarray,
+    group_goals: np.ndarray,
+    group_of: np.ndarray,
+    robot_positions: np.ndarray,
+    at_goal: np.ndarray,
+    *,
+    n_nearby_groups: int = 3,
+    low: np.ndarray | None = None,
+    high: np.ndarray | None = None,
+) -> np.ndarray:
+    """Observations of every group, ``(G, D)`` float32 in ``group_layout`` order.
+
+    Parameters
+    ----------
+    ellipses : (G, 5) group abstractions.
+    group_velocities : (G, 2).
+    group_goals : (G, 2).
+    group_of : (N,) int group of each robot.
+    robot_positions : (N, 2) robot body centres (for the summaries).
+    at_goal : (N,) bool, robots at their goal.
+    n_nearby_groups : M, other-group slots.
+    low, high : optional float32 bounds to clip into.
+
+    Returns
+    -------
+    (G, 11 + 9 M) float32 array.
+    """
+    g = len(ellipses)
+    m = n_nearby_groups
+    out = np.empty((g, 11 + 9 * m), dtype=np.float32)
+    centres = ellipses[:, 0:2]
+    out[:, 0:2] = group_goals - centres
+    out[:, 2:4] = group_velocities
+    out[:, 4:8] = _shape_columns(ellipses)
+    if m > 0:
+        diff = centres[None, :, :] - centres[:, None, :]
+        dist = np.hypot(diff[..., 0], diff[..., 1])
+        np.fill_diagonal(dist, np.inf)
+        index, valid = _nearest_groups(dist, m)
+        out[:, 8:8 + 9 * m] = _group_entries(index, valid, centres, ellipses,
+                                             group_velocities).reshape(g, 9 * m)
+    sizes = np.bincount(group_of, minlength=g).astype(float)
+    phi = geometry.radial_distance(robot_positions, ellipses[group_of])
+    out[:, -3] = np.bincount(group_of, weights=phi < 0, minlength=g) / sizes
+    out[:, -2] = np.bincount(group_of, weights=phi, minlength=g) / sizes
+    out[:, -1] = np.bincount(group_of, weights=at_goal, minlength=g) / sizes
+    if low is not None and high is not None:
+        np.clip(out, low, high, out=out)
+    return out
+
+
+class ObservationBuilder:
+    """Observations of a ``SwarmSim``'s robots and groups with fixed settings.
+
+    Parameters
+    ----------
+    sim : the simulation (its arena and top speed set the default bounds).
+    n_neighbors : K, neighbour slots of a robot observation (>= 0).
+    n_nearby_groups : M, other-group slots (>= 0).
+    sensing_radius : robots farther than this (m) are not neighbours; None gives the
+        sensing range of the sim's robot controller (its local repulsion's ``delta`` plus
+        one robot diameter: the paper's N_i, centre to centre).
+    length_bound, speed_bound : observation bounds (m, m/s); None gives twice the arena
+        diagonal and four times the robots' top speed.
+
+    Attributes
+    ----------
+    robot_layout, group_layout : the layouts.
+    robot_low, robot_high, group_low, group_high : float32 ``Box`` bounds.
+    """
+
+    def __init__(self, sim: SwarmSim, n_neighbors: int = 8, n_nearby_groups: int = 3,
+                 sensing_radius: float | None = None, length_bound: float | None = None,
+                 speed_bound: float | None = None) -> None:
+        for name, value in (("n_neighbors", n_neighbors), ("n_nearby_groups", n_nearby_groups)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+        if sensing_radius is None:
+            gains = sim.flat_gains if sim.robot_controller == "flat" else sim.hierarchical_gains
+            sensing_radius = gains.repulsion.delta + 2.0 * sim.radius
+        sensing_radius = _positive("sensing_radius", sensing_radius, allow_inf=True)
+        xmin, ymin, xmax, ymax = sim.scenario.arena
+        if length_bound is None:
+            length_bound = 2.0 * math.hypot(xmax - xmin, ymax - ymin)
+        if speed_bound is None:
+            speed_bound = 4.0 * sim.scenario.max_speed
+        self.length_bound = _positive("length_bound", length_bound)
+        self.speed_bound = _positive("speed_bound", speed_bound)
+        self.n_neighbors = int(n_neighbors)
+        self.n_nearby_groups = int(n_nearby_groups)
+        self.sensing_radius = sensing_radius
+        self.robot_layout = robot_layout(self.n_neighbors, self.n_nearby_groups)
+        self.group_layout = group_layout(self.n_nearby_groups)
+        self.robot_low, self.robot_high = self.robot_layout.bounds(self.length_bound,
+                                                                   self.speed_bound)
+        self.group_low, self.group_high = self.group_layout.bounds(self.length_bound,
+                                                                   self.speed_bound)
+
+    def robots(self, sim: SwarmSim, tree: cKDTree | None = None) -> np.ndarray:
+        """(N, D) float32 robot observations of the sim's current state; ``tree``, if
+        given, must be a ``cKDTree`` on the control points (``sim.control_points()[0]``)."""
+        points, velocities = sim.control_points()
+        return robot_observations(
+            points, velocities, sim.headings, sim.group_of, sim.ellipses,
+            sim.group_velocities, sim.robot_goals, sim.group_goals,
+            n_neighbors=self.n_neighbors, n_nearby_groups=self.n_nearby_groups,
+            sensing_radius=self.sensing_radius, low=self.robot_low, high=self.robot_high,
+            tree=tree)
+
+    def groups(self, sim: SwarmSim, at_goal: np.ndarray | None = None) -> np.ndarray:
+        """(G, D) float32 group observations of the sim's current state."""
+        if at_goal is None:
+            at_goal = sim.at_goal()
+        return group_observations(
+            sim.ellipses, sim.group_velocities, sim.group_goals, sim.group_of,
+            sim.positions, at_goal, n_nearby_groups=self.n_nearby_groups,
+            low=self.group_low, high=self.group_high)
+
+
+def _positive(name: str, value: object, allow_inf: bool = False) -> float:
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be a positive number, got {value!r}")
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
+    if math.isnan(v) or v <= 0 or (math.isinf(v) and not allow_inf):
+        raise ValueError(f"{name} must be a positive {'' if allow_inf else 'finite '}"
+                         f"number, got {value!r}")
+    return v

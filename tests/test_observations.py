@@ -1,0 +1,294 @@
+"""Observations: layouts, shapes and bounds, masks, hand-checked vectors, invariance."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+import numpy as np
+import pytest
+
+from swarm_envs import geometry
+from swarm_envs import observations as obs_mod
+from swarm_envs.env import SwarmEnv, parallel_env
+from swarm_envs.observations import (
+    GROUP_COLUMNS,
+    NEIGHBOR_COLUMNS,
+    group_layout,
+    group_observations,
+    robot_layout,
+    robot_observations,
+)
+from swarm_envs.scenarios import make_scenario
+
+# A tiny hand-made scene: 4 robots in 2 groups, ellipses axis-aligned / rotated.
+POINTS = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0], [10.0, 0.0]])
+VELS = np.array([[0.1, 0.0], [0.0, 0.2], [-0.1, 0.1], [0.0, -0.3]])
+HEADINGS = np.array([0.0, np.pi / 2, np.pi, -np.pi / 2])
+GROUP_OF = np.array([0, 0, 0, 1])
+ELLIPSES = np.array([[0.5, 0.5, 0.0, 2.0, 1.5], [10.0, 1.0, np.pi / 4, 1.0, 0.5]])
+GROUP_VELS = np.array([[0.3, 0.0], [-0.3, 0.1]])
+ROBOT_GOALS = np.array([[5.0, 0.0], [6.0, 0.0], [5.0, 2.0], [0.0, 0.0]])
+GROUP_GOALS = np.array([[5.5, 0.5], [0.0, 1.0]])
+
+
+def _robots(points=POINTS, ellipses=ELLIPSES, robot_goals=ROBOT_GOALS,
+            group_goals=GROUP_GOALS, **kw):
+    kw.setdefault("n_neighbors", 4)
+    kw.setdefault("n_nearby_groups", 2)
+    return robot_observations(points, VELS, HEADINGS, GROUP_OF, ellipses, GROUP_VELS,
+                              robot_goals, group_goals, **kw)
+
+
+def _groups(points=POINTS, ellipses=ELLIPSES, group_goals=GROUP_GOALS, **kw):
+    kw.setdefault("n_nearby_groups", 2)
+    at_goal = np.array([False, True, False, False])
+    return group_observations(ellipses, GROUP_VELS, group_goals, GROUP_OF, points, at_goal,
+                              **kw)
+
+
+# ------------------------------------------------------------------------------- layouts
+def test_layout_sizes_and_names() -> None:
+    lay = robot_layout(8, 3)
+    assert lay.size == 16 + 6 * 8 + 9 * 3 == 91
+    assert lay.names == ["velocity", "pos_in_group", "group_shape", "group_velocity", "goal",
+                         "group_goal", "heading", "neighbors", "nearby_groups"]
+    assert lay["neighbors"].shape == (8, 6) and lay["neighbors"].columns == NEIGHBOR_COLUMNS
+    assert lay["nearby_groups"].columns == GROUP_COLUMNS
+    # fields tile the vector without gaps
+    stops = [f.start for f in lay.fields[1:]]
+    assert stops == [f.stop for f in lay.fields[:-1]] and lay.fields[-1].stop == lay.size
+    glay = group_layout(3)
+    assert glay.size == 11 + 27 == 38
+    assert glay.names == ["goal", "velocity", "shape", "nearby_groups", "robots"]
+    assert dict(glay.slices())["robots"] == slice(35, 38)
+    with pytest.raises(KeyError, match="nope"):
+        lay["nope"]
+    with pytest.raises(KeyError, match="nope"):
+        lay.column(np.zeros(91), "neighbors", "nope")
+
+
+@pytest.mark.parametrize("layout", [robot_layout(8, 3), group_layout(3)])
+def test_docstring_tables_match_layouts(layout) -> None:
+    """The tables in the module and env docstrings list the layout's fields and shapes."""
+    symbolic = {"neighbors": "(K, 6)", "nearby_groups": "(M, 9)"}
+    for doc in (obs_mod.__doc__, SwarmEnv.__doc__):
+        for f in layout.fields:
+            shape = re.escape(symbolic.get(f.name, str(f.shape)))
+            assert re.search(rf"^\s*{f.name}\s+{shape}\s", doc, re.MULTILINE), (f.name, shape)
+
+
+def test_get_and_column_read_fields_by_name() -> None:
+    lay = robot_layout(4, 2)
+    obs = _robots()
+    assert lay.get(obs, "neighbors").shape == (4, 4, 6)
+    assert lay.get(obs[0], "velocity").shape == (2,)
+    np.testing.assert_array_equal(lay.column(obs, "neighbors", "mask"),
+                                  lay.get(obs, "neighbors")[..., 5])
+
+
+# ------------------------------------------------------------------------ by hand
+def test_robot_fields_by_hand() -> None:
+    lay = robot_layout(4, 2)
+    obs = _robots(sensing_radius=3.0)
+    assert obs.dtype == np.float32 and obs.shape == (4, lay.size)
+    o = obs[0]
+    np.testing.assert_allclose(lay.get(o, "velocity"), [0.1, 0.0])
+    np.testing.assert_allclose(lay.get(o, "pos_in_group"), [-0.5, -0.5])
+    np.testing.assert_allclose(lay.get(o, "group_shape"), [1.0, 0.0, 2.0, 1.5])
+    np.testing.assert_allclose(lay.get(o, "group_velocity"), [0.3, 0.0])
+    np.testing.assert_allclose(lay.get(o, "goal"), [5.0, 0.0])
+    np.testing.assert_allclose(lay.get(o, "group_goal"), [5.5, 0.5])
+    np.testing.assert_allclose(lay.get(obs[1], "heading"), [0.0, 1.0], atol=1e-7)
+    nb = lay.get(o, "neighbors")
+    # nearest first: robot 1 at (1, 0), then robot 2 at (0, 2); robot 3 is beyond 3 m
+    np.testing.assert_allclose(nb[0], [1.0, 0.0, -0.1, 0.2, 1.0, 1.0], atol=1e-7)
+    np.testing.assert_allclose(nb[1], [0.0, 2.0, -0.2, 0.1, 1.0, 1.0], atol=1e-7)
+    np.testing.assert_array_equal(nb[2:], 0.0)
+    # robot 3 (group 1) sees nobody within 3 m; its nearby group is group 0
+    assert lay.column(obs[3], "neighbors", "mask").sum() == 0
+    g = lay.get(obs[3], "nearby_groups")
+    np.testing.assert_allclose(g[0], [0.5 - 10.0, 0.5, 1.0, 0.0, 2.0, 1.5, 0.3, 0.0, 1.0],
+                               atol=1e-6)
+    np.testing.assert_array_equal(g[1], 0.0)  # only one other group: padding
+    # robot 0's nearby group is group 1, relative centre and rotated shape
+    g0 = lay.get(o, "nearby_groups")[0]
+    c = np.cos(np.pi / 4)
+    np.testing.assert_allclose(g0, [10.0, 1.0, c, c, 1.0, 0.5, -0.3, 0.1, 1.0], atol=1e-6)
+    # the same_group flag: robot 1's neighbours are in group 0; with an unlimited range
+    # robot 0 sees robot 3 (group 1) last
+    far = _robots(sensing_radius=np.inf)
+    nb_far = lay.get(far[0], "neighbors")
+    np.testing.assert_allclose(nb_far[2], [10.0, 0.0, -0.1, -0.3, 0.0, 1.0], atol=1e-6)
+
+
+def test_group_fields_by_hand() -> None:
+    lay = group_layout(2)
+    obs = _groups()
+    assert obs.dtype == np.float32 and obs.shape == (2, lay.size)
+    np.testing.assert_allclose(lay.get(obs[0], "goal"), [5.0, 0.0])
+    np.testing.assert_allclose(lay.get(obs[1], "velocity"), [-0.3, 0.1], atol=1e-7)
+    np.testing.assert_allclose(lay.get(obs[0], "shape"), [1.0, 0.0, 2.0, 1.5])
+    other = lay.get(obs[0], "nearby_groups")
+    c = np.cos(np.pi / 4)
+    np.testing.assert_allclose(other[0], [9.5, 0.5, c, c, 1.0, 0.5, -0.3, 0.1, 1.0],
+                               atol=1e-6)
+    np.testing.assert_array_equal(other[1], 0.0)
+    phi = geometry.radial_distance(POINTS, ELLIPSES[GROUP_OF])
+    inside0 = np.mean(phi[:3] < 0)
+    np.testing.assert_allclose(lay.get(obs[0], "robots"), [inside0, phi[:3].mean(), 1 / 3],
+                               rtol=1e-6)
+    np.testing.assert_allclose(lay.get(obs[1], "robots"), [float(phi[3] < 0), phi[3], 0.0],
+                               rtol=1e-6)
+
+
+def test_neighbors_sorted_and_self_excluded_with_coincident_points() -> None:
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-3, 3, (30, 2))
+    pts[5] = pts[7]  # two robots at one point: self need not come first in the query
+    group_of = np.zeros(30, dtype=int)
+    ell = np.array([[0.0, 0.0, 0.0, 5.0, 5.0]])
+    obs = robot_observations(pts, np.zeros((30, 2)), np.zeros(30), group_of, ell,
+                             np.zeros((1, 2)), pts, np.zeros((1, 2)), n_neighbors=6,
+                             n_nearby_groups=1)
+    lay = robot_layout(6, 1)
+    nb = lay.get(obs, "neighbors")
+    d = np.hypot(nb[..., 0], nb[..., 1])
+    assert np.all(np.diff(d, axis=1) >= -1e-6)
+    # robot 5's nearest neighbour is robot 7 at distance 0, and robot 5 is not its own
+    assert nb[5, 0, 5] == 1 and d[5, 0] == 0
+    full = np.sort(np.hypot(*(pts[None] - pts[:, None]).transpose(2, 0, 1)), axis=1)
+    np.testing.assert_allclose(d[5], full[5, 1:7], atol=1e-6)
+    np.testing.assert_allclose(d[0], full[0, 1:7], atol=1e-6)
+
+
+# ------------------------------------------------------------------------ invariance
+def test_translation_invariance_of_the_array_functions() -> None:
+    shift = np.array([123.25, -47.5])
+    e2 = ELLIPSES.copy()
+    e2[:, :2] += shift
+    a = _robots(sensing_radius=3.0)
+    b = _robots(points=POINTS + shift, ellipses=e2, robot_goals=ROBOT_GOALS + shift,
+                group_goals=GROUP_GOALS + shift, sensing_radius=3.0)
+    np.testing.assert_allclose(a, b, atol=1e-5)
+    np.testing.assert_allclose(_groups(), _groups(points=POINTS + shift, ellipses=e2,
+                                                  group_goals=GROUP_GOALS + shift), atol=1e-5)
+
+
+def test_translation_invariance_through_the_env() -> None:
+    """A whole scenario shifted by a constant gives the same observations."""
+    base = make_scenario("headon", n_robots=10, max_cycles=50)
+    c = np.array([40.0, -24.0])
+    xmin, ymin, xmax, ymax = base.arena
+    shifted = dataclasses.replace(base, starts=base.starts + c, goals=base.goals + c,
+                                  arena=(xmin + c[0], ymin + c[1], xmax + c[0], ymax + c[1]))
+    envs = [parallel_env(sc, "both") for sc in (base, shifted)]
+    o = [e.reset(seed=4)[0] for e in envs]
+    for agent in o[0]:
+        np.testing.assert_allclose(o[0][agent], o[1][agent], atol=1e-4, err_msg=agent)
+    act = {a: np.full(envs[0].action_space(a).shape, 0.3, np.float32) for a in envs[0].agents}
+    for _ in range(5):
+        o = [e.step(act)[0] for e in envs]
+    for agent in o[0]:
+        np.testing.assert_allclose(o[0][agent], o[1][agent], atol=1e-3, err_msg=agent)
+
+
+# ------------------------------------------------------------- spaces, masks, bounds
+@pytest.mark.parametrize("control", ["robots", "groups", "both"])
+def test_observations_match_spaces(control: str) -> None:
+    env = parallel_env("crossing", control, n_robots=12, n_groups=4, max_cycles=20)
+    obs, _ = env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        for agent, o in obs.items():
+            space = env.observation_space(agent)
+            assert o.dtype == np.float32 and o.shape == space.shape
+            assert space.contains(o), agent
+        obs = env.step({a: rng.uniform(-1, 1, env.action_space(a).shape).astype(np.float32)
+                        for a in env.agents})[0]
+
+
+def test_padding_masks_with_few_robots() -> None:
+    """4 robots in 2 groups, K = 8: 3 real neighbours at most (all with an unlimited
+    range), 5 or more masked; M = 3 with 2 groups: 1 real group, 2 masked."""
+    env = parallel_env("headon", "both", n_robots=4, sensing_radius=np.inf)
+    obs, _ = env.reset(seed=0)
+    lay, glay = env.robot_layout, env.group_layout
+    for i in range(4):
+        o = obs[f"robot_{i}"]
+        mask = lay.column(o, "neighbors", "mask")
+        np.testing.assert_array_equal(mask, [1, 1, 1, 0, 0, 0, 0, 0])
+        np.testing.assert_array_equal(lay.get(o, "neighbors")[3:], 0.0)
+        # one teammate (same_group 1) and two of the other group
+        assert lay.column(o, "neighbors", "same_group").sum() == 1
+        np.testing.assert_array_equal(lay.column(o, "nearby_groups", "mask"), [1, 0, 0])
+        np.testing.assert_array_equal(lay.get(o, "nearby_groups")[1:], 0.0)
+    for j in range(2):
+        np.testing.assert_array_equal(glay.column(obs[f"group_{j}"], "nearby_groups", "mask"),
+                                      [1, 0, 0])
+    # the default sensing radius (the repulsion range) masks the far group's robots
+    near = parallel_env("headon", "robots", n_robots=4)
+    o = near.reset(seed=0)[0]["robot_0"]
+    assert near.observer.sensing_radius == pytest.approx(0.6 + 2 * 0.25)
+    assert lay.column(o, "neighbors", "mask").sum() <= 1
+    d = np.hypot(lay.column(o, "neighbors", "dx"), lay.column(o, "neighbors", "dy"))
+    assert np.all(d[lay.column(o, "neighbors", "mask") == 1] <= 1.1)
+
+
+def test_observations_are_clipped_into_bounds() -> None:
+    env = parallel_env("headon", "both", n_robots=6)
+    env.reset(seed=0)
+    far = env.sim.ellipses.copy()
+    far[1, :2] = [1e6, -1e6]
+    env.sim.ellipses = far
+    for agent, o in env._observations(env.sim.at_goal()).items():
+        assert env.observation_space(agent).contains(o), agent
+    lay = env.robot_layout
+    o = env.robot_observations()[0]
+    assert lay.get(o, "nearby_groups")[0, 0] == pytest.approx(env.observer.length_bound)
+
+
+def test_builder_rejects_bad_settings() -> None:
+    env = parallel_env("headon", n_robots=4)
+    for kwargs, name in (({"n_neighbors": -1}, "n_neighbors"),
+                         ({"n_nearby_groups": 1.5}, "n_nearby_groups"),
+                         ({"sensing_radius": 0.0}, "sensing_radius"),
+                         ({"sensing_radius": float("nan")}, "sensing_radius")):
+        with pytest.raises(ValueError, match=name):
+            obs_mod.ObservationBuilder(env.sim, **kwargs)
+
+
+def test_zero_slots_are_allowed() -> None:
+    env = parallel_env("headon", "both", n_robots=4, n_neighbors=0, n_nearby_groups=0)
+    obs, _ = env.reset(seed=0)
+    assert obs["robot_0"].shape == (16,) and obs["group_0"].shape == (11,)
+
+
+def test_flat_controller_from_observations_alone() -> None:
+    """The observation holds what the paper's flat baseline needs: its controller computed
+    from observation fields alone matches the sim's own (float32 precision)."""
+    env = parallel_env("headon", "robots", n_robots=30, robot_controller="flat")
+    obs, _ = env.reset(seed=2)
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        obs = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})[0]
+    gains = env.sim.flat_gains
+    rep = gains.repulsion
+    lay = env.robot_layout
+    o = np.stack([obs[a] for a in env.agents]).astype(np.float64)
+    goal = lay.get(o, "goal")
+    dist = np.linalg.norm(goal, axis=1, keepdims=True)
+    u = gains.k_goal * goal * np.minimum(1.0, gains.goal_saturation / dist)
+    u -= gains.k2 * lay.get(o, "velocity")
+    nb = lay.get(o, "neighbors")
+    d = np.hypot(nb[..., 0], nb[..., 1])
+    gap = np.maximum(d - 2 * env.sim.radius, 1e-3 * env.sim.radius)
+    mag = np.where((gap < rep.delta) & (nb[..., 5] == 1),
+                   np.minimum(rep.k_r * (1 / gap - 1 / rep.delta) / gap**2, rep.cap), 0.0)
+    push = -(mag / np.maximum(d, 1e-12))[..., None] * nb[..., 0:2]  # away from neighbours
+    force = push.sum(axis=1)
+    norm = np.linalg.norm(force, axis=1, keepdims=True)
+    u += force * np.minimum(1.0, rep.cap / np.maximum(norm, 1e-9))
+    expected = env.sim.scripted_robot_actions(controller="flat")
+    np.testing.assert_allclose(u, expected, atol=2e-3)
+    assert np.abs(force).max() > 0  # the scene has neighbours within range

@@ -1,0 +1,296 @@
+"""Scenario registry, validation of scenario parameters, and start placement."""
+
+import dataclasses
+import inspect
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import cdist, pdist
+from shapely.geometry import Point, Polygon
+
+from swarm_envs.scenarios import (
+    CONTACT_MODELS,
+    ROBOT_MODELS,
+    SCENARIOS,
+    Scenario,
+    make_scenario,
+    place_robots,
+)
+from swarm_envs.sim import SwarmSim
+
+# small but non-trivial placements of every scenario (scale's default is 1,000 robots)
+SMALL = {"headon": {}, "crossing": {}, "epuck": {}, "shared_goal": {}, "bottleneck": {},
+         "scale": {"n_robots": 200}}
+
+
+def defaults(name):
+    sig = inspect.signature(SCENARIOS[name])
+    return {k: p.default for k, p in sig.parameters.items()}
+
+
+def placement(name, seed=0, **kw):
+    sc = make_scenario(name, **{**SMALL[name], **kw})
+    return sc, place_robots(sc, np.random.default_rng(seed))
+
+
+# ------------------------------------------------------------------------------ registry
+def test_registry_names():
+    """The six scenarios of DESIGN 4 are registered."""
+    assert set(SCENARIOS) == {"headon", "crossing", "epuck", "shared_goal", "bottleneck",
+                              "scale"}
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_every_scenario_builds_with_consistent_defaults(name):
+    """Defaults build; robot and group counts agree with the signature and each other."""
+    sc = make_scenario(name)
+    d = defaults(name)
+    assert isinstance(sc, Scenario) and sc.name == name
+    assert sc.n_robots == d["n_robots"] == int(sc.group_sizes.sum())
+    assert sc.n_groups == d["n_groups"] == len(sc.group_sizes)
+    assert sc.group_sizes.min() >= 1 and sc.group_sizes.max() - sc.group_sizes.min() <= 1
+    assert np.array_equal(np.bincount(sc.group_of), sc.group_sizes)
+    assert np.all(np.diff(sc.group_of) >= 0)  # numbered group by group
+    g = sc.n_groups
+    assert sc.starts.shape == sc.goals.shape == sc.spreads.shape == (g, 2)
+    assert np.all(sc.spreads > 0)
+    assert sc.robot_radius == d["robot_radius"] and sc.max_cycles == d["max_cycles"]
+    assert sc.robot_model in ROBOT_MODELS and sc.contact in CONTACT_MODELS
+    assert sc.max_speed > 0 and 0 < sc.checkpoint_fraction <= 1
+    xmin, ymin, xmax, ymax = sc.arena
+    for p in np.vstack([sc.starts, sc.goals]):
+        assert xmin < p[0] < xmax and ymin < p[1] < ymax
+
+
+@pytest.mark.parametrize("n_robots,n_groups,sizes", [(11, 4, [3, 3, 3, 2]), (8, 8, [1] * 8),
+                                                     (9, 2, [5, 4])])
+def test_robots_are_split_evenly_first_groups_take_the_remainder(n_robots, n_groups, sizes):
+    """group_sizes sum to n_robots and differ by at most one."""
+    name = "crossing" if n_groups > 2 else "headon"
+    sc = make_scenario(name, n_robots=n_robots, n_groups=n_groups)
+    assert sc.group_sizes.tolist() == sizes
+    assert sc.n_robots == n_robots and sc.n_groups == n_groups
+
+
+def test_headon_geometry():
+    """Two groups `distance` apart on the x axis swap places."""
+    sc = make_scenario("headon", distance=10.0)
+    np.testing.assert_allclose(sc.starts, [[-5, 0], [5, 0]])
+    np.testing.assert_allclose(sc.goals, sc.starts[::-1])
+
+
+@pytest.mark.parametrize("n_groups", [3, 4, 8])
+def test_crossing_goals_are_antipodal_on_the_circle(n_groups):
+    """Groups start on a circle of `radius` and go to the antipodal points."""
+    sc = make_scenario("crossing", n_robots=4 * n_groups, n_groups=n_groups, radius=7.0)
+    np.testing.assert_allclose(np.linalg.norm(sc.starts, axis=1), 7.0)
+    np.testing.assert_allclose(sc.goals, -sc.starts)
+
+
+def test_shared_goal_has_one_goal_region_large_enough_for_everyone():
+    """All groups share the goal at the centre; its disk holds every robot."""
+    sc = make_scenario("shared_goal", n_robots=30, n_groups=3)
+    np.testing.assert_allclose(sc.goals, 0.0)
+    assert sc.goal_radius is not None
+    area_needed = sc.n_robots * np.sqrt(3) / 2 * (2 * sc.robot_radius) ** 2
+    assert np.pi * sc.goal_radius**2 > area_needed
+
+
+def test_bottleneck_wall_leaves_a_door_of_door_width():
+    """Two wall pieces at x = 0 with a gap of `door_width` between them; the checkpoint
+    lies beyond the wall."""
+    sc = make_scenario("bottleneck", door_width=4.0, wall_thickness=0.5, distance=20.0)
+    assert len(sc.obstacles) == 2
+    ys = sorted((float(p[:, 1].min()), float(p[:, 1].max())) for p in sc.obstacles)
+    assert ys[1][0] - ys[0][1] == pytest.approx(4.0)
+    for p in sc.obstacles:
+        np.testing.assert_allclose([p[:, 0].min(), p[:, 0].max()], [-0.25, 0.25])
+    assert sc.checkpoint_fraction * 20.0 > 10.0 + 0.25
+
+
+def test_epuck_defaults_are_the_papers_robots():
+    """12 e-pucks of 7 cm diameter at about 0.13 m/s, kinematic model, 2 or 4 groups."""
+    sc = make_scenario("epuck")
+    assert sc.n_robots == 12 and sc.robot_radius == pytest.approx(0.035)
+    assert sc.robot_model == "kinematic" and sc.max_speed == pytest.approx(0.13)
+    assert make_scenario("epuck", n_groups=4).n_groups == 4
+
+
+# ---------------------------------------------------------------------------- validation
+@pytest.mark.parametrize("name,kwargs,match", [
+    ("headon", {"n_robots": 0}, "n_robots"),
+    ("headon", {"n_robots": -4}, "n_robots"),
+    ("headon", {"n_robots": 2.5}, "n_robots"),
+    ("headon", {"n_robots": "48"}, "n_robots"),
+    ("crossing", {"n_groups": 0}, "n_groups"),
+    ("crossing", {"n_groups": -1}, "n_groups"),
+    ("crossing", {"n_robots": 3, "n_groups": 4}, "n_groups"),
+    ("shared_goal", {"n_robots": 2, "n_groups": 3}, "n_groups"),
+    ("headon", {"n_groups": 3}, "n_groups"),
+    ("epuck", {"n_groups": 3}, "n_groups"),
+    ("headon", {"robot_radius": 0.0}, "robot_radius"),
+    ("headon", {"robot_radius": -0.25}, "robot_radius"),
+    ("crossing", {"robot_radius": float("nan")}, "robot_radius"),
+    ("headon", {"robot_model": "tank"}, "robot_model"),
+    ("epuck", {"robot_model": "Holonomic"}, "robot_model"),
+    ("headon", {"contact": "sticky"}, "contact"),
+    ("bottleneck", {"contact": None}, "contact"),
+    ("headon", {"max_cycles": 0}, "max_cycles"),
+    ("scale", {"max_cycles": -5}, "max_cycles"),
+    ("headon", {"dt": 0.0}, "dt"),
+    ("headon", {"distance": -1.0}, "distance"),
+    ("headon", {"checkpoint_fraction": 1.5}, "checkpoint_fraction"),
+    ("bottleneck", {"door_width": 0.3}, "door_width"),
+    ("headon", {"spacing": 0.2}, "spacing"),
+    ("headon", {"start_spread": 0.0}, "start_spread"),
+    ("headon", {"no_such_parameter": 1}, "no_such_parameter"),
+    ("epuck", {"distance": 3.0}, "distance"),
+])
+def test_invalid_parameters_raise_value_error_naming_them(name, kwargs, match):
+    """Each invalid scenario parameter is a ValueError whose message names it."""
+    with pytest.raises(ValueError, match=match):
+        make_scenario(name, **kwargs)
+
+
+def test_unknown_scenario_name_is_value_error_listing_valid_ones():
+    """An unknown scenario name is a ValueError naming it and the valid ones."""
+    with pytest.raises(ValueError, match="no_such_scenario.*headon"):
+        make_scenario("no_such_scenario")
+
+
+@pytest.mark.parametrize("name,kwargs", [("headon", {"start_spread": 0.05}),
+                                         ("headon", {"start_spread": 0.3, "n_robots": 100}),
+                                         ("crossing", {"start_spread": 0.1})])
+def test_spawn_area_too_small_raises_naming_start_spread(name, kwargs):
+    """A start area that cannot hold its group is a ValueError naming start_spread, from
+    the placement and so from SwarmSim.reset (make_scenario itself accepts it)."""
+    sc = make_scenario(name, **kwargs)
+    with pytest.raises(ValueError, match="start_spread"):
+        place_robots(sc, np.random.default_rng(0))
+    sim = SwarmSim(sc)
+    with pytest.raises(ValueError, match="start_spread"):
+        sim.reset(0)
+
+
+# ----------------------------------------------------------------------------- placement
+@pytest.mark.parametrize("name", sorted(SMALL))
+def test_placement_is_non_overlapping_inside_arena_and_clear_of_obstacles(name):
+    """Start positions: centre distances >= 2r, discs inside the arena and clear of every
+    obstacle (shapely distances)."""
+    for seed in range(3):
+        sc, pos = placement(name, seed)
+        r = sc.robot_radius
+        assert pos.shape == (sc.n_robots, 2) and np.all(np.isfinite(pos))
+        assert pdist(pos).min() >= 2 * r
+        xmin, ymin, xmax, ymax = sc.arena
+        assert np.all(pos[:, 0] - r >= xmin) and np.all(pos[:, 0] + r <= xmax)
+        assert np.all(pos[:, 1] - r >= ymin) and np.all(pos[:, 1] + r <= ymax)
+        for poly in sc.obstacles:
+            shape = Polygon(poly)
+            assert min(shape.distance(Point(p)) for p in pos) >= r
+
+
+def test_placement_near_the_bottleneck_wall_avoids_it():
+    """A start area over the wall: no robot overlaps an obstacle, and the area around
+    the wall is still populated (the doorway)."""
+    sc = make_scenario("bottleneck", n_robots=40, door_width=4.0)
+    # group 0 starts centred on the wall (the scenario is data: move its start area)
+    sc = dataclasses.replace(sc, starts=np.array([[0.0, 0.0], sc.starts[1]]))
+    for seed in range(3):
+        pos = place_robots(sc, np.random.default_rng(seed))
+        shapes = [Polygon(p) for p in sc.obstacles]
+        gaps = [min(s.distance(Point(p)) for s in shapes) for p in pos]
+        assert min(gaps) >= sc.robot_radius
+        assert np.any(np.abs(pos[:, 0]) < 1.0)  # the wall region is populated
+
+
+@pytest.mark.parametrize("name", sorted(SMALL))
+def test_placement_is_deterministic_per_seed(name):
+    """Same seed, same positions (bit for bit); different seeds, different positions."""
+    _, a = placement(name, 7)
+    _, b = placement(name, 7)
+    _, c = placement(name, 8)
+    assert np.array_equal(a, b)
+    assert not np.allclose(a, c)
+
+
+def test_placement_centres_each_group_on_its_start():
+    """Each group's mean position is its start centre (within sampling error)."""
+    sc, pos = placement("crossing", 0, n_robots=160, n_groups=4)
+    for g in range(sc.n_groups):
+        mine = pos[sc.group_of == g]
+        tol = 4 * sc.spreads[g].max() / np.sqrt(len(mine))
+        assert np.linalg.norm(mine.mean(axis=0) - sc.starts[g]) < tol
+
+
+@pytest.mark.parametrize("kwargs", [{"n_robots": 400, "start_spread": 6.0, "distance": 60.0},
+                                    {"n_robots": 400, "start_spread": 3.0,
+                                     "start_aspect": 4.0, "distance": 40.0},
+                                    {"n_robots": 48},
+                                    {"n_robots": 200}])
+def test_start_spread_roughly_matches_spreads(kwargs):
+    """The standard deviations along and across the travel direction are within 25 % of
+    ``spreads`` (an aspect > 1 stretches the area across the direction of travel)."""
+    sc = make_scenario("headon", **kwargs)
+    stds = []
+    for seed in range(4):
+        pos = place_robots(sc, np.random.default_rng(seed))
+        for g in range(2):
+            heading = sc.goals[g] - sc.starts[g]
+            heading = heading / np.linalg.norm(heading)
+            rel = pos[sc.group_of == g] - sc.starts[g]
+            along = rel @ heading
+            across = rel @ np.array([-heading[1], heading[0]])
+            stds.append([along.std(), across.std()])
+    ratio = np.mean(stds, axis=0) / sc.spreads[0]
+    assert np.all(ratio > 0.75) and np.all(ratio < 1.25), ratio
+    if kwargs.get("start_aspect", 1.0) > 1:
+        assert sc.spreads[0, 1] == pytest.approx(4 * sc.spreads[0, 0])
+        assert np.mean(stds, axis=0)[1] > 3 * np.mean(stds, axis=0)[0]
+
+
+def test_placement_with_unicycles_and_stall_is_valid_for_the_world():
+    """Every robot model and contact builds and resets (the world accepts the placement)."""
+    for model in ROBOT_MODELS:
+        for contact in CONTACT_MODELS:
+            sim = SwarmSim("headon", n_robots=12, robot_model=model, contact=contact)
+            sim.reset(3)
+            assert sim.positions.shape == (12, 2)
+
+
+@pytest.mark.parametrize("name,kwargs", [("headon", {"distance": 2.0}),
+                                         ("crossing", {"radius": 1.0})])
+def test_overlapping_start_areas_never_give_overlapping_robots(name, kwargs):
+    """Start areas that overlap: for every seed either a ValueError naming the parameter
+    (from place_robots and SwarmSim.reset alike), or a placement with no two robots of
+    different groups closer than 2r."""
+    sc = make_scenario(name, **kwargs)
+    for seed in range(3):
+        try:
+            pos = place_robots(sc, np.random.default_rng(seed))
+        except ValueError as err:
+            assert any(k in str(err) for k in kwargs), err
+            with pytest.raises(ValueError, match=next(iter(kwargs))):
+                SwarmSim(sc).reset(seed)
+            continue
+        first = sc.group_of == 0
+        assert cdist(pos[first], pos[~first]).min() >= 2 * sc.robot_radius
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "scenarios.place_robots checks inter-group clashes on the sampled robots, so start "
+    "areas that overlap only in their tails fail for some seeds and not others (headon "
+    "distance=6 with 48 robots: 12 of 100 seeds raise at reset); a deterministic check "
+    "of the start areas in make_scenario, or excluding the sites near robots already "
+    "placed, would make validity independent of the seed"))
+def test_whether_a_scenario_can_be_placed_does_not_depend_on_the_seed():
+    """A scenario either places for every seed or is rejected for every seed."""
+    sc = make_scenario("headon", distance=6.0)
+    outcomes = set()
+    for seed in range(30):
+        try:
+            place_robots(sc, np.random.default_rng(seed))
+            outcomes.add("placed")
+        except ValueError:
+            outcomes.add("rejected")
+    assert len(outcomes) == 1, outcomes
