@@ -18,10 +18,9 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from swarm_envs.control import FlatGains, GroupGains, HierarchicalGains, RepulsionGains
 
@@ -207,6 +206,20 @@ def _ring(k: int, radius: float, phase: float = 0.0) -> np.ndarray:
     return radius * np.stack([np.cos(angle), np.sin(angle)], axis=1)
 
 
+def _check_start_areas_apart(starts: np.ndarray, reach: np.ndarray, param: str) -> None:
+    """Robots are placed within ``reach`` of their start centre; start areas that could
+    overlap are rejected here, whatever the seed."""
+    if len(starts) < 2:
+        return
+    i, j = np.triu_indices(len(starts), k=1)
+    gap = np.linalg.norm(starts[i] - starts[j], axis=1) - reach[i] - reach[j]
+    if gap.min() < 0:
+        k = int(np.argmin(gap))
+        raise ValueError(
+            f"{param}: the start areas of groups {i[k]} and {j[k]} overlap by "
+            f"{-gap[k]:.2f} m; place the groups further apart or shrink start_spread")
+
+
 def _build(name: str, common: dict, starts: np.ndarray, goals: np.ndarray,
            spread: float | None, aspect: float, spacing: float | None, margin: float,
            max_speed: float | None, crossing: bool, **extra) -> Scenario:
@@ -224,6 +237,8 @@ def _build(name: str, common: dict, starts: np.ndarray, goals: np.ndarray,
         base = np.full(len(sizes), _float_param("start_spread", spread))
     # aspect > 1 stretches the start area across the direction of travel
     spreads = np.stack([base / np.sqrt(aspect), base * np.sqrt(aspect)], axis=1)
+    _check_start_areas_apart(starts, 3.0 * spreads.max(axis=1) + r + spacing,
+                             extra.pop("apart_param", "distance"))
     reach = 3.0 * spreads.max() + margin
     arena = extra.pop("arena", None) or _arena_around(np.vstack([starts, goals]), reach)
     hier, group, flat = _gains_for(common["robot_model"], common["contact"], crossing)
@@ -280,7 +295,7 @@ def crossing(n_robots: int = 40, n_groups: int = 4, robot_radius: float = 0.25,
         raise ValueError(f"n_groups must be >= 2 for crossing, got {common['n_groups']}")
     starts = _ring(common["n_groups"], _float_param("radius", radius))
     return _build("crossing", common, starts, -starts, start_spread, 1.0, spacing, 4.0,
-                  max_speed, True, circular_groups=True,
+                  max_speed, True, circular_groups=True, apart_param="radius",
                   checkpoint_fraction=_float_param("checkpoint_fraction",
                                                    checkpoint_fraction, high=1.0))
 
@@ -299,7 +314,19 @@ def epuck(n_robots: int = 12, n_groups: int = 2, robot_radius: float = 0.035,
     starts = _ring(common["n_groups"], _float_param("radius", radius))
     sc = _build("epuck", common, starts, -starts, None, 1.0, 2.0 * common["robot_radius"]
                 + 0.03, 0.3, max_speed, common["n_groups"] > 2)
-    return sc
+    # The defaults are for 0.5 m robots at 1 m/s; the e-puck is 7 cm at 0.13 m/s, and
+    # for the kinematic model the controllers' outputs are velocities (the paper drops
+    # eq. (4)'s damping). Lengths and speeds scale with the robot; the group keeps some
+    # of the robots' speed in reserve so that they can correct their place in it.
+    v, r = sc.max_speed, sc.robot_radius
+    rep = RepulsionGains(k_r=2e-6 * (r / 0.035) ** 3 * (v / 0.13), delta=3.0 * r, cap=v)
+    return replace(
+        sc,
+        hierarchical=replace(sc.hierarchical, k1=2.0 * v, repulsion=rep),
+        flat=replace(sc.flat, k_goal=1.0, goal_saturation=v, repulsion=rep),
+        group=replace(sc.group, speed_ratio=0.7, r_goal=10.0 * r, goal_saturation=0.1,
+                      max_accel=0.2),
+    )
 
 
 def shared_goal(n_robots: int = 30, n_groups: int = 3, robot_radius: float = 0.25,
@@ -313,12 +340,17 @@ def shared_goal(n_robots: int = 30, n_groups: int = 3, robot_radius: float = 0.2
     robot. Extras: ``radius`` of the start circle (m), ``max_speed``.
     """
     common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
-    starts = _ring(common["n_groups"], _float_param("radius", radius), phase=np.pi / 2)
+    g = common["n_groups"]
+    starts = _ring(g, _float_param("radius", radius), phase=np.pi / 2)
     spacing = 2.0 * common["robot_radius"] + 0.3
-    goal_radius = math.sqrt(common["n_robots"] * _lattice_site_area(spacing) / 0.5 / math.pi)
-    return _build("shared_goal", common, starts, np.zeros_like(starts), None, 1.0, spacing,
-                  2.0, max_speed, True, goal_radius=goal_radius + 1.0,
-                  checkpoint_fraction=0.5)
+    # the goal disk holds the groups' abstractions side by side around the centre, and
+    # R_g is off inside it: otherwise the groups push each other out and circle
+    group_radius = (3.0 * _default_spread(int(_split(common["n_robots"], g).max()), spacing)
+                    + 2.2 * common["robot_radius"])
+    goal_radius = group_radius * (1.0 + (1.0 / math.sin(math.pi / g) if g > 1 else 0.0))
+    sc = _build("shared_goal", common, starts, np.zeros_like(starts), None, 1.0, spacing,
+                2.0, max_speed, True, goal_radius=goal_radius, checkpoint_fraction=0.5)
+    return replace(sc, group=replace(sc.group, r_goal=goal_radius))
 
 
 def bottleneck(n_robots: int = 40, n_groups: int = 2, robot_radius: float = 0.25,
@@ -365,9 +397,9 @@ def scale(n_robots: int = 1000, n_groups: int = 8, robot_radius: float = 0.25,
         raise ValueError(f"n_groups must be >= 2 for scale, got {common['n_groups']}")
     sizes = _split(common["n_robots"], common["n_groups"])
     spacing = 2.0 * common["robot_radius"] + 0.3
-    group_radius = 3.0 * _default_spread(int(sizes.max()), spacing)
-    # neighbouring start areas must not touch: chord between centres > two group radii
-    ring = max(4.0 * group_radius, 1.3 * group_radius / math.sin(math.pi / len(sizes)))
+    reach = 3.0 * _default_spread(int(sizes.max()), spacing) + common["robot_radius"] + spacing
+    # neighbouring start areas must not touch: chord between centres > two reaches
+    ring = max(4.0 * reach, 1.2 * reach / math.sin(math.pi / len(sizes)))
     starts = _ring(common["n_groups"], ring)
     return _build("scale", common, starts, -starts, None, 1.0, spacing, 2.0, max_speed, True,
                   circular_groups=True)
@@ -448,12 +480,4 @@ def place_robots(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
             chosen = chosen + radius[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
         out.append(chosen)
     positions = np.vstack(out)
-    if scenario.n_groups > 1:
-        group_of = scenario.group_of
-        pairs = cKDTree(positions).query_pairs(2.0 * r, output_type="ndarray")
-        clash = pairs[group_of[pairs[:, 0]] != group_of[pairs[:, 1]]]
-        if len(clash):
-            a, b = group_of[clash[0]]
-            raise ValueError(f"start areas of groups {a} and {b} overlap: place the groups "
-                             "further apart (distance / radius) or shrink start_spread")
     return positions

@@ -28,8 +28,9 @@ from swarm_envs.world import World
 ROBOT_CONTROLLERS = ("hierarchical", "flat")
 GROUP_CONTROLLERS = ("avoidance", "straight")
 
-#: Robots start inside their group's abstraction by this much beyond their radius (m).
-ABSTRACTION_MARGIN = 0.3
+#: Robots start inside their group's abstraction by this many robot radii (the centre's
+#: radial distance), so that each starts clear of the wall's steepest part.
+ABSTRACTION_MARGIN_RADII = 2.2
 
 
 @dataclass(frozen=True)
@@ -151,7 +152,7 @@ class SwarmSim:
         headings = np.arctan2(travel[:, 1], travel[:, 0])[self.group_of]
         self.world.reset(positions, headings)
         self.ellipses = geometry.abstraction_from_points(
-            positions, self.group_of, self.n_groups, margin=self.radius + ABSTRACTION_MARGIN,
+            positions, self.group_of, self.n_groups, margin=ABSTRACTION_MARGIN_RADII * self.radius,
             circular=sc.circular_groups)
         self.group_velocities = np.zeros((self.n_groups, 2))
         self.group_goals = sc.goals.copy()

@@ -261,31 +261,23 @@ def test_placement_with_unicycles_and_stall_is_valid_for_the_world():
 @pytest.mark.parametrize("name,kwargs", [("headon", {"distance": 2.0}),
                                          ("crossing", {"radius": 1.0})])
 def test_overlapping_start_areas_never_give_overlapping_robots(name, kwargs):
-    """Start areas that overlap: for every seed either a ValueError naming the parameter
-    (from place_robots and SwarmSim.reset alike), or a placement with no two robots of
-    different groups closer than 2r."""
-    sc = make_scenario(name, **kwargs)
+    """Start areas that could overlap are rejected when the scenario is made, with a
+    ValueError naming the parameter, whatever the seed."""
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        make_scenario(name, **kwargs)
+    spread = {"headon": {"distance": 12.0}, "crossing": {"radius": 6.0}}[name]
+    sc = make_scenario(name, **spread)
     for seed in range(3):
-        try:
-            pos = place_robots(sc, np.random.default_rng(seed))
-        except ValueError as err:
-            assert any(k in str(err) for k in kwargs), err
-            with pytest.raises(ValueError, match=next(iter(kwargs))):
-                SwarmSim(sc).reset(seed)
-            continue
+        pos = place_robots(sc, np.random.default_rng(seed))
         first = sc.group_of == 0
         assert cdist(pos[first], pos[~first]).min() >= 2 * sc.robot_radius
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "scenarios.place_robots checks inter-group clashes on the sampled robots, so start "
-    "areas that overlap only in their tails fail for some seeds and not others (headon "
-    "distance=6 with 48 robots: 12 of 100 seeds raise at reset); a deterministic check "
-    "of the start areas in make_scenario, or excluding the sites near robots already "
-    "placed, would make validity independent of the seed"))
 def test_whether_a_scenario_can_be_placed_does_not_depend_on_the_seed():
     """A scenario either places for every seed or is rejected for every seed."""
-    sc = make_scenario("headon", distance=6.0)
+    with pytest.raises(ValueError, match="distance"):
+        make_scenario("headon", distance=6.0)
+    sc = make_scenario("headon", distance=12.0)
     outcomes = set()
     for seed in range(30):
         try:

@@ -13,7 +13,7 @@ from swarm_envs import control, geometry
 from swarm_envs.control import RepulsionGains
 from swarm_envs.metrics import STEP_KEYS, SUMMARY_KEYS
 from swarm_envs.scenarios import make_scenario
-from swarm_envs.sim import ABSTRACTION_MARGIN, SimStep, SwarmSim, run_episode
+from swarm_envs.sim import ABSTRACTION_MARGIN_RADII, SimStep, SwarmSim, run_episode
 
 # small instances of every scenario, to keep the end-to-end runs short
 SMALL = {
@@ -77,7 +77,7 @@ def test_reset_starts_robots_at_rest_inside_their_own_ellipse():
     sim = make("headon", n_robots=20, seed=3)
     assert np.array_equal(sim.velocities, np.zeros((20, 2)))
     phi = geometry.radial_distance(sim.positions, sim.ellipses[sim.group_of])
-    assert np.all(phi < -(sim.radius + ABSTRACTION_MARGIN) + 1e-9)
+    assert np.all(phi < -ABSTRACTION_MARGIN_RADII * sim.radius + 1e-9)
 
 
 def test_reset_restarts_the_episode():
@@ -399,14 +399,6 @@ def test_headon_flat_baseline_does_mix_the_groups():
     assert s["intergroup_collisions"] > 0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "epuck defaults (kinematic): hierarchical_robot_control adds the grouping term (k1 = "
-    "12, a velocity here) to the group velocity and Kinematic clips the sum at 0.13 m/s, "
-    "so the feed-forward is lost whenever the wall acts, while the group moves at the "
-    "robots' top speed (speed_ratio 1.0): robots fall behind their ellipse (cohesion "
-    "0.53-0.64 on seeds 0-3) and touch the other group (4, 7, 0, 4 contacts; the flat "
-    "baseline has 0, 0, 0, 1); the ellipses are also inflated by an absolute 0.3 m "
-    "(sim.ABSTRACTION_MARGIN) around 7 cm robots"))
 @pytest.mark.parametrize("seed", [0, 1])
 def test_epuck_hierarchical_groups_keep_together_and_never_touch(seed):
     """The paper's e-puck experiment (Fig. 8): robots stay in their ellipse (cohesion
@@ -416,12 +408,6 @@ def test_epuck_hierarchical_groups_keep_together_and_never_touch(seed):
     assert s["cohesion"] >= 0.9 and s["intergroup_collisions"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "shared_goal: three groups cannot all sit within r_goal = 3 m of the shared goal "
-    "without overlapping, F_g pushes them beyond it, where R_g acts again: group speeds "
-    "stay up to ~1 m/s after 1500 steps, the endless circling the paper's remark is "
-    "about (the episode only ends because all robots pass through the goal disk at once); "
-    "with r_goal = 5 the groups come to rest"))
 def test_groups_sharing_a_goal_come_to_rest():
     """R_g = 0 near the goal: groups that share a goal stop instead of circling."""
     sim = HierarchicalPolicy().make_sim("shared_goal", max_cycles=10**6)
@@ -473,12 +459,12 @@ def _long_run(sim, steps, scripted, random, seed, recover):
 
 def test_long_run_epuck_stays_finite_and_inside_the_arena():
     """100,000 steps of 4 e-pucks (a 2.7 x 1.1 m arena, walls hit often), alternating
-    600 steps of the scripted controllers and 1,000 of random bounded actions: finite,
+    1,000 steps of the scripted controllers and 1,000 of random bounded actions: finite,
     inside the arena, and back at the goals after every scripted block."""
     sim = make("epuck", n_robots=4, seed=0, max_cycles=10**6)
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # no overflow, no invalid value
-        _long_run(sim, 100_000, 600, 1000, seed=0, recover=True)
+        _long_run(sim, 100_000, 1000, 1000, seed=0, recover=True)
     s = sim.summary()
     assert s["steps"] == 100_000 and math.isfinite(s["smoothness"])
 

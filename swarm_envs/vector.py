@@ -1,0 +1,455 @@
+"""The stable-baselines3 face of ``swarm_envs``: a ``VecEnv`` with one slot per agent.
+
+``SwarmVecEnv(scenario, control, n_worlds, seed, **env_kwargs)`` runs ``n_worlds``
+independent worlds (each a ``SwarmEnv``) and exposes every robot (``control="robots"``)
+or every group (``control="groups"``) of every world as one slot of a stable-baselines3
+``VecEnv``: one policy is shared by all agents of that kind (parameter sharing).
+
+Slot layout
+-----------
+Slot ``w * A + k`` is agent ``k`` of world ``w`` (``robot_<k>`` or ``group_<k>``), where
+``A = agents_per_world`` is the number of robots or groups of one world, so
+``num_envs = n_worlds * A``. ``observation_space`` and ``action_space`` are the per-agent
+``Box`` spaces of ``SwarmEnv``.
+
+Episodes and auto-reset
+-----------------------
+All agents of a world end together (termination when every robot is at its goal,
+truncation after ``max_cycles``). The step at which a world ends returns ``done=True``
+for each of its slots, the observations of its next episode (the world is reset at
+once), and in ``infos[i]`` for each of its slots:
+
+- ``"terminal_observation"``: that slot's last observation of the finished episode;
+- ``"TimeLimit.truncated"``: True when the world ended by ``max_cycles`` and not by
+  termination (SB3 then bootstraps from the terminal observation);
+- ``"episode_metrics"``: the episode's ``SwarmSim.summary()`` (one dict per world,
+  shared by its slots);
+- ``"episode_seed"``: the seed of the finished episode, so that
+  ``parallel_env(...).reset(seed=infos[i]["episode_seed"])`` replays it.
+
+Other steps return empty info dicts (one per slot; no per-step reward terms or metrics,
+to keep the loop lean: use the PettingZoo env for those).
+
+Seeding
+-------
+``seed(s)`` (called by SB3 with the algorithm's ``seed``) gives world ``w`` the seed
+``s + w`` for the next ``reset()``; it fills SB3's per-slot ``_seeds`` list with the
+world's seed in every slot of that world (``reset`` reads the first slot of each world).
+Episode ``k`` of world ``w`` after that reset (``k = 0`` the first, then each
+auto-reset, or ``reset()`` without a new seed) uses ``episode_seed(s + w, k)``:
+``s + w`` itself for ``k = 0``, then a 63-bit seed derived with ``numpy.random.
+SeedSequence([s + w, k])``. The run is thus deterministic given ``s``: two VecEnvs with
+the same seed and actions give the same trajectories across auto-resets, and two PPO
+runs with the same seed are identical. Without any seed, a world draws its base seed
+from fresh OS entropy at its first reset.
+
+The step path
+-------------
+``SwarmEnv`` has array observations (``robot_observations()``, ``group_observations()``)
+but its ``step`` takes and returns dicts. ``_ArraySwarmEnv`` (a ``SwarmEnv`` subclass)
+adds ``step_arrays``, the array twin of ``SwarmEnv.step``: the same simulation step,
+reward terms (``swarm_envs.rewards``) and observations, built from the same internal
+state, with no dicts. ``tests/test_vector.py`` checks that its rewards, observations and
+episode ends equal those of the PettingZoo env for the same seed and actions.
+
+This module imports stable-baselines3 (and with it torch); ``import swarm_envs`` does not
+import it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+from stable_baselines3.common.vec_env.base_vec_env import (
+    VecEnv,
+    VecEnvIndices,
+    VecEnvStepReturn,
+)
+
+from swarm_envs import rewards as rw
+from swarm_envs.env import SwarmEnv
+
+__all__ = ["VECTOR_CONTROLS", "SwarmVecEnv", "episode_seed"]
+
+#: The control modes a ``SwarmVecEnv`` supports (one agent kind, one pair of spaces).
+VECTOR_CONTROLS: tuple[str, ...] = ("groups", "robots")
+
+_SEED_BOUND = 2**63 - 1
+
+
+def episode_seed(base: int, k: int) -> int:
+    """The seed of episode ``k`` of a world whose reset seed is ``base``.
+
+    Parameters
+    ----------
+    base : the world's seed (``s + w`` for world ``w`` of a VecEnv seeded with ``s``).
+    k : the episode index since that reset (0 for the first episode).
+
+    Returns
+    -------
+    int
+        ``base`` for ``k = 0``; otherwise a non-negative 63-bit integer derived from
+        ``numpy.random.SeedSequence([base, k])``.
+    """
+    if k == 0:
+        return int(base)
+    hi, lo = np.random.SeedSequence([int(base), int(k)]).generate_state(2, np.uint32)
+    return ((int(hi) << 32) | int(lo)) & _SEED_BOUND
+
+
+def _check_seed(seed: object) -> int:
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) \
+            or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+    return int(seed)
+
+
+class _ArraySwarmEnv(SwarmEnv):
+    """A ``SwarmEnv`` that can also step with one (A, d) array of the controlled kind.
+
+    ``step_arrays`` mirrors ``SwarmEnv.step`` (same simulation call, same reward terms
+    from ``swarm_envs.rewards``, same observation builder, same internal episode state),
+    without building dicts. It supports ``control="robots"`` and ``"groups"``.
+    """
+
+    def step_arrays(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool, bool,
+                                                        dict | None]:
+        """One step of ``dt`` with the actions of every controlled agent, in agent order.
+
+        Parameters
+        ----------
+        actions : (A, d) float64, finite and already clipped to [-1, 1] (A robots or
+            groups, d the action size of the kind).
+
+        Returns
+        -------
+        obs : (A, D) float32 observations after the step.
+        rewards : (A,) float64 rewards of the step.
+        terminated, truncated : how the episode ended (both False while it runs).
+        summary : the episode's ``SwarmSim.summary()`` when it ended, else None.
+        """
+        if not self._has_reset:
+            raise RuntimeError("reset() must be called before step_arrays()")
+        if not self.agents:
+            raise RuntimeError("the episode has ended (every agent is done); call reset()")
+        sim = self.sim
+        robot_u = group_u = None
+        old_ellipses = sim.ellipses
+        if self._robots_act:
+            robot_u = actions * self.robot_action_scale
+        else:
+            group_u = actions[:, :2] * self.group_action_scale
+            if self.shape_control:
+                sim.ellipses = self._shaped_ellipses(actions[:, 2:])
+        try:
+            out = sim.step(robot_actions=robot_u, group_actions=group_u)
+        except Exception:
+            sim.ellipses = old_ellipses
+            raise
+        self._t += 1
+        terminated = bool(out.terminated)
+        truncated = (not terminated) and self._t >= self.max_cycles
+
+        positions = sim.positions
+        at_goal = sim.last_at_goal
+        distance = np.linalg.norm(sim.robot_goals - positions, axis=1)
+        velocities = sim.velocities
+        speeds = np.hypot(velocities[:, 0], velocities[:, 1])
+        begun, self._contact_keys = rw.begun_contacts_per_robot(
+            self._contact_pairs(), self._contact_keys, self.n_robots)
+        robot_terms = rw.robot_terms(self._robot_distance, distance, begun, speeds, at_goal,
+                                     self._arrived, self._slow_speed)
+        robot_reward = rw.weighted_sum(robot_terms, rw.ROBOT_TERMS, self.reward_weights)
+        self._robot_distance = distance
+        self._arrived |= at_goal
+        g_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2], axis=1)
+
+        if self._robots_act:
+            self._group_distance = g_distance
+            rewards = robot_reward
+            tree = (cKDTree(positions) if self.n_robots > 1 and self._points_are_positions
+                    else None)
+            obs = self.observer.robots(sim, tree)
+        else:
+            g_terms = rw.group_terms(self._group_distance, g_distance,
+                                     rw.group_overlap_areas(sim.ellipses), sim.dt,
+                                     robot_reward, sim.group_of)
+            self._group_distance = g_distance
+            rewards = rw.weighted_sum(g_terms, rw.GROUP_TERMS, self.reward_weights)
+            obs = self.observer.groups(sim, at_goal)
+        ended = terminated or truncated
+        summary = sim.summary() if ended else None
+        if ended:
+            self.agents = []
+        return obs, rewards, terminated, truncated, summary
+
+
+class SwarmVecEnv(VecEnv):
+    """A stable-baselines3 ``VecEnv`` in which every robot or group of ``n_worlds``
+    worlds is a slot (parameter sharing); see the module docstring for the slot layout,
+    auto-reset, infos and seeding.
+
+    Parameters
+    ----------
+    scenario : a scenario name of ``swarm_envs.SCENARIOS`` or a ``Scenario``.
+    control : ``"groups"`` (the slots are the groups; the robots follow their ellipses
+        with the paper's eq. (4)) or ``"robots"`` (the slots are the robots; the groups
+        follow the scripted group controller).
+    n_worlds : number of independent worlds (>= 1).
+    seed : if given, ``seed(seed)`` is applied for the first ``reset()`` (world ``w``
+        gets ``seed + w``).
+    **env_kwargs : keyword arguments of ``SwarmEnv`` (``max_cycles``, ``reward_weights``,
+        ``render_mode``, ``n_robots``, ...), the same for every world.
+
+    Attributes
+    ----------
+    envs : the worlds, ``SwarmEnv`` instances (world ``w`` is ``envs[w]``).
+    agents_per_world : A, robots or groups per world.
+    agent_names : the agent names of one world, in slot order.
+    episode_seeds : (n_worlds,) seed of each world's current episode (None before reset).
+
+    Examples
+    --------
+    >>> from swarm_envs.vector import SwarmVecEnv
+    >>> venv = SwarmVecEnv("headon", "groups", n_worlds=4, seed=0, n_robots=20)
+    >>> obs = venv.reset()                       # (8, 38) float32: 4 worlds x 2 groups
+    >>> obs, rewards, dones, infos = venv.step(np.zeros((8, 2), np.float32))
+    """
+
+    def __init__(self, scenario: Any = "headon", control: str = "groups", n_worlds: int = 1,
+                 seed: int | None = None, **env_kwargs: Any) -> None:
+        if not isinstance(control, str) or control not in VECTOR_CONTROLS:
+            raise ValueError(f"SwarmVecEnv control must be one of {', '.join(VECTOR_CONTROLS)}"
+                             f", got {control!r} (control='both' has two agent kinds with "
+                             "different spaces; use the PettingZoo env for it)")
+        if isinstance(n_worlds, (bool, np.bool_)) or not isinstance(
+                n_worlds, (int, np.integer)) or n_worlds < 1:
+            raise ValueError(f"n_worlds must be an integer >= 1, got {n_worlds!r}")
+        if seed is not None:
+            seed = _check_seed(seed)
+        self.envs: list[_ArraySwarmEnv] = [_ArraySwarmEnv(scenario, control, **env_kwargs)
+                                           for _ in range(int(n_worlds))]
+        self.n_worlds = int(n_worlds)
+        self.control = control
+        first = self.envs[0]
+        self.agent_names: list[str] = list(first.possible_agents)
+        self.agents_per_world = len(self.agent_names)
+        self.kind = "robot" if control == "robots" else "group"
+        super().__init__(self.n_worlds * self.agents_per_world,
+                         first.observation_space(self.agent_names[0]),
+                         first.action_space(self.agent_names[0]))
+        self._act_dim = int(self.action_space.shape[0])
+        self._obs = np.zeros((self.num_envs, *self.observation_space.shape), np.float32)
+        self._actions: np.ndarray | None = None
+        self._base_seeds: list[int | None] = [None] * self.n_worlds
+        self._episode_index = [0] * self.n_worlds
+        self.episode_seeds: list[int | None] = [None] * self.n_worlds
+        self._has_reset = False
+        if seed is not None:
+            self.seed(seed)
+
+    # ----------------------------------------------------------------- layout
+    def slot(self, world: int, agent: int) -> int:
+        """The slot index of agent ``agent`` of world ``world``."""
+        return world * self.agents_per_world + agent
+
+    def world_of(self, slot: int) -> int:
+        """The world of slot ``slot``."""
+        return slot // self.agents_per_world
+
+    def _worlds_of(self, indices: VecEnvIndices) -> list[int]:
+        """The distinct worlds of ``indices``, in first-seen order."""
+        return list(dict.fromkeys(self.world_of(i) for i in self._slot_indices(indices)))
+
+    def _slot_indices(self, indices: VecEnvIndices) -> list[int]:
+        idx = list(self._get_indices(indices))
+        for i in idx:
+            if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)) \
+                    or not 0 <= i < self.num_envs:
+                raise IndexError(f"slot index {i!r} out of range for {self.num_envs} slots")
+        return [int(i) for i in idx]
+
+    # ---------------------------------------------------------------- seeding
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seeds for the next ``reset()``: world ``w`` gets ``seed + w``.
+
+        Parameters
+        ----------
+        seed : a non-negative integer, or None for a random one (drawn from numpy's
+            global generator, as SB3 does, so ``set_random_seed`` makes it reproducible).
+
+        Returns
+        -------
+        list
+            The per-slot seeds (SB3's ``_seeds``): the world's seed in each of its slots.
+        """
+        if seed is None:
+            # numpy's global generator, as SB3's VecEnv.seed: set_random_seed governs it
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max,  # noqa: NPY002
+                                         dtype=np.uint32))
+        seed = _check_seed(seed)
+        self._seeds = [seed + self.world_of(i) for i in range(self.num_envs)]
+        return list(self._seeds)
+
+    def _next_seed(self, w: int) -> int:
+        """Advance world ``w`` to its next episode and return that episode's seed."""
+        if self._base_seeds[w] is None:
+            self._base_seeds[w] = int(np.random.SeedSequence().entropy) & _SEED_BOUND
+            self._episode_index[w] = 0
+        else:
+            self._episode_index[w] += 1
+        return episode_seed(self._base_seeds[w], self._episode_index[w])
+
+    def _reset_world(self, w: int, seed: int) -> np.ndarray:
+        env = self.envs[w]
+        obs, _ = env.reset(seed=seed)
+        self.episode_seeds[w] = seed
+        return np.stack([obs[a] for a in self.agent_names])
+
+    # ------------------------------------------------------------------ reset
+    def reset(self) -> np.ndarray:
+        """Reset every world; returns the (num_envs, D) float32 observations.
+
+        A world with a pending seed (from ``seed``) starts its episode chain from it;
+        one without continues its chain (or starts one from fresh entropy).
+        """
+        A = self.agents_per_world
+        for w in range(self.n_worlds):
+            pending = self._seeds[w * A]
+            if pending is not None:
+                self._base_seeds[w] = _check_seed(pending)
+                self._episode_index[w] = 0
+                seed = self._base_seeds[w]
+            else:
+                seed = self._next_seed(w)
+            self._obs[w * A:(w + 1) * A] = self._reset_world(w, seed)
+            for i in range(w * A, (w + 1) * A):
+                self.reset_infos[i] = {"episode_seed": seed}
+        self._reset_seeds()
+        self._reset_options()
+        self._actions = None
+        self._has_reset = True
+        return self._obs.copy()
+
+    # ------------------------------------------------------------------- step
+    def step_async(self, actions: np.ndarray) -> None:
+        """Store the actions of every slot, (num_envs, d) with d the action size (2;
+        5 for groups with ``shape_control``); validated here, clipped to [-1, 1]."""
+        if not self._has_reset:
+            raise RuntimeError("SwarmVecEnv: call reset() before step()")
+        arr = np.asarray(actions)
+        expected = (self.num_envs, self._act_dim)
+        if arr.dtype.kind not in "fiu":
+            raise TypeError(f"actions must be a numeric array of shape {expected}, got dtype "
+                            f"{arr.dtype}")
+        if arr.shape != expected:
+            raise ValueError(
+                f"actions must have shape {expected} (one row per slot: {self.n_worlds} "
+                f"world(s) x {self.agents_per_world} {self.kind}s), got {arr.shape}")
+        arr = arr.astype(np.float64)
+        finite = np.isfinite(arr)
+        if not finite.all():
+            i = int(np.flatnonzero(~finite.all(axis=1))[0])
+            w, k = divmod(i, self.agents_per_world)
+            raise ValueError(f"action of slot {i} (world {w}, {self.agent_names[k]}) is not "
+                             f"finite: {arr[i].tolist()}")
+        self._actions = np.clip(arr, -1.0, 1.0, out=arr)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """Step every world once with the stored actions; auto-reset the worlds that end.
+
+        Returns
+        -------
+        obs : (num_envs, D) float32 (a finished world's slots hold its next episode's
+            first observations).
+        rewards : (num_envs,) float32.
+        dones : (num_envs,) bool.
+        infos : list of num_envs dicts (see the module docstring).
+        """
+        if self._actions is None:
+            raise RuntimeError("SwarmVecEnv: step_wait() without step_async()")
+        actions, self._actions = self._actions, None
+        A = self.agents_per_world
+        rewards = np.zeros(self.num_envs, np.float32)
+        dones = np.zeros(self.num_envs, bool)
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        for w, env in enumerate(self.envs):
+            rows = slice(w * A, (w + 1) * A)
+            obs, reward, terminated, truncated, summary = env.step_arrays(actions[rows])
+            rewards[rows] = reward
+            if summary is None:
+                self._obs[rows] = obs
+                continue
+            dones[rows] = True
+            ended_seed = self.episode_seeds[w]
+            terminal = np.array(obs, dtype=np.float32)
+            for k in range(A):
+                infos[w * A + k] = {"terminal_observation": terminal[k],
+                                    "TimeLimit.truncated": bool(truncated),
+                                    "episode_metrics": summary,
+                                    "episode_seed": ended_seed}
+            self._obs[rows] = self._reset_world(w, self._next_seed(w))
+        return self._obs.copy(), rewards, dones, infos
+
+    # ---------------------------------------------------------------- attributes
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """The attribute of each slot's world (``SwarmEnv``), one entry per slot."""
+        return [getattr(self.envs[self.world_of(i)], attr_name)
+                for i in self._slot_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Set the attribute on the worlds of ``indices`` (once per world)."""
+        for w in self._worlds_of(indices):
+            setattr(self.envs[w], attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        """Call a ``SwarmEnv`` method once per world of ``indices``; returns one result
+        per slot (the slots of a world share its result)."""
+        slots = self._slot_indices(indices)
+        results = {w: getattr(self.envs[w], method_name)(*method_args, **method_kwargs)
+                   for w in dict.fromkeys(self.world_of(i) for i in slots)}
+        return [results[self.world_of(i)] for i in slots]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None
+                       ) -> list[bool]:
+        """False for every slot: the worlds are bare ``SwarmEnv`` instances."""
+        return [False] * len(self._slot_indices(indices))
+
+    # ----------------------------------------------------------------- render
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """One RGB frame per slot: its world's ``SwarmEnv.render()`` (drawn once per
+        world; needs ``render_mode="rgb_array"``)."""
+        frames = [env.render() for env in self.envs]
+        return [frames[self.world_of(i)] for i in range(self.num_envs)]
+
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """The frame of world 0 (``SwarmEnv.render()``): an (H, W, 3) uint8 array in
+        ``"rgb_array"`` mode, a window in ``"human"`` mode (returns None).
+
+        The render mode is set at construction (``render_mode=...`` in ``env_kwargs``);
+        ``mode``, if given, must equal it.
+        """
+        if self.render_mode is None:
+            warnings.warn("SwarmVecEnv.render() called without a render_mode; pass "
+                          "render_mode='rgb_array' or 'human' to SwarmVecEnv", stacklevel=2)
+            return None
+        if mode is not None and mode != self.render_mode:
+            warnings.warn(f"SwarmVecEnv.render(mode={mode!r}) differs from the render_mode "
+                          f"{self.render_mode!r} set at construction", stacklevel=2)
+            return None
+        return self.envs[0].render()
+
+    def close(self) -> None:
+        """Close every world (its render window, if any)."""
+        for env in self.envs:
+            env.close()
+
+    def __repr__(self) -> str:
+        return (f"SwarmVecEnv({self.envs[0].scenario.name!r}, control={self.control!r}, "
+                f"n_worlds={self.n_worlds}, num_envs={self.num_envs})")
+
