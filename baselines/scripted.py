@@ -1,8 +1,22 @@
 """Scripted baseline policies: the paper's method and the paper's comparison.
 
-A policy drives both levels of a ``SwarmSim`` through ``act(sim)``, which returns the
-robot commands (N, 2) and the group accelerations (G, 2) computed from the simulation's
-state with the policy's own gains; ``run(scenario, seed)`` plays one episode.
+Each policy has two faces.
+
+- The observation face (DESIGN 6: the scripted policies "act from these observations
+  alone, so they compete with learned policies on equal terms"): ``act_robots(obs)`` and
+  ``act_groups(obs)`` map batches of PettingZoo observations, (N, D) robot rows or (G, D)
+  group rows, to env actions in [-1, 1]; ``policy(observations)`` does the same for the
+  leaderboard's dict protocol (agent name to observation, agent name to action). A
+  policy bound to an environment (``HierarchicalPolicy.for_env(env)``) or to a scenario
+  (``HierarchicalPolicy("headon", n_robots=20)``) knows the configuration that is not
+  observed: the gains, the robot radius, the robot model's limits and the observation
+  layouts.
+- The simulation face: ``act(sim)`` returns the robot commands (N, 2) and the group
+  accelerations (G, 2) computed from a ``SwarmSim``'s full state with the policy's gains;
+  ``make_sim`` builds a simulation whose scripted levels are the policy's controllers,
+  and ``run(scenario, seed)`` plays one episode with them (the paper's reproduction).
+
+The policies:
 
 - ``HierarchicalPolicy``: groups avoid each other with eq. (5)-(7); robots follow their
   group's ellipse with eq. (4) (the paper's method).
@@ -11,33 +25,504 @@ state with the policy's own gains; ``run(scenario, seed)`` plays one episode.
   used for control.
 - ``StraightGroupPolicy``: robots follow their ellipses (eq. (4)) but the groups go
   straight to their goals with no avoidance (an ablation of eq. (5)-(6)).
+
+How the observation face reproduces the simulation's scripted levels
+--------------------------------------------------------------------
+The controllers of ``swarm_envs.control`` depend on differences of positions only, so
+each agent's observation row is turned back into the local scene its controller needs,
+in a frame centred on the agent, and the ``control`` functions are evaluated on it:
+
+- eq. (4): the robot at the origin; its own ellipse at ``-pos_in_group`` with
+  ``group_shape``; the nearby groups' ellipses at their relative centres; its
+  neighbours at their relative positions (F_r needs only ``q_i - q_k``); its velocity
+  and its group's velocity for the damping. The repulsion is ``control.local_repulsion``
+  on per-robot scenes stacked into one array (robot row plus K neighbour rows, one pair
+  per neighbour). The grouping term uses a thin batched adapter, ``grouping_force_local``
+  below: ``control.grouping_force`` evaluates every robot against one shared list of
+  ellipses indexed by absolute group number, whereas each robot here sees its own short
+  list (own group first), so the adapter evaluates the same per-group term on (N, S)
+  robot-ellipse pairs with ``geometry``'s radial distance and its gradient.
+- the flat controller: ``control.flat_robot_control`` itself, on the same stacked scenes
+  (the goal relative to the robot is the ``goal`` field).
+- eq. (5)-(7): ``control.group_control`` itself, on all groups' local scenes at once
+  (own ellipse at the origin, the nearby groups at their relative centres, the goal
+  relative), each scene translated far from the others so that no cross-scene pair
+  passes ``deviation_forces``' bounding-circle test.
+
+The commands are then divided by the env's action scale (``max_accel``, or ``max_speed``
+for the kinematic model; ``group.max_accel`` for groups) and their norm is clipped at 1:
+the env's per-component clip to [-1, 1] then leaves them unchanged, and the robot
+model's (or the group integrator's) norm cap gives the command the simulation's own
+scripted level would give.
+
+The reproduction is exact up to the observations' float32 rounding when the
+observations hold everything the controllers sum over:
+
+- every neighbour within the repulsion range: ``n_neighbors`` at least the largest
+  number of robots within ``delta + 2 r`` (centre to centre) of a robot (16 is plenty for
+  the default scenarios), and the env's ``sensing_radius`` at least ``delta + 2 r`` of
+  the policy's repulsion (the env's default is that of its ``robot_controller``);
+- every other group: ``n_nearby_groups >= n_groups - 1`` (with fewer, robots sum over
+  the nearest borders and groups avoid the nearest centres, which is what a robot of
+  the paper senses, but may differ from the simulation's all-group sums).
+
+With the env's defaults (K = 8, M = 3) the policies stay local and approximate.
 """
 
 from __future__ import annotations
 
+import math
+import warnings
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any, ClassVar, Self
+
 import numpy as np
 
-from swarm_envs.control import resolve_gains
-from swarm_envs.scenarios import Scenario
+from swarm_envs import control, geometry
+from swarm_envs.control import (
+    FlatGains,
+    GroupGains,
+    HierarchicalGains,
+    replace_gains,
+    resolve_gains,
+)
+from swarm_envs.observations import ObservationLayout, group_layout, robot_layout
+from swarm_envs.robots import make_robot_model
+from swarm_envs.scenarios import Scenario, make_scenario
 from swarm_envs.sim import SwarmSim, run_episode
+
+if TYPE_CHECKING:
+    from swarm_envs.env import SwarmEnv
+
+__all__ = [
+    "POLICIES",
+    "HierarchicalPolicy",
+    "LocalRepulsionPolicy",
+    "StraightGroupPolicy",
+    "grouping_force_local",
+]
+
+_EPS = 1e-9  # the same guard as swarm_envs.control
+
+
+def _clip_norm(v: np.ndarray, cap: float) -> np.ndarray:
+    """``v`` with the norm of each last-axis vector clipped at ``cap``."""
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v * np.minimum(1.0, cap / np.maximum(norm, _EPS))
+
+
+def _ellipses_from_columns(centre: np.ndarray, cos_sin_s_t: np.ndarray) -> np.ndarray:
+    """``(..., 5)`` ellipses ``[x, y, theta, s, t]`` from observed centres ``(..., 2)`` and
+    ``(cos, sin, s, t)`` columns ``(..., 4)``."""
+    out = np.empty(centre.shape[:-1] + (5,))
+    out[..., 0:2] = centre
+    out[..., 2] = np.arctan2(cos_sin_s_t[..., 1], cos_sin_s_t[..., 0])
+    out[..., 3:5] = cos_sin_s_t[..., 2:4]
+    return out
+
+
+def grouping_force_local(
+    ellipses: np.ndarray,
+    own: np.ndarray,
+    valid: np.ndarray,
+    gamma: np.ndarray,
+    k1: float,
+) -> np.ndarray:
+    """The grouping term of eq. (4), ``-k1 sum_j R(theta_j) grad f(psi_j(q_i), a_j)``, for
+    robots that each see their own list of ellipses (a batched adapter of
+    ``control.grouping_force``).
+
+    ``control.grouping_force`` evaluates every robot against one shared list of groups
+    indexed by absolute group number; here robot i, at the origin of its local frame,
+    sees the S ellipses ``ellipses[i]`` (its own group and the nearby groups of its
+    observation, centres relative to the robot). The per-group term is the same: the
+    potential of eq. (2) normalised by the bowl's steepest slope, the one-sided walls
+    (a constant inward pull outside the own border, a constant outward push inside
+    another group's border), only groups within three wall thicknesses, each group's
+    term bounded by 1 before the sum.
+
+    Parameters
+    ----------
+    ellipses : (N, S, 5) ellipses ``[x, y, theta, s, t]`` in each robot's frame (the
+        robot at the origin).
+    own : (N, S) bool, the robot's own group.
+    valid : (N, S) bool, real entries (padding contributes nothing; its ellipse must
+        still be non-degenerate).
+    gamma : (N, S) potential width of eq. (2) per entry (``control.group_gamma``).
+    k1 : gain (the wall's peak force, m/s^2).
+
+    Returns
+    -------
+    (N, 2) world-frame force on each robot.
+    """
+    origin = np.zeros(ellipses.shape[:-1] + (2,))
+    phi = geometry.radial_distance(origin, ellipses)  # (N, S)
+    grad_phi = geometry.radial_distance_gradient(origin, ellipses)  # (N, S, 2)
+    f = np.exp(-gamma * phi**2)
+    steepest = np.sqrt(2.0 * gamma) * np.exp(-0.5)
+    bowl = (2.0 * gamma * phi * f / steepest)[..., None] * grad_phi
+    unit = grad_phi / np.maximum(np.linalg.norm(grad_phi, axis=-1, keepdims=True), _EPS)
+    force = np.where(
+        own[..., None],
+        np.where((phi > 0)[..., None], -unit, bowl),
+        np.where((phi < 0)[..., None], unit, bowl),
+    )
+    near = valid & (own | (phi < 3.0 / np.sqrt(gamma)))
+    force = _clip_norm(np.where(near[..., None], force, 0.0), 1.0)
+    return k1 * force.sum(axis=1)
+
+
+def _stacked_robot_scenes(neighbors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-robot scenes for the local repulsion, stacked into one array.
+
+    Parameters
+    ----------
+    neighbors : (N, K, 6) the ``neighbors`` field (dx, dy, dvx, dvy, same_group, mask).
+
+    Returns
+    -------
+    positions : (N (K + 1), 2): robot i's row ``i (K + 1)`` at the origin, its
+        neighbours' rows after it at their relative positions.
+    pairs : (P, 2) one pair (robot row, neighbour row) per real neighbour.
+    """
+    n, k = neighbors.shape[:2]
+    positions = np.zeros((n, k + 1, 2))
+    positions[:, 1:, :] = neighbors[..., 0:2]
+    robot_row, slot = np.nonzero(neighbors[..., 5] > 0.5)
+    base = robot_row * (k + 1)
+    pairs = np.column_stack([base, base + slot + 1]).astype(np.intp)
+    return positions.reshape(n * (k + 1), 2), pairs
 
 
 class _ScriptedPolicy:
-    name = ""
-    robot_controller = "hierarchical"
-    group_controller = "avoidance"
+    """Base of the scripted policies: the observation face and the simulation face.
 
-    def __init__(self, *, hierarchical=None, group=None, flat=None) -> None:
+    Parameters
+    ----------
+    scenario : a ``Scenario`` or a registered scenario name (with ``**scenario_kwargs``)
+        whose configuration the observation face uses: gains (the scenario's defaults,
+        with the overrides on top), robot radius and robot model limits. None leaves the
+        policy unbound: ``act(sim)``, ``make_sim`` and ``run`` work, the observation face
+        needs ``for_env(env)`` or a scenario.
+    hierarchical, group, flat : gain overrides (dataclasses of ``swarm_envs.control`` or
+        dicts of their fields), for both faces.
+    n_neighbors, n_nearby_groups : K and M of the observations the policy reads (the env's
+        ``n_neighbors`` and ``n_nearby_groups``).
+    shape_control : the env's ``shape_control`` (group actions then have 5 entries; the
+        policy leaves the shape alone: zero rotation and stretch).
+    **scenario_kwargs : keyword arguments of the named scenario.
+    """
+
+    name: ClassVar[str] = ""
+    robot_controller: ClassVar[str] = "hierarchical"
+    group_controller: ClassVar[str] = "avoidance"
+
+    def __init__(
+        self,
+        scenario: Scenario | str | None = None,
+        *,
+        hierarchical: HierarchicalGains | dict | None = None,
+        group: GroupGains | dict | None = None,
+        flat: FlatGains | dict | None = None,
+        n_neighbors: int = 8,
+        n_nearby_groups: int = 3,
+        shape_control: bool = False,
+        **scenario_kwargs: Any,
+    ) -> None:
         self.overrides = {"hierarchical": hierarchical, "group": group, "flat": flat}
+        self.scenario: Scenario | None = None
+        if scenario is None:
+            if scenario_kwargs:
+                raise ValueError("scenario keyword arguments need a scenario, got "
+                                 f"{sorted(scenario_kwargs)}")
+            return
+        if isinstance(scenario, str):
+            scenario = make_scenario(scenario, **scenario_kwargs)
+        elif scenario_kwargs:
+            raise ValueError("scenario keyword arguments need a scenario name, got a "
+                             f"Scenario and {sorted(scenario_kwargs)}")
+        model = make_robot_model(scenario.robot_model, **scenario.model_params)
+        velocity_input = model.input_kind == "velocity"
+        group_gains = resolve_gains(scenario.group, group, "group")
+        self._bind(
+            scenario,
+            hierarchical=resolve_gains(scenario.hierarchical, hierarchical, "hierarchical"),
+            group=group_gains,
+            flat=resolve_gains(scenario.flat, flat, "flat"),
+            damping=not velocity_input,
+            robot_action_scale=float(model.max_speed if velocity_input else model.max_accel),
+            group_action_scale=float(group_gains.max_accel),
+            robot_layout=robot_layout(n_neighbors, n_nearby_groups),
+            group_layout=group_layout(n_nearby_groups),
+            group_action_dim=5 if shape_control else 2,
+        )
 
-    def make_sim(self, scenario: Scenario | str = "headon", **scenario_kwargs) -> SwarmSim:
+    def _bind(self, scenario: Scenario, *, hierarchical: HierarchicalGains,
+              group: GroupGains, flat: FlatGains, damping: bool, robot_action_scale: float,
+              group_action_scale: float, robot_layout: ObservationLayout,
+              group_layout: ObservationLayout, group_action_dim: int) -> None:
+        self.scenario = scenario
+        self.radius = float(scenario.robot_radius)
+        self.hierarchical_gains = hierarchical
+        self.group_gains = group
+        self.flat_gains = flat
+        self.damping = damping
+        self.robot_action_scale = robot_action_scale
+        self.group_action_scale = group_action_scale
+        self.robot_layout = robot_layout
+        self.group_layout = group_layout
+        self.group_action_dim = group_action_dim
+
+    @classmethod
+    def for_env(
+        cls,
+        env: SwarmEnv,
+        *,
+        hierarchical: HierarchicalGains | dict | None = None,
+        group: GroupGains | dict | None = None,
+        flat: FlatGains | dict | None = None,
+    ) -> Self:
+        """The policy bound to an environment's configuration.
+
+        Reads the scenario (``env.sim.scenario``), the sim's gains (the scenario's
+        defaults with the env's overrides; ``hierarchical``, ``group`` and ``flat`` change
+        them further for this policy only), the robot model's damping, the action scales
+        (``env.robot_action_scale``, ``env.group_action_scale``) and the observation
+        layouts. Warns when the env's neighbour range is shorter than this policy's
+        repulsion range (``delta + 2 r``): the robots would then miss neighbours their
+        local repulsion sums over.
+        """
+        env = getattr(env, "unwrapped", env)
+        policy = cls(hierarchical=hierarchical, group=group, flat=flat)
+        sim = env.sim
+        policy._bind(
+            sim.scenario,
+            hierarchical=resolve_gains(sim.hierarchical_gains, hierarchical, "hierarchical"),
+            group=resolve_gains(sim.group_gains, group, "group"),
+            flat=resolve_gains(sim.flat_gains, flat, "flat"),
+            damping=bool(sim.damping),
+            robot_action_scale=float(env.robot_action_scale),
+            group_action_scale=float(env.group_action_scale),
+            robot_layout=env.robot_layout,
+            group_layout=env.group_layout,
+            group_action_dim=5 if env.shape_control else 2,
+        )
+        needed = policy._robot_gains().repulsion.delta + 2.0 * policy.radius
+        if env.control != "groups" and env.observer.sensing_radius < needed * (1 - 1e-12):
+            warnings.warn(f"{cls.__name__}: the env's sensing_radius "
+                          f"({env.observer.sensing_radius:g} m) is shorter than the "
+                          f"policy's repulsion range delta + 2 r ({needed:g} m); robots "
+                          "miss some of the neighbours that repel them", stacklevel=2)
+        return policy
+
+    # ----------------------------------------------------------- observation face
+    def _robot_gains(self) -> HierarchicalGains | FlatGains:
+        return self.flat_gains if self.robot_controller == "flat" else self.hierarchical_gains
+
+    def _check_bound(self) -> None:
+        if self.scenario is None:
+            raise RuntimeError(f"{type(self).__name__} is not bound to a configuration: "
+                               f"use {type(self).__name__}.for_env(env) or "
+                               f"{type(self).__name__}(scenario, ...)")
+
+    def _rows(self, obs: np.ndarray, layout: ObservationLayout, kind: str) -> np.ndarray:
+        arr = np.asarray(obs, dtype=np.float64)
+        if arr.ndim != 2 or arr.shape[1] != layout.size:
+            raise ValueError(f"{kind} observations must have shape (n, {layout.size}) for "
+                             f"{layout!r}, got {arr.shape}")
+        return arr
+
+    def robot_commands(self, obs: np.ndarray) -> np.ndarray:
+        """The robot controller's commands from robot observations, in physical units.
+
+        Eq. (4) for the hierarchical robot level, ``u_i = -k1 sum_j R_j grad f_j -
+        k2 (qdot_i - gdot_{j(i)}) + sum_k F_r(q_i, q_k)`` (the kinematic model feeds the
+        group velocity forward instead of the damping), or the flat comparison
+        ``k_goal sat(goal_i - q_i) - k2 qdot_i + sum_k F_r``.
+
+        Parameters
+        ----------
+        obs : (N, D) robot observations (``robot_layout``).
+
+        Returns
+        -------
+        (N, 2) float64 commanded accelerations (velocities for the kinematic model),
+        before the robot model's norm cap.
+        """
+        self._check_bound()
+        lay = self.robot_layout
+        o = self._rows(obs, lay, "robot")
+        n = len(o)
+        velocity = lay.get(o, "velocity")
+        neighbors = lay.get(o, "neighbors")
+        k = neighbors.shape[1]
+        scene, pairs = _stacked_robot_scenes(neighbors)
+        robot_rows = np.arange(n) * (k + 1)
+        if self.robot_controller == "flat":
+            gains = self.flat_gains
+            velocities = np.zeros_like(scene)
+            velocities[robot_rows] = velocity
+            goals = scene.copy()
+            goals[robot_rows] = lay.get(o, "goal")
+            u = control.flat_robot_control(scene, velocities, goals, pairs, self.radius,
+                                           gains, self.damping)
+            return u[robot_rows]
+
+        gains = self.hierarchical_gains
+        nearby = lay.get(o, "nearby_groups")  # (N, M, 9)
+        m = nearby.shape[1]
+        ellipses = np.empty((n, 1 + m, 5))
+        ellipses[:, 0] = _ellipses_from_columns(-lay.get(o, "pos_in_group"),
+                                                lay.get(o, "group_shape"))
+        ellipses[:, 1:] = _ellipses_from_columns(nearby[..., 0:2], nearby[..., 2:6])
+        valid = np.ones((n, 1 + m), dtype=bool)
+        valid[:, 1:] = nearby[..., 8] > 0.5
+        # padding: a harmless unit circle off the robot, masked out of the sum
+        ellipses[~valid] = (2.0, 0.0, 0.0, 1.0, 1.0)
+        own = np.zeros((n, 1 + m), dtype=bool)
+        own[:, 0] = True
+        gamma = control.group_gamma(ellipses.reshape(-1, 5), gains).reshape(n, 1 + m)
+        u = grouping_force_local(ellipses, own, valid, gamma, gains.k1)
+        group_velocity = lay.get(o, "group_velocity")
+        if self.damping:
+            reference = group_velocity if gains.relative_damping else 0.0
+            u = u - gains.k2 * (velocity - reference)
+        else:
+            u = u + group_velocity
+        repulsion = control.local_repulsion(scene, pairs, self.radius, gains.repulsion)
+        return u + repulsion[robot_rows]
+
+    def group_commands(self, obs: np.ndarray) -> np.ndarray:
+        """The group controller's accelerations from group observations, eq. (7):
+        ``u_m = k3 sum_n D(m, n) - k4 gdot_m + F_goal(g_m)`` with ``D = F_g + R_g`` of
+        eq. (5)-(6) over the observed nearby groups (``"avoidance"``), or without the
+        deviation term (``"straight"``).
+
+        Parameters
+        ----------
+        obs : (G, D) group observations (``group_layout``).
+
+        Returns
+        -------
+        (G, 2) float64 accelerations, before the group integrator's norm cap.
+        """
+        self._check_bound()
+        lay = self.group_layout
+        o = self._rows(obs, lay, "group")
+        g = len(o)
+        gains = self.group_gains
+        if self.group_controller == "straight" and gains.avoidance:
+            gains = replace_gains(gains, avoidance=False)
+        own = np.zeros((g, 5))
+        own[:, 2:] = _ellipses_from_columns(np.zeros((g, 2)), lay.get(o, "shape"))[:, 2:]
+        goal = lay.get(o, "goal")
+        velocity = lay.get(o, "velocity")
+        nearby = lay.get(o, "nearby_groups")  # (G, M, 9)
+        valid = nearby[..., 8] > 0.5
+        if not gains.avoidance or not valid.any():
+            # no other group in sight: eq. (7) without the deviation term (the scenes
+            # all sit at the origin here, so they must not be intersected)
+            if gains.avoidance:
+                gains = replace_gains(gains, avoidance=False)
+            return control.group_control(own, velocity, goal, gains)
+        others = _ellipses_from_columns(nearby[..., 0:2], nearby[..., 2:6])  # (G, M, 5)
+        # one scene per group (own ellipse first), translated apart along x so that no
+        # pair of ellipses from different scenes passes the bounding-circle test; a
+        # power-of-two spacing keeps the translation exact for float32 inputs
+        rel = others[valid]
+        reach = max(float(np.maximum(own[:, 3], own[:, 4]).max()),
+                    float((np.hypot(rel[:, 0], rel[:, 1])
+                           + np.maximum(rel[:, 3], rel[:, 4])).max()))
+        spacing = 2.0 ** math.ceil(math.log2(4.0 * reach + 1.0))
+        offset = np.zeros((g, 2))
+        offset[:, 0] = spacing * np.arange(g)
+        scene_of = np.concatenate([np.arange(g), np.nonzero(valid)[0]])
+        ellipses = np.concatenate([own, others[valid]])
+        ellipses[:, 0:2] += offset[scene_of]
+        velocities = np.concatenate([velocity, nearby[..., 6:8][valid]])
+        # the other groups' goals are not observed; they matter only for the forces on
+        # those groups, which are discarded
+        goals = ellipses[:, 0:2].copy()
+        goals[:g] = goal + offset
+        return control.group_control(ellipses, velocities, goals, gains)[:g]
+
+    def _to_actions(self, u: np.ndarray, scale: float) -> np.ndarray:
+        return _clip_norm(u / scale, 1.0)
+
+    def act_robots(self, obs: np.ndarray) -> np.ndarray:
+        """Env actions of robots from their observations alone.
+
+        Parameters
+        ----------
+        obs : (N, D) robot observations.
+
+        Returns
+        -------
+        (N, 2) float64 actions in [-1, 1]: the controller's command (``robot_commands``,
+        eq. (4) or the flat one) divided by the env's robot action scale, its norm
+        clipped at 1, so that the env's scaling and the robot model's norm cap give the
+        command the simulation's scripted robot level gives.
+        """
+        return self._to_actions(self.robot_commands(obs), self.robot_action_scale)
+
+    def act_groups(self, obs: np.ndarray) -> np.ndarray:
+        """Env actions of groups from their observations alone.
+
+        Parameters
+        ----------
+        obs : (G, D) group observations.
+
+        Returns
+        -------
+        (G, 2) float64 actions in [-1, 1] (or (G, 5) with zero shape actions when bound
+        with ``shape_control``): eq. (7)'s acceleration divided by the env's group action
+        scale, its norm clipped at 1.
+        """
+        a = self._to_actions(self.group_commands(obs), self.group_action_scale)
+        if self.group_action_dim > 2:
+            a = np.concatenate([a, np.zeros((len(a), self.group_action_dim - 2))], axis=1)
+        return a
+
+    def __call__(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The leaderboard's policy protocol: an action for every agent.
+
+        Parameters
+        ----------
+        observations : agent name (``robot_<i>`` or ``group_<j>``) to its observation.
+
+        Returns
+        -------
+        Agent name to float32 action in [-1, 1], in the order of ``observations``; the
+        rows of each kind are computed in one batch.
+        """
+        robots = [a for a in observations if a.startswith("robot_")]
+        groups = [a for a in observations if a.startswith("group_")]
+        if len(robots) + len(groups) != len(observations):
+            bad = [a for a in observations if not a.startswith(("robot_", "group_"))]
+            raise ValueError(f"unknown agent name(s) {bad[:5]}; expected robot_<i> or "
+                             "group_<j>")
+        actions: dict[str, np.ndarray] = {}
+        if robots:
+            rows = self.act_robots(np.stack([observations[a] for a in robots]))
+            actions.update(zip(robots, rows.astype(np.float32), strict=True))
+        if groups:
+            rows = self.act_groups(np.stack([observations[a] for a in groups]))
+            actions.update(zip(groups, rows.astype(np.float32), strict=True))
+        return {a: actions[a] for a in observations}
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start of an episode: nothing to do (the policies are stateless)."""
+
+    # ------------------------------------------------------------ simulation face
+    def make_sim(self, scenario: Scenario | str = "headon", **scenario_kwargs: Any) -> SwarmSim:
         """A simulation whose scripted levels are this policy's controllers and gains."""
         return SwarmSim(scenario, robot_controller=self.robot_controller,
                         group_controller=self.group_controller, **self.overrides,
                         **scenario_kwargs)
 
     def act(self, sim: SwarmSim) -> tuple[np.ndarray, np.ndarray]:
-        """Robot commands (N, 2) and group accelerations (G, 2) for the sim's state."""
+        """Robot commands (N, 2) and group accelerations (G, 2) from the sim's full state,
+        with the sim's scenario gains and this policy's overrides."""
         sc = sim.scenario
         robot_defaults = sc.flat if self.robot_controller == "flat" else sc.hierarchical
         robot_gains = resolve_gains(robot_defaults, self.overrides[
@@ -47,13 +532,14 @@ class _ScriptedPolicy:
                 sim.scripted_group_actions(controller=self.group_controller, gains=group_gains))
 
     def run(self, scenario: Scenario | str = "headon", seed: int | None = None,
-            until: str = "passed", **scenario_kwargs) -> dict:
-        """Play one episode and return its metrics summary."""
+            until: str = "passed", **scenario_kwargs: Any) -> dict:
+        """Play one episode with ``make_sim`` and return its metrics summary."""
         return run_episode(self.make_sim(scenario, **scenario_kwargs), seed, until=until)
 
 
 class HierarchicalPolicy(_ScriptedPolicy):
-    """The paper's hierarchical congestion control (eq. (4) and eq. (5)-(7))."""
+    """The paper's hierarchical congestion control: robots follow their group's ellipse
+    with eq. (4), groups avoid each other with eq. (5)-(7)."""
 
     name = "hierarchical"
     robot_controller = "hierarchical"
@@ -61,7 +547,8 @@ class HierarchicalPolicy(_ScriptedPolicy):
 
 
 class LocalRepulsionPolicy(_ScriptedPolicy):
-    """The paper's comparison: only local repulsive forces, each robot to its own goal."""
+    """The paper's comparison: only local repulsive forces, each robot to its own goal;
+    groups go straight to their goals (their abstractions are not used)."""
 
     name = "local_repulsion"
     robot_controller = "flat"
@@ -69,11 +556,14 @@ class LocalRepulsionPolicy(_ScriptedPolicy):
 
 
 class StraightGroupPolicy(_ScriptedPolicy):
-    """Robots follow their ellipses; groups go straight, without avoidance."""
+    """Robots follow their ellipses (eq. (4)); groups go straight to their goals, without
+    the avoidance of eq. (5)-(6)."""
 
     name = "straight_groups"
     robot_controller = "hierarchical"
     group_controller = "straight"
 
 
-POLICIES = {p.name: p for p in (HierarchicalPolicy, LocalRepulsionPolicy, StraightGroupPolicy)}
+POLICIES: dict[str, type[_ScriptedPolicy]] = {
+    p.name: p for p in (HierarchicalPolicy, LocalRepulsionPolicy, StraightGroupPolicy)
+}

@@ -141,6 +141,11 @@ def plot_sensitivity(points: list[dict], path: Path, title: str) -> None:
     fig, ax = plt.subplots(figsize=(6, 4.2))
     r = [p["repulsion_cap_ratio"] for p in points]
     ax.plot(r, [100 * p["gain"] for p in points], "-o", label="measured gain")
+    cut = [p for p in points if p["censored"]]
+    if cut:
+        ax.plot([p["repulsion_cap_ratio"] for p in cut], [100 * p["gain"] for p in cut], "^",
+                ms=11, mfc="none", color="C3",
+                label="baseline censored at the cap: a lower bound")
     ax.axhline(67, color="k", ls=":", label="paper: 67 %")
     ax.set_xlabel("baseline repulsion cap / goal attraction")
     ax.set_ylabel("gain of the hierarchical method at 100 robots (%)")
@@ -216,28 +221,36 @@ def main(argv: list[str] | None = None) -> dict:
             sweep.append({"repulsion_cap_ratio": ratio, "repulsion_cap": ratio * attraction,
                           "gain": (base - hier) / base, "censored": cens,
                           "baseline_paper_time": base})
-            result["runs"].extend(sruns)
+            result.setdefault("sensitivity_runs", []).extend(sruns)
         result["sensitivity"] = sweep
-        plot_sensitivity(sweep, out / "sensitivity.png",
-                         f"{m}, {c}: gain at 100 robots vs the baseline's repulsion cap")
 
     result["wall_time"] = round(time.perf_counter() - start, 1)
+    md = write_report(result, out)
+    print(md)
+    print(f"wrote {out}/paper.json, table.md, fig5.png in {result['wall_time']} s")
+    return result
+
+
+def write_report(result: dict, out: Path) -> str:
+    """Write ``table.md``, ``paper.json``, ``fig5.png`` (and ``sensitivity.png``) for a
+    result; returns the markdown."""
+    runs, sizes, m, c = result["runs"], result["sizes"], result["robot_model"], result["contact"]
     md = table(runs, sizes, m, c)
     md += "\n" + "\n".join(f"- gain {k}: {100 * v:+.1f} % (paper {100 * PAPER_GAINS[k]:.0f} %)"
-                           for k, v in gains.items()) + "\n"
-    if args.sensitivity:
+                           for k, v in result["gains"].items()) + "\n"
+    if "sensitivity" in result:
         md += "\nsensitivity (gain at 100 / 2 vs baseline repulsion cap ratio):\n\n"
         md += "| cap ratio | baseline paper_time | gain | censored |\n|---|---|---|---|\n"
         md += "".join(f"| {p['repulsion_cap_ratio']:g} | {p['baseline_paper_time']:.0f} | "
                       f"{100 * p['gain']:+.1f} % | {p['censored']} |\n"
                       for p in result["sensitivity"])
+        plot_sensitivity(result["sensitivity"], out / "sensitivity.png",
+                         f"{m}, {c}: gain at 100 robots vs the baseline's repulsion cap")
     (out / "table.md").write_text(md)
     (out / "paper.json").write_text(json.dumps(result, indent=1))
     plot_fig5(runs, sizes, out / "fig5.png", f"headon, {m} robots, {c} contacts, "
-              f"{len(seeds)} seeds")
-    print(md)
-    print(f"wrote {out}/paper.json, table.md, fig5.png in {result['wall_time']} s")
-    return result
+              f"{len(result['seeds'])} seeds")
+    return md
 
 
 if __name__ == "__main__":
