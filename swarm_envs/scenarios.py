@@ -165,9 +165,8 @@ def _gains_for(robot_model: str, contact: str, crossing: bool = False
         rep = RepulsionGains(k_r=0.2, delta=0.6, cap=4.0)
     else:
         rep = RepulsionGains(k_r=0.05, delta=0.6, cap=4.0)
-    sliding_unicycle_headon = robot_model == "unicycle" and contact == "slide" and not crossing
     hier = HierarchicalGains(k1=12.0, k2=2.0, repulsion=rep)
-    group = GroupGains(k3=0.5 if sliding_unicycle_headon else 2.0, speed_ratio=1.0)
+    group = GroupGains(k3=2.0, speed_ratio=1.0)
     flat = FlatGains(k_goal=4.0, goal_saturation=1.0, k2=2.0, repulsion=rep)
     return hier, group, flat
 

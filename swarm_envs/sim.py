@@ -197,12 +197,22 @@ class SwarmSim:
                                      gains)
 
     def neighbor_pairs(self, delta: float | None = None) -> np.ndarray:
-        """Robot pairs whose surface gap is within the local repulsion's sensing range
-        ``delta`` (default: that of the sim's robot controller): the spatial index."""
+        """Robot pairs whose control points' surface gap is within the local repulsion's
+        sensing range ``delta`` (default: that of the sim's robot controller): the
+        spatial index. Control points ahead of the body (the unicycle's offset point) can
+        be up to twice the offset closer than the bodies, so the body search is widened
+        by that much and filtered on the control points."""
         if delta is None:
             delta = (self.flat_gains if self.robot_controller == "flat"
                      else self.hierarchical_gains).repulsion.delta
-        return self.world.neighbor_pairs(delta + 2.0 * self.radius)
+        reach = delta + 2.0 * self.radius
+        offset = float(getattr(self.model, "offset", 0.0))
+        pairs = self.world.neighbor_pairs(reach + 2.0 * offset)
+        if offset > 0.0 and len(pairs):
+            points = self.model.control_points(self.world.positions, self.world.headings)
+            d = points[pairs[:, 0]] - points[pairs[:, 1]]
+            pairs = pairs[np.hypot(d[:, 0], d[:, 1]) < reach]
+        return pairs
 
     def scripted_robot_actions(
         self,
