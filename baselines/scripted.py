@@ -74,10 +74,11 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any, ClassVar, Self
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from baselines.orca import ORCAPolicy  # noqa: F401  (re-exported, DESIGN layout)
 from swarm_envs import control, geometry
 from swarm_envs.control import (
     FlatGains,
@@ -92,6 +93,8 @@ from swarm_envs.scenarios import Scenario, make_scenario
 from swarm_envs.sim import SwarmSim, run_episode
 
 if TYPE_CHECKING:
+    from typing import Self  # Python 3.11; annotations only
+
     from swarm_envs.env import SwarmEnv
 
 __all__ = [
@@ -99,6 +102,7 @@ __all__ = [
     "HierarchicalPolicy",
     "LocalRepulsionPolicy",
     "StraightGroupPolicy",
+    "ORCAPolicy",
     "grouping_force_local",
 ]
 

@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> dict:
                         help="sizes 20,100, 2 seeds, no sensitivity: about a minute")
     parser.add_argument("--sensitivity", action="store_true",
                         help="sweep the baseline's repulsion cap at 100 robots / 2 groups")
-    parser.add_argument("--ratios", default="0.5,1,1.25,1.5,2,3,4",
+    parser.add_argument("--ratios", default="0.5,1,1.25,1.5,2,3,4,5,6",
                         help="repulsion cap / goal attraction ratios for --sensitivity")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", default="results/paper", help="output directory")

@@ -152,13 +152,13 @@ def _gains_for(robot_model: str, contact: str, crossing: bool = False
     methods (the README's "Reproducing the paper" lists how).
 
     Both methods share the local repulsion F_r. Under ``stall`` contacts it is strong and
-    long-ranged (k_r 1, delta 2 m, cap 12, three times the flat baseline's goal
-    attraction of 4): robots keep their distance instead of pushing into the frozen wall
-    that a weaker repulsion produces (the README's sensitivity sweep shows that regime).
+    long-ranged (k_r 1, delta 2 m, cap 16, four times the flat baseline's goal
+    attraction of 4, the baseline's best cap in the README's sweep): robots keep their
+    distance instead of pushing into the frozen wall that a weaker repulsion produces.
     Groups move at the robots' top speed; the wall's peak force k1 is 12 m/s^2.
     """
     if contact == "stall":
-        rep = RepulsionGains(k_r=1.0, delta=2.0, cap=12.0)
+        rep = RepulsionGains(k_r=1.0, delta=2.0, cap=16.0)
     elif robot_model == "unicycle" and crossing:
         rep = RepulsionGains(k_r=0.05, delta=1.2, cap=4.0)
     elif robot_model == "unicycle":
