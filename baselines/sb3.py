@@ -335,7 +335,8 @@ def evaluate(policy: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]],
     policy : maps the observation dict to the action dict (an ``SB3Policy`` or any
         callable with the leaderboard's protocol).
     scenario, control, **env_kwargs : the env (``swarm_envs.parallel_env``).
-    seeds : one episode per seed (``env.reset(seed=s)``).
+    seeds : one episode per seed (``env.reset(seed=s)``); a policy with a ``reset``
+        method (the scripted ones) gets ``policy.reset(seed=s)`` before each episode.
 
     Returns
     -------
@@ -349,6 +350,9 @@ def evaluate(policy: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]],
     try:
         for seed in seeds:
             obs, _ = env.reset(seed=int(seed))
+            reset = getattr(policy, "reset", None)
+            if callable(reset):
+                reset(seed=int(seed))
             total = 0.0
             terminations: dict[str, bool] = {}
             truncations: dict[str, bool] = {}
