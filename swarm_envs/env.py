@@ -165,10 +165,8 @@ class SwarmEnv(pettingzoo.ParallelEnv):
       reward of its robots, +1.0).
 
     Contacts are the world's robot pairs in contact after the step (a pair counts when it
-    starts touching). Until ``SwarmSim`` exposes its last ``WorldStep``, they are found
-    from the positions (centres closer than ``2 r + contact_tolerance``), which is exact
-    under ``contact="slide"``; under ``"stall"`` the world also counts the pairs in which
-    one robot's move was blocked, so the term may then count fewer than the metrics.
+    starts touching; under ``contact="stall"`` a pair also counts when one robot's move
+    was blocked by the other), the same pairs the metrics count.
 
     ``infos[agent]["reward_terms"]`` holds the agent's unweighted terms,
     ``infos[agent]["metrics"]`` the step's congestion metrics (``metrics.STEP_KEYS``; one
@@ -490,7 +488,9 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         distance = np.linalg.norm(sim.robot_goals - positions, axis=1)
         velocities = sim.velocities
         speeds = np.hypot(velocities[:, 0], velocities[:, 1])
-        tree = cKDTree(positions) if self.n_robots > 1 else None
+        # the neighbour query of the robots' observations reuses one tree on the bodies
+        tree = (cKDTree(positions) if self._robots_act and self._points_are_positions
+                and self.n_robots > 1 else None)
         begun, self._contact_keys = rw.begun_contacts_per_robot(
             self._contact_pairs(), self._contact_keys, self.n_robots)
         robot_terms = rw.robot_terms(self._robot_distance, distance, begun, speeds, at_goal,
