@@ -50,9 +50,29 @@ ROBOT_COLLISION_TYPE = 1
 STATIC_COLLISION_TYPE = 2
 
 _F = pbatch.BodyFields
-# The order pymunk.batch lays the fields out per body: x, y, angle, vx, vy, omega.
 _STATE_FIELDS = _F.POSITION | _F.ANGLE | _F.VELOCITY | _F.ANGULAR_VELOCITY
 _POSE_FIELDS = _F.POSITION | _F.ANGLE
+
+
+def _batch_columns(fields: pbatch.BodyFields, n: int) -> dict[float, int]:
+    """Which column of a ``pymunk.batch`` row holds which field: the order differs between
+    pymunk releases (7.3: x, y, angle, vx, vy, omega; 7.4: angle first), so it is probed
+    once on a body whose fields hold the values 1 to 6."""
+    space = pymunk.Space()
+    body = pymunk.Body(1.0, math.inf)
+    body.position, body.angle = (1.0, 2.0), 3.0
+    body.velocity, body.angular_velocity = (4.0, 5.0), 6.0
+    space.add(body, pymunk.Circle(body, 0.1))
+    buf = pbatch.Buffer()
+    pbatch.get_space_bodies(space, fields, buf)
+    row = np.frombuffer(buf.float_buf(), dtype=np.float64)[:n]
+    return {float(v): i for i, v in enumerate(row)}
+
+
+_SC = _batch_columns(_STATE_FIELDS, 6)
+_S_POS, _S_ANGLE, _S_VEL, _S_OMEGA = [_SC[1.0], _SC[2.0]], _SC[3.0], [_SC[4.0], _SC[5.0]], _SC[6.0]
+_PC = _batch_columns(_POSE_FIELDS, 3)
+_P_POS, _P_ANGLE = [_PC[1.0], _PC[2.0]], _PC[3.0]
 
 # Slide mode. pymunk moves bodies before it resolves contacts, so a velocity written
 # straight into a body pushes it into its contacts for one substep before the solver
@@ -402,7 +422,9 @@ class World:
         # Set-buffers wrap numpy arrays (zero copy): the static row keeps the static body's
         # own state, so writing it back is a no-op.
         n = len(bodies)
-        pose_rows = rows[:, 0:3].copy()
+        pose_rows = np.empty((len(rows), 3))
+        pose_rows[:, _P_POS] = rows[:, _S_POS]
+        pose_rows[:, _P_ANGLE] = rows[:, _S_ANGLE]
         pose_buf = pbatch.Buffer()
         pose_buf.set_float_buf(pose_rows)
         state_rows = rows.copy()
@@ -591,10 +613,10 @@ class World:
                      omega: np.ndarray) -> None:
         n = len(pos)
         rows = self._state_rows
-        rows[:n, 0:2] = pos
-        rows[:n, 2] = heading
-        rows[:n, 3:5] = vel
-        rows[:n, 5] = omega
+        rows[:n, _S_POS] = pos
+        rows[:n, _S_ANGLE] = heading
+        rows[:n, _S_VEL] = vel
+        rows[:n, _S_OMEGA] = omega
         pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
 
     def _step_slide(self, vel: np.ndarray, omega: np.ndarray) -> WorldStep:
@@ -612,14 +634,14 @@ class World:
         pos, heading = self._pos, self._heading
         self._write_state(pos - vel * h, heading - omega * h, vel, omega)
         self.space.step(h)
-        self._pose_rows[:n, 0:2] = pos
-        self._pose_rows[:n, 2] = heading
+        self._pose_rows[:n, _P_POS] = pos
+        self._pose_rows[:n, _P_ANGLE] = heading
         pbatch.set_space_bodies(self.space, _POSE_FIELDS, self._pose_buf)
         for _ in range(substeps):
             self.space.step(h)
         state = self._read_state(n)
-        pos, heading = state[:, 0:2].copy(), state[:, 2].copy()
-        new_vel, new_omega = state[:, 3:5].copy(), state[:, 5].copy()
+        pos, heading = state[:, _S_POS], state[:, _S_ANGLE].copy()
+        new_vel, new_omega = state[:, _S_VEL], state[:, _S_OMEGA].copy()
 
         xmin, ymin, xmax, ymax = self.arena
         lo = np.array([xmin, ymin])
