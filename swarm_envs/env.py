@@ -59,6 +59,28 @@ SHAPE_LIMITS: dict[str, float] = {
 _NUMERIC_KINDS = frozenset("fiu")
 
 
+@dataclasses.dataclass(frozen=True)
+class ArrayStep:
+    """What ``SwarmEnv.step_arrays`` returns. Arrays of a kind that is not an agent of the
+    env are None (the robots' rewards and terms are always there: the groups' rewards
+    include their mean)."""
+
+    robot_obs: np.ndarray | None
+    group_obs: np.ndarray | None
+    robot_rewards: np.ndarray
+    group_rewards: np.ndarray | None
+    robot_terms: np.ndarray
+    group_terms: np.ndarray | None
+    metrics: dict[str, float]
+    terminated: bool
+    truncated: bool
+    summary: dict | None
+
+    @property
+    def ended(self) -> bool:
+        return self.terminated or self.truncated
+
+
 def _action_error(agent: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
     """``value`` as an array of ``shape`` with a real numeric dtype, or a clear error
     naming ``agent``."""
@@ -465,14 +487,55 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         if not self.agents:
             raise RuntimeError("the episode has ended (every agent is done); call reset()")
         robot_a, group_a = self._parse_actions(actions)
+        names = self.agents
+        out = self.step_arrays(robot_a, group_a)
+        rewards: dict[str, float] = {}
+        infos: dict[str, dict[str, Any]] = {}
+        obs: dict[str, np.ndarray] = {}
+        if self._robots_act:
+            rewards.update(zip(self.robot_agents, out.robot_rewards.tolist(), strict=True))
+            infos.update(self._infos(self.robot_agents, rw.ROBOT_TERMS, out.robot_terms,
+                                     out.metrics, out.summary))
+            obs.update(zip(self.robot_agents, out.robot_obs, strict=True))
+        if self._groups_act:
+            rewards.update(zip(self.group_agents, out.group_rewards.tolist(), strict=True))
+            infos.update(self._infos(self.group_agents, rw.GROUP_TERMS, out.group_terms,
+                                     out.metrics, out.summary))
+            obs.update(zip(self.group_agents, out.group_obs, strict=True))
+        terminations = dict.fromkeys(names, out.terminated)
+        truncations = dict.fromkeys(names, out.truncated)
+        return obs, rewards, terminations, truncations, infos
+
+    def step_arrays(self, robot_actions: np.ndarray | None = None,
+                    group_actions: np.ndarray | None = None) -> ArrayStep:
+        """One step with arrays: the array path under ``step`` (and the SB3 VecEnv).
+
+        Parameters
+        ----------
+        robot_actions : (N, 2) env actions of every robot, in agent order, finite and in
+            [-1, 1]; given exactly when robots are agents.
+        group_actions : (G, 2) (or (G, 5) with shape control) env actions of every group.
+
+        Returns
+        -------
+        ArrayStep with the observations, rewards and reward terms of each kind that acts,
+        the step's metrics and, at the end of the episode, its summary.
+        """
+        if not self._has_reset:
+            raise RuntimeError("reset() must be called before step()")
+        if not self.agents:
+            raise RuntimeError("the episode has ended (every agent is done); call reset()")
+        if (robot_actions is None) == self._robots_act or \
+                (group_actions is None) == self._groups_act:
+            raise ValueError(f"control={self.control!r} needs actions for exactly its agents")
         sim = self.sim
-        robot_u = None if robot_a is None else robot_a * self.robot_action_scale
+        robot_u = None if robot_actions is None else robot_actions * self.robot_action_scale
         group_u = None
         old_ellipses = sim.ellipses
-        if group_a is not None:
-            group_u = group_a[:, :2] * self.group_action_scale
+        if group_actions is not None:
+            group_u = group_actions[:, :2] * self.group_action_scale
             if self.shape_control:
-                sim.ellipses = self._shaped_ellipses(group_a[:, 2:])
+                sim.ellipses = self._shaped_ellipses(group_actions[:, 2:])
         try:
             out = sim.step(robot_actions=robot_u, group_actions=group_u)
         except Exception:
@@ -488,9 +551,6 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         distance = np.linalg.norm(sim.robot_goals - positions, axis=1)
         velocities = sim.velocities
         speeds = np.hypot(velocities[:, 0], velocities[:, 1])
-        # the neighbour query of the robots' observations reuses one tree on the bodies
-        tree = (cKDTree(positions) if self._robots_act and self._points_are_positions
-                and self.n_robots > 1 else None)
         begun, self._contact_keys = rw.begun_contacts_per_robot(
             self._contact_pairs(), self._contact_keys, self.n_robots)
         robot_terms = rw.robot_terms(self._robot_distance, distance, begun, speeds, at_goal,
@@ -498,37 +558,27 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         robot_reward = rw.weighted_sum(robot_terms, rw.ROBOT_TERMS, self.reward_weights)
         self._robot_distance = distance
         self._arrived |= at_goal
-
-        metrics = out.metrics
-        ended = terminated or truncated
-        summary = sim.summary() if ended else None
-        names = self.agents
-        rewards: dict[str, float] = {}
-        infos: dict[str, dict[str, Any]] = {}
-        if self._robots_act:
-            rewards.update(zip(self.robot_agents, robot_reward.tolist(), strict=True))
-            infos.update(self._infos(self.robot_agents, rw.ROBOT_TERMS, robot_terms,
-                                     metrics, summary))
+        g_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2], axis=1)
+        group_terms = group_reward = group_obs = robot_obs = None
         if self._groups_act:
-            g_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2], axis=1)
-            g_terms = rw.group_terms(self._group_distance, g_distance,
-                                     rw.group_overlap_areas(sim.ellipses), sim.dt,
-                                     robot_reward, sim.group_of)
-            self._group_distance = g_distance
-            g_reward = rw.weighted_sum(g_terms, rw.GROUP_TERMS, self.reward_weights)
-            rewards.update(zip(self.group_agents, g_reward.tolist(), strict=True))
-            infos.update(self._infos(self.group_agents, rw.GROUP_TERMS, g_terms, metrics,
-                                     summary))
-        else:
-            self._group_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2],
-                                                  axis=1)
+            group_terms = rw.group_terms(self._group_distance, g_distance,
+                                         rw.group_overlap_areas(sim.ellipses), sim.dt,
+                                         robot_reward, sim.group_of)
+            group_reward = rw.weighted_sum(group_terms, rw.GROUP_TERMS, self.reward_weights)
+            group_obs = self.observer.groups(sim, at_goal)
+        self._group_distance = g_distance
+        if self._robots_act:
+            # the neighbour query reuses one tree on the bodies when they are the points
+            tree = (cKDTree(positions) if self._points_are_positions and self.n_robots > 1
+                    else None)
+            robot_obs = self.observer.robots(sim, tree)
 
-        obs = self._observations(at_goal, tree)
-        terminations = dict.fromkeys(names, terminated)
-        truncations = dict.fromkeys(names, truncated)
+        ended = terminated or truncated
         if ended:
             self.agents = []
-        return obs, rewards, terminations, truncations, infos
+        return ArrayStep(robot_obs, group_obs, robot_reward, group_reward, robot_terms,
+                         group_terms, out.metrics, terminated, truncated,
+                         sim.summary() if ended else None)
 
     @staticmethod
     def _infos(names: list[str], term_names: tuple[str, ...], terms: np.ndarray,

@@ -45,12 +45,10 @@ from fresh OS entropy at its first reset.
 
 The step path
 -------------
-``SwarmEnv`` has array observations (``robot_observations()``, ``group_observations()``)
-but its ``step`` takes and returns dicts. ``_ArraySwarmEnv`` (a ``SwarmEnv`` subclass)
-adds ``step_arrays``, the array twin of ``SwarmEnv.step``: the same simulation step,
-reward terms (``swarm_envs.rewards``) and observations, built from the same internal
-state, with no dicts. ``tests/test_vector.py`` checks that its rewards, observations and
-episode ends equal those of the PettingZoo env for the same seed and actions.
+Each world steps through ``SwarmEnv.step_arrays``, the array path under the PettingZoo
+env's dict ``step``: the same simulation step, reward terms and observations, with no
+dicts. ``tests/test_vector.py`` checks that rewards, observations and episode ends equal
+those of the PettingZoo env for the same seed and actions.
 
 This module imports stable-baselines3 (and with it torch); ``import swarm_envs`` does not
 import it.
@@ -63,14 +61,12 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnv,
     VecEnvIndices,
     VecEnvStepReturn,
 )
 
-from swarm_envs import rewards as rw
 from swarm_envs.env import SwarmEnv
 
 __all__ = ["VECTOR_CONTROLS", "SwarmVecEnv", "episode_seed"]
@@ -106,86 +102,6 @@ def _check_seed(seed: object) -> int:
             or seed < 0:
         raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
     return int(seed)
-
-
-class _ArraySwarmEnv(SwarmEnv):
-    """A ``SwarmEnv`` that can also step with one (A, d) array of the controlled kind.
-
-    ``step_arrays`` mirrors ``SwarmEnv.step`` (same simulation call, same reward terms
-    from ``swarm_envs.rewards``, same observation builder, same internal episode state),
-    without building dicts. It supports ``control="robots"`` and ``"groups"``.
-    """
-
-    def step_arrays(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool, bool,
-                                                        dict | None]:
-        """One step of ``dt`` with the actions of every controlled agent, in agent order.
-
-        Parameters
-        ----------
-        actions : (A, d) float64, finite and already clipped to [-1, 1] (A robots or
-            groups, d the action size of the kind).
-
-        Returns
-        -------
-        obs : (A, D) float32 observations after the step.
-        rewards : (A,) float64 rewards of the step.
-        terminated, truncated : how the episode ended (both False while it runs).
-        summary : the episode's ``SwarmSim.summary()`` when it ended, else None.
-        """
-        if not self._has_reset:
-            raise RuntimeError("reset() must be called before step_arrays()")
-        if not self.agents:
-            raise RuntimeError("the episode has ended (every agent is done); call reset()")
-        sim = self.sim
-        robot_u = group_u = None
-        old_ellipses = sim.ellipses
-        if self._robots_act:
-            robot_u = actions * self.robot_action_scale
-        else:
-            group_u = actions[:, :2] * self.group_action_scale
-            if self.shape_control:
-                sim.ellipses = self._shaped_ellipses(actions[:, 2:])
-        try:
-            out = sim.step(robot_actions=robot_u, group_actions=group_u)
-        except Exception:
-            sim.ellipses = old_ellipses
-            raise
-        self._t += 1
-        terminated = bool(out.terminated)
-        truncated = (not terminated) and self._t >= self.max_cycles
-
-        positions = sim.positions
-        at_goal = sim.last_at_goal
-        distance = np.linalg.norm(sim.robot_goals - positions, axis=1)
-        velocities = sim.velocities
-        speeds = np.hypot(velocities[:, 0], velocities[:, 1])
-        begun, self._contact_keys = rw.begun_contacts_per_robot(
-            self._contact_pairs(), self._contact_keys, self.n_robots)
-        robot_terms = rw.robot_terms(self._robot_distance, distance, begun, speeds, at_goal,
-                                     self._arrived, self._slow_speed)
-        robot_reward = rw.weighted_sum(robot_terms, rw.ROBOT_TERMS, self.reward_weights)
-        self._robot_distance = distance
-        self._arrived |= at_goal
-        g_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2], axis=1)
-
-        if self._robots_act:
-            self._group_distance = g_distance
-            rewards = robot_reward
-            tree = (cKDTree(positions) if self.n_robots > 1 and self._points_are_positions
-                    else None)
-            obs = self.observer.robots(sim, tree)
-        else:
-            g_terms = rw.group_terms(self._group_distance, g_distance,
-                                     rw.group_overlap_areas(sim.ellipses), sim.dt,
-                                     robot_reward, sim.group_of)
-            self._group_distance = g_distance
-            rewards = rw.weighted_sum(g_terms, rw.GROUP_TERMS, self.reward_weights)
-            obs = self.observer.groups(sim, at_goal)
-        ended = terminated or truncated
-        summary = sim.summary() if ended else None
-        if ended:
-            self.agents = []
-        return obs, rewards, terminated, truncated, summary
 
 
 class SwarmVecEnv(VecEnv):
@@ -231,7 +147,7 @@ class SwarmVecEnv(VecEnv):
             raise ValueError(f"n_worlds must be an integer >= 1, got {n_worlds!r}")
         if seed is not None:
             seed = _check_seed(seed)
-        self.envs: list[_ArraySwarmEnv] = [_ArraySwarmEnv(scenario, control, **env_kwargs)
+        self.envs: list[SwarmEnv] = [SwarmEnv(scenario, control, **env_kwargs)
                                            for _ in range(int(n_worlds))]
         self.n_worlds = int(n_worlds)
         self.control = control
@@ -379,7 +295,13 @@ class SwarmVecEnv(VecEnv):
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         for w, env in enumerate(self.envs):
             rows = slice(w * A, (w + 1) * A)
-            obs, reward, terminated, truncated, summary = env.step_arrays(actions[rows])
+            if self.control == "robots":
+                out = env.step_arrays(robot_actions=actions[rows])
+                obs, reward = out.robot_obs, out.robot_rewards
+            else:
+                out = env.step_arrays(group_actions=actions[rows])
+                obs, reward = out.group_obs, out.group_rewards
+            truncated, summary = out.truncated, out.summary
             rewards[rows] = reward
             if summary is None:
                 self._obs[rows] = obs
