@@ -1,0 +1,95 @@
+"""Record the reference trajectories of tests/test_reference.py.
+
+The file ``reference_trajectories.npz`` beside this script was written by it at commit
+47c1895, before the speed work of issue 5, so that optimisations of the step can be
+checked against the behaviour they must keep. Regenerate it only when a change of
+behaviour is intended (and say so in the commit): ``python tests/data/record_reference.py``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+#: name -> (scenario, scenario kwargs, sim kwargs, steps, every)
+SIM_CASES: dict[str, tuple[str, dict, dict, int, int]] = {
+    "headon_stall_unicycle_hier": ("headon", {"n_robots": 100}, {}, 200, 20),
+    "headon_stall_unicycle_flat": ("headon", {"n_robots": 100},
+                                   {"robot_controller": "flat"}, 200, 20),
+    "crossing_slide_holonomic": ("crossing", {"n_robots": 40, "n_groups": 8,
+                                              "contact": "slide", "robot_model": "holonomic"},
+                                 {}, 200, 20),
+    "crossing_stall_straight": ("crossing", {"n_robots": 40, "n_groups": 4},
+                                {"group_controller": "straight"}, 150, 15),
+    "epuck_kinematic": ("epuck", {}, {}, 200, 20),
+    "shared_goal": ("shared_goal", {}, {}, 150, 15),
+    "bottleneck": ("bottleneck", {}, {}, 150, 15),
+    "scale_slide_holonomic": ("scale", {"n_robots": 1000, "n_groups": 8, "contact": "slide",
+                                        "robot_model": "holonomic"}, {}, 60, 20),
+}
+#: name -> (scenario, scenario kwargs, env kwargs, steps)
+ENV_CASES: dict[str, tuple[str, dict, dict, int]] = {
+    "env_robots_headon": ("headon", {"n_robots": 48}, {"control": "robots"}, 40),
+    "env_groups_crossing": ("crossing", {"n_robots": 40, "n_groups": 4}, {"control": "groups"},
+                            40),
+    "env_both_shared_goal": ("shared_goal", {}, {"control": "both"}, 40),
+}
+SEED = 3
+PATH = Path(__file__).with_name("reference_trajectories.npz")
+
+
+def sim_trajectory(case: str) -> dict[str, np.ndarray]:
+    from swarm_envs.sim import SwarmSim
+
+    name, kwargs, sim_kwargs, steps, every = SIM_CASES[case]
+    sim = SwarmSim(name, **sim_kwargs, **kwargs)
+    sim.reset(SEED)
+    pos, ell, met = [], [], []
+    for t in range(1, steps + 1):
+        out = sim.step()
+        if t % every == 0:
+            pos.append(np.array(sim.positions))
+            ell.append(np.array(sim.ellipses))
+            met.append([out.metrics[k] for k in sorted(out.metrics)])
+    summary = sim.summary()
+    keys = sorted(k for k, v in summary.items() if isinstance(v, float | int))
+    return {"positions": np.stack(pos), "ellipses": np.stack(ell),
+            "metrics": np.array(met, dtype=float),
+            "summary": np.array([summary[k] for k in keys], dtype=float)}
+
+
+def env_trajectory(case: str) -> dict[str, np.ndarray]:
+    from swarm_envs import parallel_env
+
+    name, kwargs, env_kwargs, steps = ENV_CASES[case]
+    env = parallel_env(name, **env_kwargs, **kwargs)
+    obs, _ = env.reset(seed=SEED)
+    rng = np.random.default_rng(SEED)
+    agents = list(env.possible_agents)
+    observations, rewards = [], []
+    for _ in range(steps):
+        actions = {a: rng.uniform(-1, 1, env.action_space(a).shape).astype(np.float32)
+                   for a in env.agents}
+        obs, rew, _, _, _ = env.step(actions)
+        observations.append(np.concatenate([obs[a] for a in agents]))
+        rewards.append([rew[a] for a in agents])
+        if not env.agents:
+            break
+    return {"observations": np.stack(observations), "rewards": np.array(rewards, dtype=float)}
+
+
+def main() -> None:
+    arrays = {}
+    for case in SIM_CASES:
+        for key, value in sim_trajectory(case).items():
+            arrays[f"{case}/{key}"] = value
+    for case in ENV_CASES:
+        for key, value in env_trajectory(case).items():
+            arrays[f"{case}/{key}"] = value
+    np.savez_compressed(PATH, **arrays)
+    print(f"wrote {PATH} ({PATH.stat().st_size / 1e3:.0f} kB, {len(arrays)} arrays)")
+
+
+if __name__ == "__main__":
+    main()
