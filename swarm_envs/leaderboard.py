@@ -1504,6 +1504,18 @@ def plan(suite: str | Suite = "quick", track: str = "robots",
     return suite, specs, seed_list, tasks
 
 
+def _holds_exactly(store: RecordStore, tasks: Sequence[EpisodeTask]) -> bool:
+    """True when the store's records are exactly the plan's episodes, all recorded by
+    this package version, and nothing in it is damaged."""
+    import swarm_envs
+
+    records, problems = store.load()
+    keys = [record_key(r) for r in records]
+    return (not problems and len(keys) == len(set(keys)) == len(tasks)
+            and set(keys) == {t.key for t in tasks}
+            and all(r.get("package_version") == swarm_envs.__version__ for r in records))
+
+
 def run(suite: str | Suite = "quick", track: str = "robots",
         policies: Sequence[str | PolicySpec] | None = None, *, seeds: str = "dev",
         salt: str | None = None, n_seeds: int | None = None,
@@ -1566,8 +1578,14 @@ def run(suite: str | Suite = "quick", track: str = "robots",
         raise LeaderboardError(f"--out {str(out_dir)!r} exists and is not a directory")
     store = RecordStore(out_dir / RECORDS_FILE)
     if store.path.exists() and store.path.stat().st_size > 0 and not resume:
-        raise LeaderboardError(f"{store.path} already holds records; pass --resume to "
-                               "continue that run, or choose another --out")
+        if not _holds_exactly(store, tasks):
+            raise LeaderboardError(f"{store.path} already holds records; pass --resume to "
+                                   "continue that run, or choose another --out")
+        # Running the same command again (the README's first one) shows the finished
+        # table instead of failing; nothing is rerun or overwritten.
+        notes.append(f"{store.path} already holds all {len(tasks)} episodes of this plan; "
+                     "showing them (choose another --out, or delete it, to run again)")
+        resume = True
     out_dir.mkdir(parents=True, exist_ok=True)
 
     for note in notes:

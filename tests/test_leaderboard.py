@@ -276,6 +276,27 @@ def test_existing_records_need_resume(tmp_path, capsys):
     assert "--resume" in capsys.readouterr().err
 
 
+def test_rerunning_a_finished_plan_shows_it_again(reference, tmp_path, capsys):
+    import shutil
+
+    ref_dir, _ = reference
+    shutil.copy(ref_dir / "records.jsonl", tmp_path / "records.jsonl")
+    before = (tmp_path / "records.jsonl").read_bytes()
+    capsys.readouterr()
+    assert lb.main(CLI_FAST + ["--workers", "1", "--out", str(tmp_path)]) == 0
+    captured = capsys.readouterr()
+    assert "already holds all" in captured.err
+    assert "0 episodes run" in captured.out + captured.err
+    assert (tmp_path / "records.jsonl").read_bytes() == before
+    assert (tmp_path / "leaderboard.json").read_text() == \
+        (ref_dir / "leaderboard.json").read_text()
+    # a part of the plan, or another plan's records, still needs --resume
+    lines = before.splitlines(keepends=True)
+    (tmp_path / "records.jsonl").write_bytes(b"".join(lines[:-1]))
+    assert lb.main(CLI_FAST + ["--workers", "1", "--out", str(tmp_path)]) == 2
+    assert "--resume" in capsys.readouterr().err
+
+
 def test_parse_policy():
     assert lb.parse_policy("hierarchical") == lb.PolicySpec("hierarchical", "builtin",
                                                             "hierarchical")
