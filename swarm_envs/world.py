@@ -70,9 +70,14 @@ def _batch_columns(fields: pbatch.BodyFields, n: int) -> dict[float, int]:
 
 
 _SC = _batch_columns(_STATE_FIELDS, 6)
-_S_POS, _S_ANGLE, _S_VEL, _S_OMEGA = [_SC[1.0], _SC[2.0]], _SC[3.0], [_SC[4.0], _SC[5.0]], _SC[6.0]
 _PC = _batch_columns(_POSE_FIELDS, 3)
-_P_POS, _P_ANGLE = [_PC[1.0], _PC[2.0]], _PC[3.0]
+# x and y are adjacent in every pymunk release (a Vec2d is two doubles), so each vector
+# field is a slice: numpy views of the rows, no fancy-index copies.
+if not (_SC[2.0] == _SC[1.0] + 1 and _SC[5.0] == _SC[4.0] + 1 and _PC[2.0] == _PC[1.0] + 1):
+    raise RuntimeError("pymunk.batch does not store vector components next to each other")
+_S_POS, _S_ANGLE = slice(_SC[1.0], _SC[1.0] + 2), _SC[3.0]
+_S_VEL, _S_OMEGA = slice(_SC[4.0], _SC[4.0] + 2), _SC[6.0]
+_P_POS, _P_ANGLE = slice(_PC[1.0], _PC[1.0] + 2), _PC[3.0]
 
 # Slide mode. pymunk moves bodies before it resolves contacts, so a velocity written
 # straight into a body pushes it into its contacts for one substep before the solver
@@ -212,14 +217,45 @@ def _readonly(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
+def _decode(code: np.ndarray, n: int) -> np.ndarray:
+    """(M, 2) intp rows ``(code // n, code % n)`` of sorted pair codes ``i n + k``."""
+    out = np.empty((len(code), 2), dtype=np.intp)
+    np.floor_divide(code, n, out=out[:, 0])
+    np.subtract(code, out[:, 0] * n, out=out[:, 1])
+    return out
+
+
 def _sorted_pairs(pairs: np.ndarray, n: int) -> np.ndarray:
-    """Unique rows ``(i, k)``, ``i < k``, sorted lexicographically, as read-only intp."""
+    """Unique rows ``(i, k)``, ``i < k``, sorted lexicographically, as read-only intp.
+
+    For pair lists that may repeat a pair or list it as ``(k, i)`` (stall mode's candidates
+    and blocked pairs); a KD-tree's ``query_pairs`` needs only :func:`_sort_unique_pairs`.
+    """
     if len(pairs) == 0:
         return _readonly(np.empty((0, 2), dtype=np.intp))
     lo = np.minimum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
     hi = np.maximum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
-    code = np.unique(lo * n + hi)
-    return _readonly(np.stack([code // n, code % n], axis=1).astype(np.intp))
+    return _readonly(_decode(np.unique(lo * n + hi), n))
+
+
+def _sort_unique_pairs(pairs: np.ndarray, n: int) -> np.ndarray:
+    """Rows of ``pairs`` sorted lexicographically, as intp; the rows must already be
+    distinct with ``i < k`` (as ``cKDTree.query_pairs`` returns them), so sorting their
+    codes gives what :func:`_sorted_pairs` would, without its hash-based ``unique``."""
+    code = pairs[:, 0].astype(np.int64) * n + pairs[:, 1]
+    code.sort()
+    return _decode(code, n)
+
+
+def _pair_distances(pos: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """Centre distances of ``pairs``: bit for bit ``np.linalg.norm(pos[i] - pos[k],
+    axis=1)`` (the same products and the same two-term sum), with ``take`` gathers that
+    cost a fraction of 2-D fancy indexing."""
+    diff = np.take(pos, pairs[:, 0], axis=0)
+    diff -= np.take(pos, pairs[:, 1], axis=0)
+    diff *= diff
+    dist = diff[:, 0] + diff[:, 1]
+    return np.sqrt(dist, out=dist)
 
 
 # ----------------------------------------------------------------------------- world
@@ -286,6 +322,11 @@ class World:
         self.overlap_tolerance = 1e-3 * self.radius
         self.wall_thickness = 4.0 * self.radius
         self._reset_done = False
+        # The largest neighbour radius asked for between the last two steps: the query
+        # after a step runs at it (if beyond the contact reach), so that the next
+        # neighbor_pairs call, typically at the same radius, filters that query's result.
+        self._wanted_radius = 0.0
+        self._asked_since_step = False
         self._install(np.empty((0, 2)), np.empty(0))
 
     # ------------------------------------------------------------------ state
@@ -435,13 +476,18 @@ class World:
         self.bodies = tuple(bodies)
         self._static_body = static
         self._get_buf = buf
-        self._pose_rows, self._pose_buf = pose_rows, pose_buf
-        self._state_rows, self._state_buf = state_rows, state_buf
+        self._pose_buf, self._state_buf = pose_buf, state_buf
+        # Views of the robots' rows of the set-buffers, written in place each step.
+        robots = state_rows[:n]
+        self._set_pos, self._set_angle = robots[:, _S_POS], robots[:, _S_ANGLE]
+        self._set_vel, self._set_omega = robots[:, _S_VEL], robots[:, _S_OMEGA]
+        self._pose_pos, self._pose_angle = pose_rows[:n, _P_POS], pose_rows[:n, _P_ANGLE]
         self._pos = _readonly(pos)
         self._vel = _readonly(np.zeros((n, 2)))
         self._heading = _readonly(heading)
         self._omega = _readonly(np.zeros(n))
         self._tree: cKDTree | None = None
+        self._near: tuple[float, np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ geometry
     def _static_clearances(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -475,15 +521,36 @@ class World:
             self._tree = cKDTree(self._pos)
         return self._tree
 
+    def _pairs_below(self, max_distance: float,
+                     query_distance: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Sorted pairs ``(i, k)``, ``i < k``, with centre distance below ``max_distance``,
+        and those distances, at the current positions.
+
+        One KD-tree query per set of positions: its result, at ``max(max_distance,
+        query_distance)``, is kept until the positions change, and a call at a smaller
+        distance filters it. Membership is decided by the same test, ``distance <
+        max_distance`` on the same distances, whichever query found the pair; the rows of
+        the cache are never handed out (callers get masked or copied arrays).
+        """
+        near = self._near
+        if near is None or near[0] < max_distance:
+            reach = max(max_distance, query_distance)
+            found = self._kdtree().query_pairs(reach, output_type="ndarray")
+            pairs = _sort_unique_pairs(found, self.n_robots)
+            dist = _pair_distances(self._pos, pairs)
+            keep = dist < reach
+            near = self._near = (reach, pairs[keep], dist[keep])
+        reach, pairs, dist = near
+        if max_distance < reach:
+            keep = dist < max_distance
+            return pairs[keep], dist[keep]
+        return pairs.copy(), dist.copy()
+
     def _contacts(self) -> np.ndarray:
-        """Pairs whose gap is below the contact tolerance, at the current positions."""
+        """Pairs whose gap is below the contact tolerance, at the current positions (also
+        the step's neighbour query, at the radius asked for before it)."""
         reach = 2 * self.radius + self.contact_tolerance
-        pairs = self._kdtree().query_pairs(reach, output_type="ndarray")
-        if len(pairs):
-            pos = self._pos
-            d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
-            pairs = pairs[d < reach]
-        return pairs
+        return self._pairs_below(reach, self._wanted_radius)[0]
 
     # ------------------------------------------------------------------ queries
     def neighbor_pairs(self, max_distance: float) -> np.ndarray:
@@ -501,15 +568,13 @@ class World:
             Rows ``(i, k)`` with ``i < k``, sorted lexicographically (deterministic).
         """
         max_distance = _positive("max_distance", max_distance)
+        if self._asked_since_step:
+            self._wanted_radius = max(self._wanted_radius, max_distance)
+        else:
+            self._wanted_radius, self._asked_since_step = max_distance, True
         if self.n_robots < 2:
             return np.empty((0, 2), dtype=np.intp)
-        pairs = self._kdtree().query_pairs(max_distance, output_type="ndarray")
-        if len(pairs):
-            pos = self._pos
-            d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
-            pairs = pairs[d < max_distance]
-        out = _sorted_pairs(pairs, self.n_robots).copy()
-        return out
+        return self._pairs_below(max_distance, self._wanted_radius)[0]
 
     def clearances(self) -> np.ndarray:
         """(N,) gap from each robot to its nearest other robot (``inf`` if alone).
@@ -600,6 +665,7 @@ class World:
         n = self.n_robots
         vel = _array("vel_cmd", vel_cmd, (n, 2))
         omega = _array("omega_cmd", omega_cmd, (n,))
+        self._asked_since_step = False
         if self.contact == "slide":
             return self._step_slide(vel, omega)
         return self._step_stall(vel, omega)
@@ -611,12 +677,10 @@ class World:
 
     def _write_state(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray,
                      omega: np.ndarray) -> None:
-        n = len(pos)
-        rows = self._state_rows
-        rows[:n, _S_POS] = pos
-        rows[:n, _S_ANGLE] = heading
-        rows[:n, _S_VEL] = vel
-        rows[:n, _S_OMEGA] = omega
+        self._set_pos[...] = pos
+        self._set_angle[...] = heading
+        self._set_vel[...] = vel
+        self._set_omega[...] = omega
         pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
 
     def _step_slide(self, vel: np.ndarray, omega: np.ndarray) -> WorldStep:
@@ -631,23 +695,33 @@ class World:
         # position update brings them back onto them; it then finds the contacts at the
         # current poses and corrects the commanded velocities (no pushing into a touching
         # neighbour). The exact poses are then restored, removing rounding.
+        # (vel * -h + pos is bit for bit pos - vel * h, computed in the set-buffer itself.)
         pos, heading = self._pos, self._heading
-        self._write_state(pos - vel * h, heading - omega * h, vel, omega)
+        np.multiply(vel, -h, out=self._set_pos)
+        self._set_pos += pos
+        np.multiply(omega, -h, out=self._set_angle)
+        self._set_angle += heading
+        self._set_vel[...] = vel
+        self._set_omega[...] = omega
+        pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
         self.space.step(h)
-        self._pose_rows[:n, _P_POS] = pos
-        self._pose_rows[:n, _P_ANGLE] = heading
+        self._pose_pos[...] = pos
+        self._pose_angle[...] = heading
         pbatch.set_space_bodies(self.space, _POSE_FIELDS, self._pose_buf)
         for _ in range(substeps):
             self.space.step(h)
         state = self._read_state(n)
-        pos, heading = state[:, _S_POS], state[:, _S_ANGLE].copy()
-        new_vel, new_omega = state[:, _S_VEL], state[:, _S_OMEGA].copy()
+        # Contiguous copies: the read buffer is reused, the arrays handed out must not be.
+        pos, heading = state[:, _S_POS].copy(), state[:, _S_ANGLE].copy()
+        new_vel, new_omega = state[:, _S_VEL].copy(), state[:, _S_OMEGA].copy()
 
         xmin, ymin, xmax, ymax = self.arena
         lo = np.array([xmin, ymin])
         hi = np.array([xmax, ymax])
-        escaped = ((pos < lo) | (pos > hi)).any(axis=1)
-        if escaped.any():
+        # Two column reductions settle the usual case (nobody outside) without an (N, 2)
+        # comparison.
+        if (pos.min(axis=0) < lo).any() or (pos.max(axis=0) > hi).any():
+            escaped = ((pos < lo) | (pos > hi)).any(axis=1)
             r = self.radius
             inner = np.clip(pos, lo + r, hi - r)
             push = inner - pos
@@ -659,7 +733,7 @@ class World:
 
         self._commit(pos, new_vel, heading, new_omega)
         return WorldStep(stalled=_readonly(np.zeros(n, dtype=bool)),
-                         contact_pairs=_sorted_pairs(self._contacts(), n),
+                         contact_pairs=_readonly(self._contacts()),
                          substeps=substeps, stall_rounds=0)
 
     def _step_stall(self, vel: np.ndarray, omega: np.ndarray) -> WorldStep:
@@ -733,10 +807,11 @@ class World:
 
         self._commit(new_pos, new_vel, new_heading, omega.copy())
         contacts = self._contacts()
-        if blocked:
-            contacts = np.vstack([contacts, *blocked])
+        # Blocked pairs may repeat or already be in contact: only then is unique needed.
+        contacts = (_sorted_pairs(np.vstack([contacts, *blocked]), n) if blocked
+                    else _readonly(contacts))
         return WorldStep(stalled=_readonly(stalled),
-                         contact_pairs=_sorted_pairs(contacts, n),
+                         contact_pairs=contacts,
                          substeps=1, stall_rounds=rounds)
 
     def _commit(self, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray,
@@ -747,3 +822,4 @@ class World:
         self._heading = _readonly(heading)
         self._omega = _readonly(omega)
         self._tree = None
+        self._near = None

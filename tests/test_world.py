@@ -10,8 +10,10 @@ import numpy as np
 import pymunk
 import pymunk.batch as pbatch
 import pytest
+from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
+from swarm_envs import world as world_module
 from swarm_envs.robots import Holonomic, Unicycle
 from swarm_envs.world import CONTACT_MODELS, World, WorldStep
 
@@ -349,6 +351,118 @@ def test_neighbor_pairs_are_sorted_and_complete():
     d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
     i, k = np.nonzero(np.triu(d < 1.0, k=1))
     assert np.array_equal(pairs, np.stack([i, k], axis=1))
+
+
+def fresh_pairs(pos, max_distance):
+    """The straightforward neighbour query World used before its cache: a new KD-tree, the
+    strict distance test, np.unique of the pair codes."""
+    pos = np.asarray(pos)
+    if len(pos) < 2:
+        return np.empty((0, 2), dtype=np.intp)
+    pairs = cKDTree(pos).query_pairs(max_distance, output_type="ndarray")
+    if len(pairs):
+        d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+        pairs = pairs[d < max_distance]
+    n = len(pos)
+    lo = np.minimum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+    hi = np.maximum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+    code = np.unique(lo * n + hi)
+    return np.stack([code // n, code % n], axis=1).astype(np.intp)
+
+
+def assert_same_pairs(got, want):
+    assert got.dtype == np.intp and got.shape == want.shape
+    assert np.array_equal(got, want)
+
+
+RADII = (0.3, 2 * R + 0.002, 0.9, 1.3, 1.29, 0.9, 0.41, 2.0, 1.99, 1.3)
+
+
+@pytest.mark.parametrize("contact", CONTACT_MODELS)
+def test_cached_neighbor_pairs_equal_a_fresh_query(contact):
+    # Radii below, at and above the cached one, in changing order, at the reset positions,
+    # between steps, and again after a second reset.
+    rng = np.random.default_rng(4)
+    world = make(jittered_grid(150, 0.45, seed=4), contact=contact,
+                 obstacles=[0.3 * BOX + [4.2, 0.0]])
+    reach = 2 * R + world.contact_tolerance
+    for episode in range(2):
+        for t in range(40):
+            for radius in RADII[t % 3:] if t % 2 else RADII[::-1]:
+                assert_same_pairs(world.neighbor_pairs(radius),
+                                  fresh_pairs(world.positions, radius))
+            result = world.step(random_velocities(rng, 150, 1.5), rng.normal(0, 1, 150))
+            contacts = fresh_pairs(world.positions, reach)
+            if contact == "stall":
+                # Blocked pairs join the contacts; every contact pair is among them.
+                code = result.contact_pairs @ [150, 1]
+                assert np.isin(contacts @ [150, 1], code).all()
+                assert np.array_equal(np.unique(code), code)
+            else:
+                assert_same_pairs(result.contact_pairs, contacts)
+            assert not result.contact_pairs.flags.writeable
+        world.reset(jittered_grid(150, 0.5, seed=5 + episode))
+        assert_same_pairs(world.neighbor_pairs(0.9), fresh_pairs(world.positions, 0.9))
+
+
+def test_neighbor_pairs_without_a_request_before_the_step():
+    # A step with no neighbour request before it queries at the contact reach only; a
+    # later, larger request must then run its own query.
+    rng = np.random.default_rng(2)
+    world = make(jittered_grid(80, 0.45, seed=2))
+    world.neighbor_pairs(1.5)
+    for radius in (None, 0.5, None, 1.1, 2.5, 0.7):
+        world.step(random_velocities(rng, 80, 1.0), np.zeros(80))
+        if radius is not None:
+            assert_same_pairs(world.neighbor_pairs(radius),
+                              fresh_pairs(world.positions, radius))
+            assert_same_pairs(world.neighbor_pairs(3.0), fresh_pairs(world.positions, 3.0))
+
+
+def test_neighbor_pairs_are_fresh_arrays():
+    world = make(jittered_grid(30, 0.45, seed=1))
+    first = world.neighbor_pairs(1.0)
+    want = first.copy()
+    first[:] = -1                                           # the caller owns its array
+    assert np.array_equal(world.neighbor_pairs(1.0), want)
+    assert np.array_equal(world.neighbor_pairs(0.6), fresh_pairs(world.positions, 0.6))
+    again = world.neighbor_pairs(1.0)
+    assert again is not world.neighbor_pairs(1.0) and np.array_equal(again, want)
+
+
+def test_neighbor_pairs_edge_cases():
+    one = make([[0.0, 0.0]])
+    for _ in range(3):
+        assert one.neighbor_pairs(5.0).shape == (0, 2)
+        assert one.step(np.array([[0.5, 0.0]]), np.zeros(1)).contact_pairs.shape == (0, 2)
+    apart = make([[-3.0, 0.0], [3.0, 0.0]])                # no pair at any radius asked
+    assert apart.neighbor_pairs(1.0).shape == (0, 2)
+    assert apart.step(np.zeros((2, 2)), np.zeros(2)).contact_pairs.shape == (0, 2)
+    assert apart.neighbor_pairs(6.0).shape == (0, 2)        # exactly 6 apart: strict
+    assert apart.neighbor_pairs(6.0 + 1e-9).tolist() == [[0, 1]]
+    touching = make([[0.0, 0.0], [2 * R, 0.0], [4 * R, 0.0]])
+    assert touching.step(np.zeros((3, 2)), np.zeros(3)).contact_pairs.tolist() == [[0, 1],
+                                                                                    [1, 2]]
+
+
+def test_pair_helpers_match_the_straightforward_ones():
+    rng = np.random.default_rng(0)
+    for n in (2, 7, 300):
+        pos = rng.uniform(-2, 2, (n, 2))
+        pos[n // 2] = pos[0]                                # a coincident pair
+        found = cKDTree(pos).query_pairs(1.0, output_type="ndarray")
+        want = fresh_pairs(pos, 2.0 * 4)                    # all pairs: d < 8 always
+        assert np.array_equal(world_module._sort_unique_pairs(found, n),
+                              world_module._sorted_pairs(found, n))
+        assert np.array_equal(world_module._pair_distances(pos, want),
+                              np.linalg.norm(pos[want[:, 0]] - pos[want[:, 1]], axis=1))
+        # Repeated and reversed rows (stall mode's blocked pairs) still need unique.
+        messy = np.vstack([want[::-1, ::-1], want[: n // 2]])
+        assert np.array_equal(world_module._sorted_pairs(messy, n), want)
+    empty = np.empty((0, 2), dtype=np.intp)
+    assert world_module._sort_unique_pairs(empty, 5).shape == (0, 2)
+    assert world_module._sorted_pairs(empty, 5).shape == (0, 2)
+    assert world_module._pair_distances(np.zeros((3, 2)), empty).shape == (0,)
 
 
 def test_state_arrays_are_read_only_snapshots():
