@@ -61,6 +61,12 @@ _DEGREE_TOL = 1e-12
 # candidate is verified on the real equation afterwards anyway.
 _MODULUS_TOL = 1e-3
 _NEWTON_STEPS = 4
+# Newton on g stops once no root moves by more than this (radians): the next step would be
+# about its square.
+_STEP_TOL = 1e-10
+# Newton on g' (to a tangent point) only runs where |g'| is below this share of the scale
+# of g's terms: further from a tangency its step would leave the residual above rounding.
+_FLAT_TOL = 1e-4
 _MERGE_TOL = 1e-6
 _GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 
@@ -68,6 +74,37 @@ _GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 # ---------------------------------------------------------------------------------------
 # Frames
 # ---------------------------------------------------------------------------------------
+#
+# The array functions below run every step on (N,) or (N, G) points, so they work on the
+# x and y components separately: no (..., 2) temporaries but the result, and cos/sin of
+# each angle taken once even where a function goes to the local frame and back.
+
+
+def _pack(x: FloatArray, y: FloatArray) -> FloatArray:
+    """The (..., 2) array of two broadcastable components (``np.stack`` without its overhead)."""
+    shape = x.shape if x.shape == y.shape else np.broadcast_shapes(x.shape, y.shape)
+    out = np.empty((*shape, 2))
+    out[..., 0] = x
+    out[..., 1] = y
+    return out
+
+
+def _local_components(
+    points: ArrayLike, cx: FloatArray, cy: FloatArray, theta: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``psi(q)`` as its x and y components, with ``cos theta`` and ``sin theta``."""
+    p = np.asarray(points, dtype=float)
+    c, s = np.cos(theta), np.sin(theta)
+    dx = p[..., 0] - cx
+    dy = p[..., 1] - cy
+    return c * dx + s * dy, c * dy - s * dx, c, s
+
+
+def _rotate_components(
+    vx: FloatArray, vy: FloatArray, c: FloatArray, s: FloatArray
+) -> FloatArray:
+    """``R(theta) v`` from the components of ``v`` and ``cos theta``, ``sin theta``."""
+    return _pack(c * vx - s * vy, s * vx + c * vy)
 
 
 def rotation_matrix(theta: ArrayLike) -> FloatArray:
@@ -85,7 +122,12 @@ def rotation_matrix(theta: ArrayLike) -> FloatArray:
     """
     theta = np.asarray(theta, dtype=float)
     c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
+    out = np.empty((*theta.shape, 2, 2))
+    out[..., 0, 0] = c
+    out[..., 0, 1] = -s
+    out[..., 1, 0] = s
+    out[..., 1, 1] = c
+    return out
 
 
 def to_local(points: ArrayLike, center: ArrayLike, theta: ArrayLike) -> FloatArray:
@@ -102,11 +144,10 @@ def to_local(points: ArrayLike, center: ArrayLike, theta: ArrayLike) -> FloatArr
     -------
     ndarray, shape (..., 2)
     """
-    d = np.asarray(points, dtype=float) - np.asarray(center, dtype=float)
-    theta = np.asarray(theta, dtype=float)
-    c, s = np.cos(theta), np.sin(theta)
-    dx, dy = d[..., 0], d[..., 1]
-    return np.stack([c * dx + s * dy, c * dy - s * dx], axis=-1)
+    mu = np.asarray(center, dtype=float)
+    x, y, _, _ = _local_components(points, mu[..., 0], mu[..., 1],
+                                   np.asarray(theta, dtype=float))
+    return _pack(x, y)
 
 
 def to_world_vectors(vectors: ArrayLike, theta: ArrayLike) -> FloatArray:
@@ -123,9 +164,7 @@ def to_world_vectors(vectors: ArrayLike, theta: ArrayLike) -> FloatArray:
     """
     v = np.asarray(vectors, dtype=float)
     theta = np.asarray(theta, dtype=float)
-    c, s = np.cos(theta), np.sin(theta)
-    vx, vy = v[..., 0], v[..., 1]
-    return np.stack([c * vx - s * vy, s * vx + c * vy], axis=-1)
+    return _rotate_components(v[..., 0], v[..., 1], np.cos(theta), np.sin(theta))
 
 
 # ---------------------------------------------------------------------------------------
@@ -155,16 +194,54 @@ def radial_distance_local(q: ArrayLike, s: ArrayLike, t: ArrayLike) -> FloatArra
         that is certainly inside) is returned.
     """
     q = np.asarray(q, dtype=float)
-    r = np.hypot(q[..., 0], q[..., 1])
+    return _phi(*_radii(q[..., 0], q[..., 1], s, t), s, t)
+
+
+def _radii(x: FloatArray, y: FloatArray, s: ArrayLike, t: ArrayLike) -> tuple[FloatArray, ...]:
+    """``r = |q|`` and ``rho = sqrt(x^2/s^2 + y^2/t^2)`` of local components."""
+    return np.hypot(x, y), np.hypot(x / s, y / t)
+
+
+def _phi(r: FloatArray, rho: FloatArray, s: ArrayLike, t: ArrayLike) -> FloatArray:
+    """``phi`` from ``r`` and ``rho``."""
     # phi as r - r/rho stays accurate near the centre, where 1/rho alone blows up
-    return r - _border_distance(q, s, t, r)
+    return r - _border_from_radii(r, rho, s, t)
+
+
+def _border_from_radii(
+    r: FloatArray, rho: FloatArray, s: ArrayLike, t: ArrayLike
+) -> FloatArray:
+    """Distance from the centre to the border along the ray through the point: ``r / rho``."""
+    at_centre = rho == 0.0
+    if at_centre.any():  # a point exactly at a centre is rare: pay for np.where only then
+        return np.where(at_centre, np.minimum(s, t), r / np.where(at_centre, 1.0, rho))
+    return r / rho
 
 
 def _border_distance(q: FloatArray, s: ArrayLike, t: ArrayLike, r: FloatArray) -> FloatArray:
     """Distance from the centre to the border along the ray through ``q``: ``r / rho``."""
-    rho = np.hypot(q[..., 0] / s, q[..., 1] / t)
-    at_centre = rho == 0.0
-    return np.where(at_centre, np.minimum(s, t), r / np.where(at_centre, 1.0, rho))
+    return _border_from_radii(r, np.hypot(q[..., 0] / s, q[..., 1] / t), s, t)
+
+
+def _phi_gradient(
+    x: FloatArray, y: FloatArray, s: ArrayLike, t: ArrayLike, eps: float,
+    r: FloatArray, rho: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Components of the local ``grad phi`` (see ``radial_distance_gradient_local``)."""
+    far = r > eps
+    everywhere = bool(far.all())
+    if everywhere:  # the usual case: no point within eps of a centre, no masking
+        r_safe, inv_rho = r, 1.0 / rho
+    else:
+        r_safe = np.where(far, r, 1.0)
+        inv_rho = 1.0 / np.where(far, rho, 1.0)
+    radial = (1.0 - inv_rho) / r_safe
+    shape = r_safe * inv_rho**3
+    gx = x * (radial + shape / np.square(s))
+    gy = y * (radial + shape / np.square(t))
+    if not everywhere:
+        gx, gy = np.where(far, gx, 0.0), np.where(far, gy, 0.0)
+    return gx, gy
 
 
 def radial_distance_gradient_local(
@@ -192,15 +269,7 @@ def radial_distance_gradient_local(
     """
     q = np.asarray(q, dtype=float)
     x, y = q[..., 0], q[..., 1]
-    r = np.hypot(x, y)
-    far = r > eps
-    r_safe = np.where(far, r, 1.0)
-    inv_rho = 1.0 / np.where(far, np.hypot(x / s, y / t), 1.0)
-    radial = (1.0 - inv_rho) / r_safe
-    shape = r_safe * inv_rho**3
-    grad = np.stack([x * (radial + shape / np.square(s)), y * (radial + shape / np.square(t))],
-                    axis=-1)
-    return np.where(far[..., None], grad, 0.0)
+    return _pack(*_phi_gradient(x, y, s, t, eps, *_radii(x, y, s, t)))
 
 
 def potential_local(q: ArrayLike, s: ArrayLike, t: ArrayLike, gamma: ArrayLike) -> FloatArray:
@@ -221,6 +290,18 @@ def potential_local(q: ArrayLike, s: ArrayLike, t: ArrayLike, gamma: ArrayLike) 
     return np.exp(-np.asarray(gamma, dtype=float) * phi**2)
 
 
+def _potential_gradient(
+    x: FloatArray, y: FloatArray, s: ArrayLike, t: ArrayLike, gamma: ArrayLike, eps: float
+) -> tuple[FloatArray, FloatArray]:
+    """Components of the local gradient of eq. (2); ``r`` and ``rho`` are shared."""
+    gamma = np.asarray(gamma, dtype=float)
+    r, rho = _radii(x, y, s, t)
+    phi = _phi(r, rho, s, t)
+    factor = -2.0 * gamma * phi * np.exp(-gamma * phi**2)
+    gx, gy = _phi_gradient(x, y, s, t, eps, r, rho)
+    return factor * gx, factor * gy
+
+
 def potential_gradient_local(
     q: ArrayLike, s: ArrayLike, t: ArrayLike, gamma: ArrayLike, eps: float = 1e-9
 ) -> FloatArray:
@@ -237,10 +318,8 @@ def potential_gradient_local(
     -------
     ndarray, shape (..., 2)
     """
-    gamma = np.asarray(gamma, dtype=float)
-    phi = radial_distance_local(q, s, t)
-    factor = -2.0 * gamma * phi * np.exp(-gamma * phi**2)
-    return factor[..., None] * radial_distance_gradient_local(q, s, t, eps)
+    q = np.asarray(q, dtype=float)
+    return _pack(*_potential_gradient(q[..., 0], q[..., 1], s, t, gamma, eps))
 
 
 # ---------------------------------------------------------------------------------------
@@ -248,13 +327,23 @@ def potential_gradient_local(
 # ---------------------------------------------------------------------------------------
 
 
-def _unpack(ellipses: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+def _ellipse_array(ellipses: ArrayLike) -> FloatArray:
     e = np.asarray(ellipses, dtype=float)
     if e.shape[-1:] != (5,):
         raise ValueError(
             f"ellipses must have a last dimension of 5 ([x, y, theta, s, t]), got shape {e.shape}"
         )
+    return e
+
+
+def _unpack(ellipses: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    e = _ellipse_array(ellipses)
     return e[..., 0:2], e[..., 2], e[..., 3], e[..., 4]
+
+
+def _local_of(points: ArrayLike, e: FloatArray) -> tuple[FloatArray, ...]:
+    """``_local_components`` of points against a checked ellipse array."""
+    return _local_components(points, e[..., 0], e[..., 1], e[..., 2])
 
 
 def radial_distance(points: ArrayLike, ellipses: ArrayLike) -> FloatArray:
@@ -272,8 +361,10 @@ def radial_distance(points: ArrayLike, ellipses: ArrayLike) -> FloatArray:
     ndarray, shape (...)
         See ``radial_distance_local``.
     """
-    center, theta, s, t = _unpack(ellipses)
-    return radial_distance_local(to_local(points, center, theta), s, t)
+    e = _ellipse_array(ellipses)
+    x, y, _, _ = _local_of(points, e)
+    s, t = e[..., 3], e[..., 4]
+    return _phi(*_radii(x, y, s, t), s, t)
 
 
 def radial_distance_gradient(
@@ -292,9 +383,11 @@ def radial_distance_gradient(
     -------
     ndarray, shape (..., 2)
     """
-    center, theta, s, t = _unpack(ellipses)
-    grad = radial_distance_gradient_local(to_local(points, center, theta), s, t, eps)
-    return to_world_vectors(grad, theta)
+    e = _ellipse_array(ellipses)
+    x, y, c, s_theta = _local_of(points, e)
+    s, t = e[..., 3], e[..., 4]
+    gx, gy = _phi_gradient(x, y, s, t, eps, *_radii(x, y, s, t))
+    return _rotate_components(gx, gy, c, s_theta)
 
 
 def potential(points: ArrayLike, ellipses: ArrayLike, gamma: ArrayLike) -> FloatArray:
@@ -330,9 +423,10 @@ def potential_gradient(
     -------
     ndarray, shape (..., 2)
     """
-    center, theta, s, t = _unpack(ellipses)
-    grad = potential_gradient_local(to_local(points, center, theta), s, t, gamma, eps)
-    return to_world_vectors(grad, theta)
+    e = _ellipse_array(ellipses)
+    x, y, c, s_theta = _local_of(points, e)
+    gx, gy = _potential_gradient(x, y, e[..., 3], e[..., 4], gamma, eps)
+    return _rotate_components(gx, gy, c, s_theta)
 
 
 def inside(points: ArrayLike, ellipses: ArrayLike) -> BoolArray:
@@ -347,10 +441,10 @@ def inside(points: ArrayLike, ellipses: ArrayLike) -> BoolArray:
     -------
     ndarray of bool, shape (...)
     """
-    center, theta, s, t = _unpack(ellipses)
-    q = to_local(points, center, theta)
+    e = _ellipse_array(ellipses)
+    x, y, _, _ = _local_of(points, e)
     # rho < 1 is the same test as phi < 0 without the square roots.
-    return np.square(q[..., 0] / s) + np.square(q[..., 1] / t) < 1.0
+    return np.square(x / e[..., 3]) + np.square(y / e[..., 4]) < 1.0
 
 
 def bounding_circles_overlap(a: ArrayLike, b: ArrayLike) -> BoolArray:
@@ -367,11 +461,11 @@ def bounding_circles_overlap(a: ArrayLike, b: ArrayLike) -> BoolArray:
         False only where the two ellipses certainly do not touch (a relative slack of 1e-9
         keeps pairs that are tangent within ``intersect_batched``'s default tolerance).
     """
-    ca, _, sa, ta = _unpack(a)
-    cb, _, sb, tb = _unpack(b)
-    reach = np.maximum(sa, ta) + np.maximum(sb, tb)
+    a, b = _ellipse_array(a), _ellipse_array(b)
+    dx, dy = a[..., 0] - b[..., 0], a[..., 1] - b[..., 1]
+    reach = np.maximum(a[..., 3], a[..., 4]) + np.maximum(b[..., 3], b[..., 4])
     # the slack keeps pairs that ``intersect_batched`` would still call tangent
-    return np.linalg.norm(ca - cb, axis=-1) <= reach * (1.0 + 1e-9)
+    return np.sqrt(dx * dx + dy * dy) <= reach * (1.0 + 1e-9)
 
 
 # ---------------------------------------------------------------------------------------
@@ -522,6 +616,18 @@ def abstraction_from_points(
 # ---------------------------------------------------------------------------------------
 # Intersection of two borders: a quartic in w = exp(i tau)
 # ---------------------------------------------------------------------------------------
+#
+# The controller calls this every step on a handful of pairs (1 at G = 2, at most 28 at
+# G = 8), where the cost is the count of numpy calls, not their size: the helpers below
+# share one (5, P) array of trigonometric terms, build the companion matrices from a
+# template, stop the Newton iterations at their fixed point and skip the merge of
+# duplicate roots when no two valid roots are close.
+
+# Sub-diagonal of the 4x4 companion matrix; the last column is filled per pair.
+_COMPANION = np.eye(4, k=-1, dtype=complex)
+# [j, i]: i < j, the candidates earlier than j
+_EARLIER = np.tril(np.ones((4, 4), dtype=bool), k=-1)
+_OFF_DIAGONAL = ~np.eye(4, dtype=bool)
 
 
 def _affine_in_frame_of(a: FloatArray, b: FloatArray) -> tuple[FloatArray, ...]:
@@ -531,13 +637,15 @@ def _affine_in_frame_of(a: FloatArray, b: FloatArray) -> tuple[FloatArray, ...]:
     the unit disk. a's border is the image of the unit circle, a's interior that of the
     unit disk. Returns the (P,) components ``cx, cy, ux, uy, vx, vy``.
     """
-    c0 = to_local(a[:, :2], b[:, :2], b[:, 2])
-    dth = a[:, 2] - b[:, 2]
+    _, _, a_theta, a_s, a_t = a.T
+    bx, by, b_theta, b_s, b_t = b.T
+    c0x, c0y, _, _ = _local_components(a[:, :2], bx, by, b_theta)
+    dth = a_theta - b_theta
     cd, sd = np.cos(dth), np.sin(dth)
     return (
-        c0[:, 0] / b[:, 3], c0[:, 1] / b[:, 4],
-        a[:, 3] * cd / b[:, 3], a[:, 3] * sd / b[:, 4],
-        -a[:, 4] * sd / b[:, 3], a[:, 4] * cd / b[:, 4],
+        c0x / b_s, c0y / b_t,
+        a_s * cd / b_s, a_s * sd / b_t,
+        -a_t * sd / b_s, a_t * cd / b_t,
     )
 
 
@@ -545,30 +653,62 @@ def _trig_terms(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Terms of ``g(tau) = A0 + A1 cos + B1 sin + A2 cos 2tau + B2 sin 2tau``.
 
     ``g = |c + U cos tau + V sin tau|^2 - 1`` is b's implicit function along a's border
-    ``p(tau) = mu_a + R_a (s_a cos tau, t_a sin tau)``. Returns the (P, 5) terms
-    ``[A0, A1, B1, A2, B2]`` and the (P,) scale of the terms that make them up, for
-    relative tolerances.
+    ``p(tau) = mu_a + R_a (s_a cos tau, t_a sin tau)`` (``c``, ``U``, ``V`` as in
+    ``_affine_in_frame_of``). Returns the (5, P) terms ``[A0, A1, B1, A2, B2]`` and the (P,)
+    scale of the terms that make them up, for relative tolerances.
+
+    As complex numbers ``x + i y``, ``c = (mu_a - mu_b) exp(-i theta_b)``,
+    ``U = s_a exp(i (theta_a - theta_b))`` and ``V = i t_a exp(i (theta_a - theta_b))``,
+    each then divided by ``(s_b, t_b)`` componentwise; the terms are linear in the dot
+    products of these three vectors, one stack of 3x3 Gram matrices for the whole batch.
+    (Stacked products, not one 2-D product over the batch: BLAS would sum a batch of one
+    in another order than a batch of many, and a pair's result must not depend on its
+    batch.)
     """
-    cx, cy, ux, uy, vx, vy = _affine_in_frame_of(a, b)
-    uu, vv, uv = ux * ux + uy * uy, vx * vx + vy * vy, ux * vx + uy * vy
-    cc = cx * cx + cy * cy
-    terms = np.stack(
-        [cc - 1.0 + 0.5 * (uu + vv), 2 * (cx * ux + cy * uy), 2 * (cx * vx + cy * vy),
-         0.5 * (uu - vv), uv],
-        axis=-1,
-    )
-    return terms, 1.0 + cc + 0.5 * (uu + vv)
+    n = len(a)
+    ang = np.empty((n, 2))
+    ang[:, 0] = b[:, 2]
+    np.subtract(a[:, 2], b[:, 2], out=ang[:, 1])
+    turn = np.exp(ang * np.array([-1j, 1j]))
+    rows = np.empty((n, 3), dtype=complex)
+    rows[:, 0] = (a[:, :2] - b[:, :2]).view(complex)[:, 0] * turn[:, 0]
+    rows[:, 1:] = turn[:, 1, None] * (a[:, 3:5] * np.array([1.0, 1j]))
+    r = rows.view(float).reshape(n, 3, 2) / b[:, None, 3:5]
+    gram = (r @ r.transpose(0, 2, 1)).reshape(n, 9)
+    cc, cu, cv, uu, uv, vv = gram[:, 0], gram[:, 1], gram[:, 2], gram[:, 4], gram[:, 5], gram[:, 8]
+    half = 0.5 * (uu + vv)
+    terms = np.empty((5, n))
+    terms[0] = cc - 1.0 + half
+    np.multiply(cu, 2.0, out=terms[1])
+    np.multiply(cv, 2.0, out=terms[2])
+    terms[3] = 0.5 * (uu - vv)
+    terms[4] = uv
+    return terms, 1.0 + cc + half
 
 
-def _g(terms: FloatArray, tau: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """``g(tau)``, ``g'(tau)`` and ``g''(tau)`` for (P, 5) terms against (P, k) angles.
+class _Harmonics:
+    """``[g, g', g'']`` at (P, k) angles for (5, P) terms, as one (P, k, 3) array.
 
-    ``g = A0 + Re[(A1 - i B1) w] + Re[(A2 - i B2) w^2]`` with ``w = exp(i tau)``.
+    ``g = Re[A0 + (A1 - i B1) w + (A2 - i B2) w^2]`` with ``w = exp(i tau)``, and each
+    derivative multiplies the ``w^k`` term by ``i k``: all three are the real part of
+    ``[1, w, w^2] K`` with a (3, 3) matrix ``K`` per pair, formed once per solve, so that
+    an evaluation is three numpy calls whatever the batch size.
     """
-    a0 = terms[:, 0, None]
-    z1 = (terms[:, 1] - 1j * terms[:, 2])[:, None] * np.exp(1j * tau)
-    z2 = (terms[:, 3] - 1j * terms[:, 4])[:, None] * np.exp(2j * tau)
-    return a0 + z1.real + z2.real, -z1.imag - 2 * z2.imag, -z1.real - 4 * z2.real
+
+    _POWERS = np.array([0.0, 1.0, 2.0]) * 1j
+
+    # the rows of K from the coefficients [A0, A1 - i B1, A2 - i B2] of [1, w, w^2]
+    _PATTERN = np.array([[1, 0, 0], [1, 1j, -1], [1, 2j, -4]])
+
+    def __init__(self, terms: FloatArray) -> None:
+        coefficients = np.empty((terms.shape[1], 3), dtype=complex)
+        coefficients[:, 0] = terms[0]
+        coefficients[:, 1] = terms[1] - 1j * terms[2]
+        coefficients[:, 2] = terms[3] - 1j * terms[4]
+        self.k = coefficients[:, :, None] * self._PATTERN
+
+    def __call__(self, tau: FloatArray) -> FloatArray:
+        return (np.exp(tau[..., None] * self._POWERS) @ self.k).real
 
 
 def _quartic_roots(terms: FloatArray) -> NDArray[np.complex128]:
@@ -580,25 +720,37 @@ def _quartic_roots(terms: FloatArray) -> NDArray[np.complex128]:
     coefficient means a vanishing constant: a root pair at 0 and infinity with no finite
     tau. Such rows drop both and solve the inner quadratic, padded with roots at 0.
     """
-    a0, a1, b1, a2, b2 = terms.T
+    a0, a1, b1, a2, b2 = terms
     c4 = 0.5 * (a2 - 1j * b2)
     c3 = 0.5 * (a1 - 1j * b1)
-    big = np.maximum.reduce([np.abs(c4), np.abs(c3), np.abs(a0)])
-    quartic = np.abs(c4) > _DEGREE_TOL * big
-    quadratic = ~quartic & (np.abs(c3) > _DEGREE_TOL * big)
+    abs4, abs3 = np.abs(c4), np.abs(c3)
+    big = np.maximum(np.maximum(abs4, abs3), np.abs(a0))
+    quartic = abs4 > _DEGREE_TOL * big
     # monic coefficients [m0, m1, m2, m3] of w^4 + m3 w^3 + m2 w^2 + m1 w + m0
-    mono = np.zeros((len(terms), 4), dtype=complex)
-    lead = np.where(quartic, c4, np.where(quadratic, c3, 1.0))[:, None]
-    mono[quartic] = np.stack([np.conj(c4), np.conj(c3), a0, c3], axis=-1)[quartic]
-    mono[quadratic, 2:] = np.stack([np.conj(c3), a0], axis=-1)[quadratic]
-    companion = np.zeros((len(terms), 4, 4), dtype=complex)
-    companion[:, 1:, :-1] = np.eye(3)
+    mono = np.empty((len(a0), 4), dtype=complex)
+    if quartic.all():  # the generic case: every pair a true quartic
+        mono[:, 0], mono[:, 1], mono[:, 2], mono[:, 3] = np.conj(c4), np.conj(c3), a0, c3
+        lead = c4[:, None]
+    else:
+        quadratic = ~quartic & (abs3 > _DEGREE_TOL * big)
+        mono[:] = 0.0
+        lead = np.where(quartic, c4, np.where(quadratic, c3, 1.0))[:, None]
+        mono[quartic] = np.stack([np.conj(c4), np.conj(c3), a0, c3], axis=-1)[quartic]
+        mono[quadratic, 2:] = np.stack([np.conj(c3), a0], axis=-1)[quadratic]
+    companion = np.empty((len(a0), 4, 4), dtype=complex)
+    companion[:] = _COMPANION
     companion[:, :, -1] = -mono / lead
     return np.linalg.eigvals(companion)
 
 
+def _newton_step(num: FloatArray, den: FloatArray) -> FloatArray:
+    """``num / den`` clipped to half a radian, 0 where ``den`` vanishes."""
+    step = np.divide(num, den, out=np.zeros_like(num), where=np.abs(den) > 1e-300)
+    return np.minimum(np.maximum(step, -0.5), 0.5)
+
+
 def _polish(
-    terms: FloatArray, scale: FloatArray, tau: FloatArray
+    harmonics: _Harmonics, scale: FloatArray, tau: FloatArray, candidate: BoolArray
 ) -> tuple[FloatArray, FloatArray]:
     """Guarded Newton steps on ``g(tau) = 0``, then on ``g'(tau) = 0``; returns tau and g.
 
@@ -607,22 +759,47 @@ def _polish(
     step is taken only where it does not worsen the residual |g| beyond rounding, so that
     wandering from a non-real root, or leaving a true crossing for a nearby extremum,
     cannot happen.
+
+    Only the ``candidate`` entries matter to the caller, and the rounds stop early:
+    Newton on g for a root once its step is below ``_STEP_TOL`` (the next one would be of
+    its square), Newton on g' once no root moves (a fixed point), and not at all where
+    ``|g'| >= _FLAT_TOL * scale``: away from a tangency the step to the extremum of g
+    cannot keep the residual at rounding level.
     """
-    noise = 16 * np.finfo(float).eps * scale[:, None]
-    g, dg, d2g = _g(terms, tau)
-    for k in range(_NEWTON_STEPS + 2):
-        num, den = (g, dg) if k < _NEWTON_STEPS else (dg, d2g)
-        ok = np.abs(den) > 1e-300
-        step = np.clip(np.where(ok, num / np.where(ok, den, 1.0), 0.0), -0.5, 0.5)
-        g2, dg2, d2g2 = _g(terms, tau - step)
-        better = np.abs(g2) < (np.abs(g) if k < _NEWTON_STEPS else np.maximum(np.abs(g), noise))
-        tau = np.where(better, tau - step, tau)
-        g, dg, d2g = np.where(better, g2, g), np.where(better, dg2, dg), np.where(better, d2g2, d2g)
-    return np.mod(tau, 2 * np.pi), g
+    h = harmonics(tau)
+    abs_g = np.abs(h[..., 0])
+    # Each root stops on its own (so that a pair's result does not depend on its batch):
+    # after a step it could not take (the next round would repeat it) or a step below
+    # _STEP_TOL.
+    active = candidate
+    for _ in range(_NEWTON_STEPS):
+        step = _newton_step(h[..., 0], h[..., 1])
+        moved = tau - step
+        h2 = harmonics(moved)
+        abs_g2 = np.abs(h2[..., 0])
+        better = active & (abs_g2 < abs_g)
+        tau, h, abs_g = (np.where(better, moved, tau), np.where(better[..., None], h2, h),
+                         np.where(better, abs_g2, abs_g))
+        active = better & (np.abs(step) > _STEP_TOL)
+        if not active.any():
+            break
+    flat = candidate & (np.abs(h[..., 1]) < _FLAT_TOL * scale[:, None])
+    if flat.any():
+        noise = 16 * np.finfo(float).eps * scale[:, None]
+        for _ in range(2):
+            moved = tau - _newton_step(h[..., 1], h[..., 2])
+            h2 = harmonics(moved)
+            abs_g2 = np.abs(h2[..., 0])
+            better = flat & (abs_g2 < np.maximum(abs_g, noise))
+            if not better.any():
+                break
+            tau, h, abs_g = (np.where(better, moved, tau), np.where(better[..., None], h2, h),
+                             np.where(better, abs_g2, abs_g))
+    return np.mod(tau, 2 * np.pi), h[..., 0]
 
 
 def _merge_duplicates(
-    terms: FloatArray, scale: FloatArray, tau: FloatArray, valid: BoolArray, tol: float
+    harmonics: _Harmonics, scale: FloatArray, tau: FloatArray, valid: BoolArray, tol: float
 ) -> tuple[FloatArray, BoolArray]:
     """Merge candidates that are one point (multiple roots at or near tangency).
 
@@ -633,36 +810,49 @@ def _merge_duplicates(
     """
     w = np.exp(1j * tau)
     chord = np.abs(w[:, :, None] - w[:, None, :])  # (P, 4, 4), |chord| ~ angle difference
+    both = valid[:, :, None] & valid[:, None, :]
+    if not ((chord < 1e-2) & both & _OFF_DIAGONAL).any():
+        # no two valid candidates close enough to merge: every one is its own cluster
+        return tau, valid
     mid = np.angle(w[:, :, None] + w[:, None, :]).reshape(len(tau), 16)
-    flat = (np.abs(_g(terms, mid)[0]) <= tol * scale[:, None]).reshape(len(tau), 4, 4)
+    flat = (np.abs(harmonics(mid)[..., 0]) <= tol * scale[:, None]).reshape(len(tau), 4, 4)
     # a's border moves at most max(s, t) per radian: a chord below _MERGE_TOL means points
     # closer than _MERGE_TOL relative to a's size
     same = (chord < _MERGE_TOL) | ((chord < 1e-2) & flat)
-    same &= valid[:, :, None] & valid[:, None, :]
-    earlier = np.tril(np.ones((4, 4), dtype=bool), k=-1)  # [j, i]: i < j
-    keep = valid & ~(same & earlier).any(axis=-1)
-    members = same & ~earlier  # [j, i]: j is i itself or a later member of i's cluster
+    same &= both
+    keep = valid & ~(same & _EARLIER).any(axis=-1)
+    members = same & ~_EARLIER  # [j, i]: j is i itself or a later member of i's cluster
     merged = np.angle(np.einsum("pji,pj->pi", members, w))
-    return np.where(keep, np.mod(merged, 2 * np.pi), tau), keep
+    return np.where(keep & (members.sum(axis=1) > 1), np.mod(merged, 2 * np.pi), tau), keep
 
 
 def _solve_pairs(
     a: FloatArray, b: FloatArray, tol: float
 ) -> tuple[FloatArray, BoolArray, BoolArray]:
     """Core of ``intersect_batched`` on flat (P, 5) arrays of pairs that may touch."""
+    n = len(a)
     terms, scale = _trig_terms(a, b)
-    coincident = np.abs(terms).max(axis=1) <= tol * scale
+    coincident = np.abs(terms).max(axis=0) <= tol * scale
     roots = _quartic_roots(terms)
     candidate = (np.abs(np.abs(roots) - 1.0) < _MODULUS_TOL) & ~coincident[:, None]
-    tau, g = _polish(terms, scale, np.angle(roots))
+    points = np.zeros((n, 4, 2))
+    if not candidate.any():  # disjoint or nested within the bounding circles
+        return points, np.zeros((n, 4), dtype=bool), coincident
+    harmonics = _Harmonics(terms)
+    tau, g = _polish(harmonics, scale, np.angle(roots), candidate)
     valid = candidate & (np.abs(g) <= tol * scale[:, None])
-    tau, valid = _merge_duplicates(terms, scale, tau, valid, tol)
+    tau, valid = _merge_duplicates(harmonics, scale, tau, valid, tol)
     # valid points first, in the order of a's border parameter
     order = np.argsort(np.where(valid, tau, np.inf), axis=1, kind="stable")
-    tau, valid = np.take_along_axis(tau, order, axis=1), np.take_along_axis(valid, order, axis=1)
-    local = np.stack([a[:, 3, None] * np.cos(tau), a[:, 4, None] * np.sin(tau)], axis=-1)
-    pts = to_world_vectors(local, a[:, 2, None]) + a[:, None, :2]
-    return np.where(valid[..., None], pts, 0.0), valid, coincident
+    rows = np.arange(n)[:, None]
+    tau, valid = tau[rows, order], valid[rows, order]
+    theta = a[:, 2, None]
+    c, s = np.cos(theta), np.sin(theta)
+    lx, ly = a[:, 3, None] * np.cos(tau), a[:, 4, None] * np.sin(tau)
+    points[..., 0] = c * lx - s * ly + a[:, 0, None]
+    points[..., 1] = s * lx + c * ly + a[:, 1, None]
+    points[~valid] = 0.0
+    return points, valid, coincident
 
 
 def intersect_batched(
@@ -696,19 +886,25 @@ def intersect_batched(
     coincident : ndarray of bool, shape (...)
         Borders that are the same curve (z = infinity); their ``valid`` is all False.
     """
-    a_arr, b_arr = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
-    _unpack(a_arr)
+    a_arr, b_arr = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a_arr.shape != b_arr.shape:
+        a_arr, b_arr = np.broadcast_arrays(a_arr, b_arr)
+    _ellipse_array(a_arr)
     lead = a_arr.shape[:-1]
     a_flat, b_flat = a_arr.reshape(-1, 5), b_arr.reshape(-1, 5)
     n = len(a_flat)
-    points = np.zeros((n, 4, 2))
-    valid = np.zeros((n, 4), dtype=bool)
-    coincident = np.zeros(n, dtype=bool)
-    near = np.flatnonzero(bounding_circles_overlap(a_flat, b_flat))
-    if len(near):
-        points[near], valid[near], coincident[near] = _solve_pairs(
-            a_flat[near], b_flat[near], tol
-        )
+    near = bounding_circles_overlap(a_flat, b_flat)
+    if n and near.all():  # the controller passes only pairs that passed this test
+        points, valid, coincident = _solve_pairs(a_flat, b_flat, tol)
+    else:
+        points = np.zeros((n, 4, 2))
+        valid = np.zeros((n, 4), dtype=bool)
+        coincident = np.zeros(n, dtype=bool)
+        near = np.flatnonzero(near)
+        if len(near):
+            points[near], valid[near], coincident[near] = _solve_pairs(
+                a_flat[near], b_flat[near], tol
+            )
     return points.reshape(*lead, 4, 2), valid.reshape(*lead, 4), coincident.reshape(lead)
 
 
@@ -764,13 +960,15 @@ def intersect(a: Ellipse, b: Ellipse, tol: float = 1e-9) -> Intersection:
 
 
 @lru_cache(maxsize=8)
-def _sunflower(n: int) -> FloatArray:
-    """Vogel's sunflower lattice: n points of equal area weight in the unit disk."""
+def _sunflower(n: int) -> tuple[FloatArray, FloatArray]:
+    """Vogel's sunflower lattice: n points of equal area weight in the unit disk, as
+    contiguous x and y components."""
     k = np.arange(n) + 0.5
     r, ang = np.sqrt(k / n), k * _GOLDEN_ANGLE
-    out = np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1)
-    out.setflags(write=False)
-    return out
+    x, y = r * np.cos(ang), r * np.sin(ang)
+    x.setflags(write=False)
+    y.setflags(write=False)
+    return x, y
 
 
 def overlap_area_batched(a: ArrayLike, b: ArrayLike, n_samples: int = 1024) -> FloatArray:
@@ -796,24 +994,38 @@ def overlap_area_batched(a: ArrayLike, b: ArrayLike, n_samples: int = 1024) -> F
     """
     if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
         raise ValueError(f"n_samples must be an int >= 1, got {n_samples!r}")
-    a_arr, b_arr = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
-    _unpack(a_arr)
+    a_arr, b_arr = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a_arr.shape != b_arr.shape:
+        a_arr, b_arr = np.broadcast_arrays(a_arr, b_arr)
+    _ellipse_array(a_arr)
     lead = a_arr.shape[:-1]
     a_flat, b_flat = a_arr.reshape(-1, 5), b_arr.reshape(-1, 5)
-    area_a, area_b = a_flat[:, 3] * a_flat[:, 4], b_flat[:, 3] * b_flat[:, 4]
-    swap = (area_b < area_a)[:, None]
-    sampled, other = np.where(swap, b_flat, a_flat), np.where(swap, a_flat, b_flat)
-    disk = _sunflower(int(n_samples))
     out = np.zeros(len(a_flat))
     near = np.flatnonzero(bounding_circles_overlap(a_flat, b_flat))
+    if not len(near):
+        return out.reshape(lead)
+    a_near, b_near = a_flat[near], b_flat[near]
+    swap = (b_near[:, 3] * b_near[:, 4] < a_near[:, 3] * a_near[:, 4])[:, None]
+    sampled, other = np.where(swap, b_near, a_near), np.where(swap, a_near, b_near)
+    disk_x, disk_y = _sunflower(int(n_samples))
     chunk = max(1, (1 << 18) // int(n_samples))  # bounds memory at a few MB per chunk
     for start in range(0, len(near), chunk):
-        idx = near[start:start + chunk]
-        cx, cy, ux, uy, vx, vy = (v[:, None] for v in _affine_in_frame_of(sampled[idx], other[idx]))
-        x = cx + ux * disk[:, 0] + vx * disk[:, 1]
-        y = cy + uy * disk[:, 0] + vy * disk[:, 1]
-        frac = (x * x + y * y < 1.0).mean(axis=-1)
-        out[idx] = np.pi * sampled[idx, 3] * sampled[idx, 4] * frac
+        part = slice(start, start + chunk)
+        cx, cy, ux, uy, vx, vy = (
+            v[:, None] for v in _affine_in_frame_of(sampled[part], other[part])
+        )
+        # the lattice in the other ellipse's normalised frame, in place: (P, n) buffers
+        x = ux * disk_x
+        x += cx
+        x += vx * disk_y
+        y = uy * disk_x
+        y += cy
+        y += vy * disk_y
+        x *= x
+        y *= y
+        x += y
+        frac = np.count_nonzero(x < 1.0, axis=-1) / int(n_samples)
+        out[near[part]] = np.pi * sampled[part, 3] * sampled[part, 4] * frac
     return out.reshape(lead)
 
 

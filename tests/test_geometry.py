@@ -539,3 +539,181 @@ def test_overlap_area_disjoint_and_nested():
     assert big.overlap_area(big) == pytest.approx(big.area, rel=1e-12)
     pair = np.stack([big.as_array(), small.as_array()])
     assert geometry.overlap_area_batched(pair[:, None], pair[None, :]).shape == (2, 2)
+
+
+# ---------------------------------------------------------------------------------------
+# Fast paths against the previous straightforward implementation
+# ---------------------------------------------------------------------------------------
+#
+# ``intersect_batched`` builds its terms from one Gram matrix, evaluates g, g', g'' as one
+# matrix product, stops Newton early and skips the merge when no two roots are close. The
+# reference below is the implementation before those changes: every step spelled out,
+# every Newton round taken, every candidate pair tested for merging.
+
+
+def _previous_intersect(a: np.ndarray, b: np.ndarray, tol: float = 1e-9):
+    def g_of(terms, tau):
+        z1 = (terms[:, 1] - 1j * terms[:, 2])[:, None] * np.exp(1j * tau)
+        z2 = (terms[:, 3] - 1j * terms[:, 4])[:, None] * np.exp(2j * tau)
+        return (terms[:, 0, None] + z1.real + z2.real, -z1.imag - 2 * z2.imag,
+                -z1.real - 4 * z2.real)
+
+    d = a[:, :2] - b[:, :2]
+    cb, sb = np.cos(b[:, 2]), np.sin(b[:, 2])
+    cx, cy = (cb * d[:, 0] + sb * d[:, 1]) / b[:, 3], (cb * d[:, 1] - sb * d[:, 0]) / b[:, 4]
+    cd, sd = np.cos(a[:, 2] - b[:, 2]), np.sin(a[:, 2] - b[:, 2])
+    ux, uy = a[:, 3] * cd / b[:, 3], a[:, 3] * sd / b[:, 4]
+    vx, vy = -a[:, 4] * sd / b[:, 3], a[:, 4] * cd / b[:, 4]
+    uu, vv, uv, cc = ux * ux + uy * uy, vx * vx + vy * vy, ux * vx + uy * vy, cx * cx + cy * cy
+    terms = np.stack([cc - 1 + 0.5 * (uu + vv), 2 * (cx * ux + cy * uy),
+                      2 * (cx * vx + cy * vy), 0.5 * (uu - vv), uv], axis=-1)
+    scale = 1 + cc + 0.5 * (uu + vv)
+    coincident = np.abs(terms).max(axis=1) <= tol * scale
+    c4, c3 = 0.5 * (terms[:, 3] - 1j * terms[:, 4]), 0.5 * (terms[:, 1] - 1j * terms[:, 2])
+    big = np.maximum.reduce([np.abs(c4), np.abs(c3), np.abs(terms[:, 0])])
+    quartic = np.abs(c4) > 1e-12 * big
+    quadratic = ~quartic & (np.abs(c3) > 1e-12 * big)
+    mono = np.zeros((len(a), 4), dtype=complex)
+    lead = np.where(quartic, c4, np.where(quadratic, c3, 1.0))[:, None]
+    mono[quartic] = np.stack([np.conj(c4), np.conj(c3), terms[:, 0], c3], -1)[quartic]
+    mono[quadratic, 2:] = np.stack([np.conj(c3), terms[:, 0]], -1)[quadratic]
+    companion = np.zeros((len(a), 4, 4), dtype=complex)
+    companion[:, 1:, :-1] = np.eye(3)
+    companion[:, :, -1] = -mono / lead
+    roots = np.linalg.eigvals(companion)
+    candidate = (np.abs(np.abs(roots) - 1) < 1e-3) & ~coincident[:, None]
+    tau = np.angle(roots)
+    noise = 16 * np.finfo(float).eps * scale[:, None]
+    g, dg, d2g = g_of(terms, tau)
+    for k in range(6):
+        num, den = (g, dg) if k < 4 else (dg, d2g)
+        ok = np.abs(den) > 1e-300
+        step = np.clip(np.where(ok, num / np.where(ok, den, 1.0), 0.0), -0.5, 0.5)
+        g2, dg2, d2g2 = g_of(terms, tau - step)
+        better = np.abs(g2) < (np.abs(g) if k < 4 else np.maximum(np.abs(g), noise))
+        tau = np.where(better, tau - step, tau)
+        g, dg, d2g = np.where(better, g2, g), np.where(better, dg2, dg), np.where(better, d2g2, d2g)
+    tau = np.mod(tau, 2 * np.pi)
+    valid = candidate & (np.abs(g) <= tol * scale[:, None])
+    w = np.exp(1j * tau)
+    chord = np.abs(w[:, :, None] - w[:, None, :])
+    mid = np.angle(w[:, :, None] + w[:, None, :]).reshape(len(a), 16)
+    flat = (np.abs(g_of(terms, mid)[0]) <= tol * scale[:, None]).reshape(len(a), 4, 4)
+    same = ((chord < 1e-6) | ((chord < 1e-2) & flat)) & valid[:, :, None] & valid[:, None, :]
+    earlier = np.tril(np.ones((4, 4), dtype=bool), k=-1)
+    keep = valid & ~(same & earlier).any(axis=-1)
+    tau = np.where(keep, np.mod(np.angle(np.einsum("pji,pj->pi", same & ~earlier, w)),
+                                2 * np.pi), tau)
+    local = np.stack([a[:, 3, None] * np.cos(tau), a[:, 4, None] * np.sin(tau)], axis=-1)
+    c, s = np.cos(a[:, 2, None]), np.sin(a[:, 2, None])
+    pts = np.stack([c * local[..., 0] - s * local[..., 1],
+                    s * local[..., 0] + c * local[..., 1]], axis=-1) + a[:, None, :2]
+    return [p[k] for p, k in zip(pts, keep, strict=True)], coincident
+
+
+def _edge_pairs(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Tangent (external and internal, at axis ends), near-tangent, nested, coincident and
+    disjoint pairs, shuffled."""
+    big = np.array([[0.0, 0.0, 0.0, 2.0, 1.0]] * 8)
+    small = np.array([
+        [3.0, 0.0, 0.3, 1.0, 1.0],  # external tangency at the major-axis end
+        [0.0, 0.5, 0.0, 0.5, 0.5],  # internal tangency at the minor-axis end
+        [1.75, 0.0, 1.0, 0.25, 0.25],  # internal tangency at the major-axis end
+        [3.0 - 1e-7, 0.0, 0.3, 1.0, 1.0],  # near-tangent crossing: two close points
+        [0.1, 0.05, 0.4, 0.5, 0.3],  # nested
+        [0.0, 0.0, np.pi, 2.0, 1.0],  # coincident
+        [5.0, 0.0, 0.0, 1.0, 1.0],  # disjoint, bounding circles apart
+        [0.0, 2.4, 0.0, 1.0, 1.0],  # disjoint within the bounding circles
+    ])
+    a = np.vstack([big, _random_ellipses(rng, 24)])
+    b = np.vstack([small, _random_ellipses(rng, 24)])
+    order = rng.permutation(len(a))
+    return a[order], b[order]
+
+
+def test_intersect_matches_previous_implementation():
+    rng = np.random.default_rng(20)
+    edge_a, edge_b = _edge_pairs(rng)
+    a = np.vstack([_random_ellipses(rng, 3000), edge_a])
+    b = np.vstack([_random_ellipses(rng, 3000), edge_b])
+    points, valid, coincident = intersect_batched(a, b)
+    expected, expected_coincident = _previous_intersect(a, b)
+    np.testing.assert_array_equal(coincident, expected_coincident)
+    for pts, ok, ref in zip(points, valid, expected, strict=True):
+        # well-conditioned crossings agree to rounding; tangent points to about sqrt(eps)
+        _assert_same_points(pts[ok], ref, atol=1e-7)
+
+
+def test_batch_of_one_equals_batched_on_edge_cases():
+    a, b = _edge_pairs(np.random.default_rng(21))
+    points, valid, coincident = intersect_batched(a, b)
+    for i in range(len(a)):
+        p1, v1, c1 = intersect_batched(a[i:i + 1], b[i:i + 1])
+        np.testing.assert_array_equal(p1[0], points[i])
+        np.testing.assert_array_equal(v1[0], valid[i])
+        assert c1[0] == coincident[i]
+    counts = dict(zip(map(tuple, np.round(b, 9)), valid.sum(axis=1), strict=True))
+    assert counts[(3.0, 0.0, 0.3, 1.0, 1.0)] == 1
+    assert counts[(0.0, 0.5, 0.0, 0.5, 0.5)] == 1
+    assert counts[(1.75, 0.0, 1.0, 0.25, 0.25)] == 1
+    assert counts[(3.0 - 1e-7, 0.0, 0.3, 1.0, 1.0)] == 2
+    assert counts[(0.1, 0.05, 0.4, 0.5, 0.3)] == 0
+    assert counts[(5.0, 0.0, 0.0, 1.0, 1.0)] == 0 and counts[(0.0, 2.4, 0.0, 1.0, 1.0)] == 0
+    assert coincident.sum() == 1
+
+
+def test_intersect_all_near_and_mixed_batches_agree():
+    # the all-near path (what the controller passes) and the masked path give the same rows
+    rng = np.random.default_rng(22)
+    a, b = _random_ellipses(rng, 200), _random_ellipses(rng, 200)
+    near = geometry.bounding_circles_overlap(a, b)
+    assert 0 < near.sum() < 200
+    p_all, v_all, c_all = intersect_batched(a, b)
+    p_near, v_near, c_near = intersect_batched(a[near], b[near])
+    np.testing.assert_array_equal(p_all[near], p_near)
+    np.testing.assert_array_equal(v_all[near], v_near)
+    np.testing.assert_array_equal(c_all[near], c_near)
+    assert not v_all[~near].any() and np.all(p_all[~near] == 0.0)
+    empty = intersect_batched(np.zeros((0, 5)), np.zeros((0, 5)))
+    assert [x.shape for x in empty] == [(0, 4, 2), (0, 4), (0,)]
+
+
+def test_two_circles_near_tangent_crossing():
+    # chord between the two points below the merge test's 1e-2: kept apart, not merged
+    r1, r2, d = 1.0, 1.0, 2.0 - 1e-5
+    x = (d * d + r1 * r1 - r2 * r2) / (2 * d)
+    y = math.sqrt(r1 * r1 - x * x)
+    r = intersect(Ellipse(0.0, 0.0, 0.2, r1, r1), Ellipse(d, 0.0, -0.4, r2, r2))
+    _assert_same_points(r.points, np.array([[x, y], [x, -y]]), atol=1e-9)
+    # the same through an ellipse with a tangent-parallel circle of curvature
+    r = intersect(Ellipse(0.0, 0.0, 0.0, 2.0, 1.0), Ellipse(3.0 - 1e-7, 0.0, 0.0, 1.0, 1.0))
+    assert r.count == 2 and np.abs(r.points[:, 0] - 2.0).max() < 1e-6
+
+
+def test_point_functions_with_points_at_centres():
+    # a point exactly at its ellipse's centre takes the masked path: the other points must
+    # get what they get without it
+    rng = np.random.default_rng(23)
+    ellipses = _random_ellipses(rng, 50)
+    pts = ellipses[:, :2] + rng.normal(size=(50, 2))
+    pts[[3, 17]] = ellipses[[3, 17], :2]
+    others = np.setdiff1d(np.arange(50), [3, 17])
+    phi = geometry.radial_distance(pts, ellipses)
+    np.testing.assert_array_equal(phi[others],
+                                  geometry.radial_distance(pts[others], ellipses[others]))
+    centred = ellipses[[3, 17]]
+    np.testing.assert_allclose(phi[[3, 17]], -np.minimum(centred[:, 3], centred[:, 4]))
+    for fun in (geometry.radial_distance_gradient,
+                lambda p, e: geometry.potential_gradient(p, e, 0.8)):
+        grad = fun(pts, ellipses)
+        assert np.all(grad[[3, 17]] == 0.0)
+        np.testing.assert_array_equal(grad[others], fun(pts[others], ellipses[others]))
+    # the local faces agree with the world faces
+    q = geometry.to_local(pts, ellipses[:, :2], ellipses[:, 2])
+    np.testing.assert_array_equal(geometry.radial_distance_local(q, ellipses[:, 3], ellipses[:, 4]),
+                                  phi)
+    np.testing.assert_allclose(
+        geometry.to_world_vectors(
+            geometry.radial_distance_gradient_local(q, ellipses[:, 3], ellipses[:, 4]),
+            ellipses[:, 2]),
+        geometry.radial_distance_gradient(pts, ellipses), atol=1e-12)
