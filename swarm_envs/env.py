@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from itertools import repeat
+from operator import attrgetter
 from typing import Any
 
 import gymnasium
@@ -57,6 +57,8 @@ SHAPE_LIMITS: dict[str, float] = {
 }
 
 _NUMERIC_KINDS = frozenset("fiu")
+#: The action spaces' dtype, the one a well-behaved policy hands in.
+_ACTION_DTYPE = np.dtype(np.float32)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,6 +101,18 @@ def _action_error(agent: str, value: object, shape: tuple[int, ...]) -> np.ndarr
         raise ValueError(f"action for agent {agent!r} must have shape {shape}, "
                          f"got {arr.shape}")
     return arr
+
+
+def _term_dicts(names: tuple[str, ...], rows: list[list[float]]) -> list[dict[str, float]]:
+    """One ``{term: value}`` dict per row; dict displays for the env's fixed term tuples
+    (about twice as fast as ``dict(zip(names, row))`` per agent)."""
+    if len(names) == 4:
+        a, b, c, d = names
+        return [{a: w, b: x, c: y, d: z} for w, x, y, z in rows]
+    if len(names) == 3:
+        a, b, c = names
+        return [{a: w, b: x, c: y} for w, x, y in rows]
+    return [dict(zip(names, row, strict=True)) for row in rows]
 
 
 class SwarmEnv(pettingzoo.ParallelEnv):
@@ -396,7 +410,8 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         self._robot_distance = np.linalg.norm(sim.robot_goals - sim.positions, axis=1)
         self._group_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2], axis=1)
         self._arrived = np.zeros(self.n_robots, dtype=bool)
-        self._contact_keys = np.empty(0, dtype=np.int64)
+        # the tracker's own (empty) keys, so that the first step can reuse its count
+        self._contact_keys = sim.tracker._prev_keys
         self.agents = list(self.possible_agents)
         self._has_reset = True
         obs = self._observations(sim.last_at_goal if self._groups_act else None)
@@ -422,14 +437,25 @@ class SwarmEnv(pettingzoo.ParallelEnv):
     def _stack(self, names: list[str], actions: Mapping[str, object], shape: tuple[int, ...]
                ) -> np.ndarray:
         """The actions of ``names`` as one (n, d) float64 array clipped to [-1, 1]."""
-        values = [actions[a] for a in names]
-        for j, v in enumerate(values):
-            if type(v) is not np.ndarray or v.shape != shape or v.dtype.kind not in "fiu":
-                values[j] = _action_error(names[j], v, shape)
-        arr = np.array(values, dtype=np.float64)
-        finite = np.isfinite(arr)
-        if not finite.all():
-            row = int(np.flatnonzero(~finite.all(axis=1))[0])
+        values = list(map(actions.__getitem__, names))
+        arr = None
+        # The usual case, every action an ndarray of the space's dtype: one stacking call
+        # (which also rejects any other shape) instead of a check per agent.
+        if set(map(type, values)) == {np.ndarray} and set(
+                map(attrgetter("dtype"), values)) == {_ACTION_DTYPE}:
+            try:
+                arr = np.array(values, dtype=np.float64)
+            except ValueError:  # ragged shapes: the per-agent check names the culprit
+                arr = None
+            if arr is not None and arr.shape != (len(names), *shape):
+                arr = None
+        if arr is None:
+            for j, v in enumerate(values):
+                if type(v) is not np.ndarray or v.shape != shape or v.dtype.kind not in "fiu":
+                    values[j] = _action_error(names[j], v, shape)
+            arr = np.array(values, dtype=np.float64)
+        if not np.isfinite(arr).all():
+            row = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
             raise ValueError(f"action for agent {names[row]!r} is not finite: "
                              f"{arr[row].tolist()}")
         return np.clip(arr, -1.0, 1.0, out=arr)
@@ -489,19 +515,26 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         robot_a, group_a = self._parse_actions(actions)
         names = self.agents
         out = self.step_arrays(robot_a, group_a)
-        rewards: dict[str, float] = {}
-        infos: dict[str, dict[str, Any]] = {}
-        obs: dict[str, np.ndarray] = {}
-        if self._robots_act:
-            rewards.update(zip(self.robot_agents, out.robot_rewards.tolist(), strict=True))
-            infos.update(self._infos(self.robot_agents, rw.ROBOT_TERMS, out.robot_terms,
-                                     out.metrics, out.summary))
-            obs.update(zip(self.robot_agents, out.robot_obs, strict=True))
-        if self._groups_act:
-            rewards.update(zip(self.group_agents, out.group_rewards.tolist(), strict=True))
-            infos.update(self._infos(self.group_agents, rw.GROUP_TERMS, out.group_terms,
-                                     out.metrics, out.summary))
-            obs.update(zip(self.group_agents, out.group_obs, strict=True))
+        if self._robots_act and not self._groups_act:
+            # one kind of agent: build each dict at once, no merging
+            obs = dict(zip(self.robot_agents, out.robot_obs, strict=True))
+            rewards = dict(zip(self.robot_agents, out.robot_rewards.tolist(), strict=True))
+            infos = self._infos(self.robot_agents, rw.ROBOT_TERMS, out.robot_terms,
+                                out.metrics, out.summary)
+        else:
+            rewards: dict[str, float] = {}
+            infos: dict[str, dict[str, Any]] = {}
+            obs: dict[str, np.ndarray] = {}
+            if self._robots_act:
+                rewards.update(zip(self.robot_agents, out.robot_rewards.tolist(), strict=True))
+                infos.update(self._infos(self.robot_agents, rw.ROBOT_TERMS, out.robot_terms,
+                                         out.metrics, out.summary))
+                obs.update(zip(self.robot_agents, out.robot_obs, strict=True))
+            if self._groups_act:
+                rewards.update(zip(self.group_agents, out.group_rewards.tolist(), strict=True))
+                infos.update(self._infos(self.group_agents, rw.GROUP_TERMS, out.group_terms,
+                                         out.metrics, out.summary))
+                obs.update(zip(self.group_agents, out.group_obs, strict=True))
         terminations = dict.fromkeys(names, out.terminated)
         truncations = dict.fromkeys(names, out.truncated)
         return obs, rewards, terminations, truncations, infos
@@ -546,15 +579,27 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         truncated = (not terminated) and self._t >= self.max_cycles
 
         # ---- rewards
-        positions = sim.positions
         at_goal = sim.last_at_goal
-        distance = np.linalg.norm(sim.robot_goals - positions, axis=1)
-        velocities = sim.velocities
-        speeds = np.hypot(velocities[:, 0], velocities[:, 1])
-        begun, self._contact_keys = rw.begun_contacts_per_robot(
-            self._contact_pairs(), self._contact_keys, self.n_robots)
-        robot_terms = rw.robot_terms(self._robot_distance, distance, begun, speeds, at_goal,
-                                     self._arrived, self._slow_speed)
+        d = sim.robot_goals - sim.positions
+        d *= d
+        distance = np.sqrt(np.add(d[:, 0], d[:, 1], out=d[:, 0]))  # norm(., axis=1)
+        tracker = sim.tracker
+        # The tracker counted this step's contacts and stalls from the same arrays: reuse
+        # them whenever it started from the contacts this env last saw (it always does
+        # unless the sim was stepped behind the env's back).
+        if tracker._keys_before is self._contact_keys:
+            begun = rw._begun_counts(tracker._last_begun, self.n_robots)
+            self._contact_keys = tracker._prev_keys
+        else:
+            begun, self._contact_keys = rw.begun_contacts_per_robot(
+                self._contact_pairs(), self._contact_keys, self.n_robots)
+        if tracker._last_vel is sim.velocities:
+            slow = tracker._last_slow
+        else:
+            v = sim.velocities
+            slow = (np.hypot(v[:, 0], v[:, 1]) < self._slow_speed) & ~at_goal
+        robot_terms = rw._robot_terms_from_flags(self._robot_distance, distance, begun, slow,
+                                                 np.greater(at_goal, self._arrived))
         robot_reward = rw.weighted_sum(robot_terms, rw.ROBOT_TERMS, self.reward_weights)
         self._robot_distance = distance
         self._arrived |= at_goal
@@ -562,16 +607,14 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         group_terms = group_reward = group_obs = robot_obs = None
         if self._groups_act:
             group_terms = rw.group_terms(self._group_distance, g_distance,
-                                         rw.group_overlap_areas(sim.ellipses), sim.dt,
+                                         self._group_overlap_areas(), sim.dt,
                                          robot_reward, sim.group_of)
             group_reward = rw.weighted_sum(group_terms, rw.GROUP_TERMS, self.reward_weights)
             group_obs = self.observer.groups(sim, at_goal)
         self._group_distance = g_distance
         if self._robots_act:
-            # the neighbour query reuses one tree on the bodies when they are the points
-            tree = (cKDTree(positions) if self._points_are_positions and self.n_robots > 1
-                    else None)
-            robot_obs = self.observer.robots(sim, tree)
+            # the neighbour query reuses the world's KD-tree when the points are the bodies
+            robot_obs = self.observer.robots(sim)
 
         ended = terminated or truncated
         if ended:
@@ -580,15 +623,25 @@ class SwarmEnv(pettingzoo.ParallelEnv):
                          group_terms, out.metrics, terminated, truncated,
                          sim.summary() if ended else None)
 
+    def _group_overlap_areas(self) -> np.ndarray:
+        """``rewards.group_overlap_areas(sim.ellipses)``, from the pair areas the step's
+        metrics computed when the ellipses are still those."""
+        sim = self.sim
+        last = sim._last_overlap
+        if last is None or last[0] is not sim.ellipses:
+            return rw.group_overlap_areas(sim.ellipses)
+        return rw._pair_areas_per_group(self.n_groups, last[1], last[2], last[3])
+
     @staticmethod
     def _infos(names: list[str], term_names: tuple[str, ...], terms: np.ndarray,
                metrics: dict[str, float], summary: dict | None) -> dict[str, dict]:
-        term_dicts = map(dict, map(zip, repeat(term_names), terms.tolist()))
+        term_dicts = _term_dicts(term_names, terms.tolist())
         if summary is None:
-            return {a: {"reward_terms": rt, "metrics": metrics}
-                    for a, rt in zip(names, term_dicts, strict=True)}
-        return {a: {"reward_terms": rt, "metrics": metrics, "episode_metrics": summary}
-                for a, rt in zip(names, term_dicts, strict=True)}
+            per_agent = [{"reward_terms": rt, "metrics": metrics} for rt in term_dicts]
+        else:
+            per_agent = [{"reward_terms": rt, "metrics": metrics, "episode_metrics": summary}
+                         for rt in term_dicts]
+        return dict(zip(names, per_agent, strict=True))
 
     def _contact_pairs(self) -> np.ndarray:
         """Robot pairs in contact after the step, as the world reports them (under
@@ -598,7 +651,8 @@ class SwarmEnv(pettingzoo.ParallelEnv):
     def _observations(self, at_goal: np.ndarray | None, tree: cKDTree | None = None
                       ) -> dict[str, np.ndarray]:
         """The observation dict; ``tree`` is a cKDTree on the robots' positions, reused
-        for the neighbour query when the control points are the positions."""
+        for the neighbour query when the control points are the positions (by default
+        the world's own tree of them)."""
         obs: dict[str, np.ndarray] = {}
         if self._robots_act:
             if tree is not None and not self._points_are_positions:

@@ -200,6 +200,32 @@ def checkpoint_passed(
     return along >= dist
 
 
+def _new_keys(keys: NDArray[np.int64], previous: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The entries of sorted unique ``keys`` that are not in sorted unique ``previous``
+    (``np.setdiff1d(keys, previous, assume_unique=True)``, by binary search)."""
+    if keys.size == 0 or previous.size == 0:
+        return keys
+    at = np.searchsorted(previous, keys)
+    np.minimum(at, previous.size - 1, out=at)
+    return keys[previous[at] != keys]
+
+
+def _sorted_pair_keys(pairs: NDArray[np.integer], n: int) -> NDArray[np.int64]:
+    """Sorted unique keys ``i * n + k`` of robot pairs given as rows ``(i, k)`` with
+    ``i < k`` (the world's contact pairs); rows in another order or repeated are
+    normalised, so that any pair list gives the keys ``MetricsTracker`` counts."""
+    if len(pairs) == 0:
+        return np.empty(0, dtype=np.int64)
+    keys = pairs[:, 0].astype(np.int64)
+    keys *= n
+    keys += pairs[:, 1]
+    if (len(keys) > 1 and not (keys[1:] > keys[:-1]).all()) or (pairs[:, 0] >= pairs[:, 1]).any():
+        lo = np.minimum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+        hi = np.maximum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+        keys = np.unique(lo * n + hi)
+    return keys
+
+
 # --------------------------------------------------------------------------- tracker
 
 
@@ -308,9 +334,21 @@ class MetricsTracker:
         # is unambiguous because iterations start at 1.
         self._pass_iter = np.zeros(n, dtype=np.int64)
         self._arrive_iter = np.zeros(n, dtype=np.int64)
+        # The same latches as flags and counts, so that a step tests them in one pass
+        self._passed_ever = np.zeros(n, dtype=bool)
+        self._arrived_ever = np.zeros(n, dtype=bool)
+        self._n_passed = 0
+        self._n_arrived = 0
         self._paper_time = 0  # first iteration at which every robot had passed; 0 = never
         self._makespan = 0  # first iteration at which every robot had arrived; 0 = never
         self._prev_keys = np.empty(0, dtype=np.int64)  # sorted pair keys i * N + k
+        # What the last update found, for callers that derive more from the same step
+        # (the env's per-robot contact and stall terms): the keys before it, the keys of
+        # the contacts it saw begin, its slow flags and the velocities they came from.
+        self._keys_before = self._prev_keys
+        self._last_begun = self._prev_keys
+        self._last_slow: NDArray[np.bool_] | None = None
+        self._last_vel: NDArray[np.float64] | None = None
         self._last_at_goal = np.zeros(n, dtype=bool)
         self._collisions = 0
         self._intergroup = 0
@@ -443,48 +481,89 @@ class MetricsTracker:
         gap = _real("clearance", clearance)
         if gap == -math.inf:
             raise ValueError("clearance must be finite or +inf, got -inf")
+        return self._record(vel, passed_now, goal_now, int(np.count_nonzero(inside)), keys,
+                            blocked, area, gap)
+
+    def _record(self, vel: NDArray[np.float64], passed_now: NDArray[np.bool_],
+                goal_now: NDArray[np.bool_], n_inside: int, keys: NDArray[np.int64],
+                blocked: NDArray[np.bool_], area: float, gap: float) -> dict[str, float]:
+        """The body of :meth:`update` on inputs already known to be valid: ``keys`` are
+        the sorted unique contact keys ``i * N + k`` (``i < k``), ``n_inside`` the number
+        of robots inside their own ellipse. ``SwarmSim`` calls it directly with the
+        arrays it built itself; nothing here keeps a reference to an argument except
+        ``keys`` (kept as the previous keys) and ``vel`` (as :attr:`_last_vel`, an
+        identity tag for :attr:`_last_slow`)."""
+        n = self.n_robots
+        # np.linalg.norm(., axis=1) as x * x + y * y on the columns (the same sums)
+        vx, vy = vel[:, 0], vel[:, 1]
+        speed = vx * vx
+        speed += vy * vy
+        np.sqrt(speed, out=speed)
+        dx = vx - self._prev_vel[:, 0]
+        dy = vy - self._prev_vel[:, 1]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        accel = float(np.add.reduce(np.sqrt(dx, out=dx))) / n / self.dt
+        if not math.isfinite(accel) and not np.isfinite(vel).all():
+            raise ValueError("velocities must be finite (no NaN or infinity)")
 
         # ---- all inputs valid: mutate state from here on
         self._steps += 1
         k = self._steps
 
-        self._pass_iter[passed_now & (self._pass_iter == 0)] = k
-        passed_ever = self._pass_iter > 0
-        if self._paper_time == 0 and passed_ever.all():
-            self._paper_time = k
-
-        new_arrivals = goal_now & (self._arrive_iter == 0)
-        self._arrive_iter[new_arrivals] = k
-        if self._makespan == 0 and (self._arrive_iter > 0).all():
-            self._makespan = k
+        # latched passes and arrivals: "now and not before" is a > b on booleans
+        if self._n_passed < n:
+            newly = np.greater(passed_now, self._passed_ever)
+            n_new = int(np.count_nonzero(newly))
+            if n_new:
+                self._pass_iter[newly] = k
+                self._passed_ever |= newly
+                self._n_passed += n_new
+                if self._n_passed == n and self._paper_time == 0:
+                    self._paper_time = k
+        new_arrivals = np.greater(goal_now, self._arrived_ever)
+        n_arrivals = int(np.count_nonzero(new_arrivals))
+        if n_arrivals:
+            self._arrive_iter[new_arrivals] = k
+            self._arrived_ever |= new_arrivals
+            self._n_arrived += n_arrivals
+            if self._n_arrived == n and self._makespan == 0:
+                self._makespan = k
         self._last_at_goal = goal_now.copy()
 
-        begun = np.setdiff1d(keys, self._prev_keys, assume_unique=True)
-        inter = self.group_of[begun // n] != self.group_of[begun % n]
+        begun = _new_keys(keys, self._prev_keys)
         n_begun = int(begun.size)
-        n_inter = int(np.count_nonzero(inter))
+        if n_begun:
+            n_inter = int(np.count_nonzero(self.group_of[begun // n]
+                                           != self.group_of[begun % n]))
+        else:
+            n_inter = 0
+        self._keys_before = self._prev_keys
+        self._last_begun = begun
         self._prev_keys = keys
         self._collisions += n_begun
         self._intergroup += n_inter
 
-        speed = np.linalg.norm(vel, axis=1)
-        slow = (speed < self.slow_fraction * self.max_speed) & ~goal_now
+        slow = np.less(speed, self.slow_fraction * self.max_speed)
+        np.greater(slow, goal_now, out=slow)  # slow and not at the goal
         n_slow = int(np.count_nonzero(slow))
         n_blocked = int(np.count_nonzero(blocked))
+        self._last_slow = slow
+        self._last_vel = vel
         self._stall_count += n_slow
         self._blocked_count += n_blocked
 
-        accel = float(np.mean(np.linalg.norm(vel - self._prev_vel, axis=1))) / self.dt
         self._prev_vel = vel.copy()
         self._accel_sum += accel
 
-        cohesion = float(np.count_nonzero(inside)) / n
+        cohesion = n_inside / n
         self._cohesion_sum += cohesion
         self._overlap_integral += area * self.dt
         self._min_clearance = min(self._min_clearance, gap)
 
         return {
-            "passed_fraction": float(np.count_nonzero(passed_ever)) / n,
+            "passed_fraction": self._n_passed / n,
             "at_goal_fraction": float(np.count_nonzero(goal_now)) / n,
             "cohesion": cohesion,
             "contacts_begun": float(n_begun),
@@ -495,7 +574,7 @@ class MetricsTracker:
             "stall_fraction": n_slow / n,
             "blocked_fraction": n_blocked / n,
             "mean_accel": accel,
-            "arrivals": float(np.count_nonzero(new_arrivals)),
+            "arrivals": float(n_arrivals),
         }
 
     # ------------------------------------------------------------------ per episode

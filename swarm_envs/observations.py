@@ -79,8 +79,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
-from swarm_envs import geometry
-
 if TYPE_CHECKING:
     from swarm_envs.sim import SwarmSim
 
@@ -280,24 +278,109 @@ def _nearest_groups(distance: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarra
     return order, valid
 
 
-def _group_entries(index: np.ndarray, valid: np.ndarray, origin: np.ndarray,
-                   ellipses: np.ndarray, group_velocities: np.ndarray) -> np.ndarray:
-    """``(A, m, 9)`` other-group entries (GROUP_COLUMNS) relative to ``origin`` (A, 2)."""
-    e = ellipses[index]  # (A, m, 5)
-    out = np.empty(index.shape + (9,))
-    out[..., 0:2] = e[..., 0:2] - origin[:, None, :]
-    out[..., 2] = np.cos(e[..., 2])
-    out[..., 3] = np.sin(e[..., 2])
-    out[..., 4:6] = e[..., 3:5]
-    out[..., 6:8] = group_velocities[index]
-    out[..., 8] = 1.0
-    out *= valid[..., None]
-    return out
+def _radial_distance_parts(px: np.ndarray, py: np.ndarray, cols: tuple[np.ndarray, ...]
+                           ) -> np.ndarray:
+    """The signed radial distance ``phi`` of eq. (2) (``geometry.radial_distance``,
+    negative inside) of points with coordinates ``px``, ``py`` against ellipses given by
+    their columns ``x, y, cos theta, sin theta, s, t``, all broadcast against each other
+    (points (N, 1) against columns (G,) give (N, G)).
+
+    ``phi = r - r / rho`` with ``r = |q|`` and ``rho = |(x/s, y/t)|`` in the local frame,
+    the lengths as ``sqrt(x^2 + y^2)`` rather than ``hypot`` (ten times dearer here; the
+    coordinates are metres, far from overflow): equal to geometry's up to rounding."""
+    cx, cy, c, s, a, b = cols
+    dx = px - cx
+    dy = py - cy
+    x = c * dx
+    y = c * dy
+    dy *= s
+    dx *= s
+    x += dy
+    y -= dx
+    r = x * x
+    r += np.square(y, out=dx)
+    np.sqrt(r, out=r)
+    x /= a
+    y /= b
+    rho = np.square(x, out=x)
+    rho += np.square(y, out=y)
+    np.sqrt(rho, out=rho)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        border = np.divide(r, rho, out=dy)
+    if not rho.all():
+        # at the centre the ray is undefined; geometry returns -min(s, t) there
+        centre = rho == 0.0
+        border[centre] = np.broadcast_to(np.minimum(a, b), border.shape)[centre]
+    return np.subtract(r, border, out=r)
 
 
-def _shape_columns(ellipses: np.ndarray) -> np.ndarray:
-    return np.column_stack([np.cos(ellipses[:, 2]), np.sin(ellipses[:, 2]), ellipses[:, 3],
-                            ellipses[:, 4]])
+def _group_table(ellipses: np.ndarray, group_velocities: np.ndarray) -> np.ndarray:
+    """(G, 8) per-group rows ``x, y, cos theta, sin theta, s, t, vx, vy``: the trig once
+    per group, then gathers of whole rows."""
+    table = np.empty((len(ellipses), 8))
+    table[:, 0:2] = ellipses[:, 0:2]
+    np.cos(ellipses[:, 2], out=table[:, 2])
+    np.sin(ellipses[:, 2], out=table[:, 3])
+    table[:, 4:6] = ellipses[:, 3:5]
+    table[:, 6:8] = group_velocities
+    return table
+
+
+def _group_entries_into(dest: np.ndarray, index: np.ndarray, valid: np.ndarray,
+                        origin: np.ndarray, table: np.ndarray) -> None:
+    """Write the ``(A, m, 9)`` other-group entries (GROUP_COLUMNS) relative to ``origin``
+    (A, 2) into ``dest`` (a float32 view of the observations): rows of ``_group_table``
+    gathered by ``index`` (A, m), zero where not ``valid``."""
+    e = table[index]  # (A, m, 8), float64 until the one cast into dest
+    np.subtract(e[..., 0:2], origin[:, None, :], out=e[..., 0:2])
+    dest[..., 0:8] = e
+    dest[..., 8] = 1.0
+    if not valid.all():
+        dest[~valid] = 0.0
+
+
+def _neighbor_indices(points: np.ndarray, k: int, sensing_radius: float,
+                      tree: cKDTree | None) -> np.ndarray:
+    """(N, k) indices of each point's k nearest other points within ``sensing_radius``,
+    nearest first, ``N`` where there are fewer: one KD-tree query for all points (k + 1
+    to skip the point itself, which need not come first when two points coincide)."""
+    n = len(points)
+    if tree is None:
+        tree = cKDTree(points)
+    _, idx = tree.query(points, k=k + 1, distance_upper_bound=sensing_radius)
+    idx = idx.reshape(n, k + 1)
+    rows = np.arange(n)
+    if np.array_equal(idx[:, 0], rows):
+        return idx[:, 1:]
+    # a stable sort moves the point itself to the back, keeping distance order
+    keep = np.argsort(idx == rows[:, None], axis=1, kind="stable")[:, :k]
+    return np.take_along_axis(idx, keep, axis=1)
+
+
+def _neighbor_entries_into(dest: np.ndarray, idx: np.ndarray, points: np.ndarray,
+                           velocities: np.ndarray, group_of: np.ndarray) -> None:
+    """Write the ``(N, K, 6)`` neighbour entries (NEIGHBOR_COLUMNS) of the neighbour
+    indices ``idx`` (N, K; ``N`` for padding) into ``dest`` (a float32 view).
+
+    Tables with a padding row at index ``N`` make every gather valid: the padding row
+    of ``[x, y, vx, vy]`` is subtracted from itself (zeros) and its group is -1 (never
+    the same group), so no masking pass is needed. ``np.take`` on whole rows is several
+    times cheaper than fancy indexing or a boolean assignment here."""
+    n = len(points)
+    state = np.empty((n + 1, 4))
+    state[:n, 0:2] = points
+    state[:n, 2:4] = velocities
+    state[n] = 0.0
+    missing = idx == n
+    own = np.where(missing, n, np.arange(n)[:, None])
+    nb = np.take(state, idx, axis=0)  # (N, K, 4)
+    nb -= np.take(state, own, axis=0)
+    dest[..., 0:4] = nb
+    groups = np.empty(n + 1, dtype=np.int64)
+    groups[:n] = group_of
+    groups[n] = -1
+    np.equal(np.take(groups, idx), group_of[:, None], out=dest[..., 4], casting="unsafe")
+    np.logical_not(missing, out=dest[..., 5], casting="unsafe")
 
 
 # ------------------------------------------------------------------------ observations
@@ -341,62 +424,58 @@ def robot_observations(
     -------
     (N, 16 + 6 K + 9 M) float32 array.
     """
+    return _robot_observations(points, velocities, headings, group_of, ellipses,
+                               group_velocities, robot_goals, group_goals, n_neighbors,
+                               n_nearby_groups, sensing_radius, low, high, tree)
+
+
+def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np.ndarray,
+                        group_of: np.ndarray, ellipses: np.ndarray,
+                        group_velocities: np.ndarray, robot_goals: np.ndarray,
+                        group_goals: np.ndarray, k: int, m: int, sensing_radius: float,
+                        low: np.ndarray | None, high: np.ndarray | None,
+                        tree: cKDTree | None) -> np.ndarray:
     n = len(points)
     g = len(ellipses)
-    k, m = n_neighbors, n_nearby_groups
-    own = ellipses[group_of]
+    points = np.asarray(points, dtype=float)
+    velocities = np.asarray(velocities, dtype=float)
+    group_of = np.asarray(group_of)
+    table = _group_table(ellipses, group_velocities)
+    # one gather of the own group's row (its centre, shape, velocity and goal) per robot
+    own_table = np.empty((g, 10))
+    own_table[:, 0:8] = table
+    own_table[:, 8:10] = group_goals
+    own = np.take(own_table, group_of, axis=0)
     out = np.empty((n, 16 + 6 * k + 9 * m), dtype=np.float32)
     out[:, 0:2] = velocities
-    out[:, 2:4] = points - own[:, 0:2]
-    out[:, 4] = np.cos(own[:, 2])
-    out[:, 5] = np.sin(own[:, 2])
-    out[:, 6:8] = own[:, 3:5]
-    out[:, 8:10] = group_velocities[group_of]
-    out[:, 10:12] = robot_goals - points
-    out[:, 12:14] = group_goals[group_of] - points
-    out[:, 14] = np.cos(headings)
-    out[:, 15] = np.sin(headings)
+    np.subtract(points, own[:, 0:2], out=out[:, 2:4])
+    out[:, 4:10] = own[:, 2:8]
+    np.subtract(robot_goals, points, out=out[:, 10:12])
+    np.subtract(own[:, 8:10], points, out=out[:, 12:14])
+    np.cos(headings, out=out[:, 14], casting="unsafe")
+    np.sin(headings, out=out[:, 15], casting="unsafe")
 
-    # K nearest neighbours: one KD-tree query for all robots (k + 1 to skip the robot
-    # itself, which need not come first when two control points coincide).
+    # K nearest neighbours within the sensing radius, nearest first
     if k > 0:
+        block = out[:, 16:16 + 6 * k]
         if n > 1:
-            if tree is None:
-                tree = cKDTree(points)
-            dist, idx = tree.query(points, k=k + 1, distance_upper_bound=sensing_radius)
-            dist = dist.reshape(n, k + 1)
-            idx = idx.reshape(n, k + 1)
-            rows = np.arange(n)
-            if np.array_equal(idx[:, 0], rows):
-                idx = idx[:, 1:]
-            else:
-                # a stable sort moves the robot itself to the back, keeping distance order
-                keep = np.argsort(idx == rows[:, None], axis=1, kind="stable")[:, :k]
-                idx = np.take_along_axis(idx, keep, axis=1)
-            valid = idx < n  # missing neighbours come back as index n (distance inf)
-            # one gather of [x, y, vx, vy, group] rows, minus the robot's own row
-            state = np.empty((n, 6))
-            state[:, 0:2] = points
-            state[:, 2:4] = velocities
-            state[:, 4] = group_of
-            state[:, 5] = 0.0
-            nb = state[np.where(valid, idx, 0)]
-            nb -= state[:, None, :]
-            nb[..., 4] = nb[..., 4] == 0.0
-            nb[..., 5] = 1.0
-            nb *= valid[..., None]
-            out[:, 16:16 + 6 * k] = nb.reshape(n, 6 * k)
+            idx = _neighbor_indices(points, k, sensing_radius, tree)
+            _neighbor_entries_into(block.reshape(n, k, 6), idx, points, velocities, group_of)
         else:
-            out[:, 16:16 + 6 * k] = 0.0
+            block[:] = 0.0
 
-    # M other groups with the nearest borders (radial distance phi), own group excluded.
+    # M other groups with the nearest borders (radial distance phi), own group excluded
     if m > 0:
-        phi = geometry.radial_distance(points[:, None, :], ellipses[None, :, :])  # (N, G)
-        phi[np.arange(n), group_of] = np.inf
-        index, valid = _nearest_groups(phi, m) if g > 1 else (
-            np.zeros((n, m), dtype=np.intp), np.zeros((n, m), dtype=bool))
-        entries = _group_entries(index, valid, points, ellipses, group_velocities)
-        out[:, 16 + 6 * k:] = entries.reshape(n, 9 * m)
+        block = out[:, 16 + 6 * k:].reshape(n, m, 9)
+        if g > 1:
+            cols = (table[:, 0], table[:, 1], table[:, 2], table[:, 3], table[:, 4],
+                    table[:, 5])
+            phi = _radial_distance_parts(points[:, 0, None], points[:, 1, None], cols)
+            phi[np.arange(n), group_of] = np.inf
+            index, valid = _nearest_groups(phi, m)
+            _group_entries_into(block, index, valid, points, table)
+        else:
+            block[:] = 0.0
 
     if low is not None and high is not None:
         np.clip(out, low, high, out=out)
@@ -435,19 +514,22 @@ def group_observations(
     g = len(ellipses)
     m = n_nearby_groups
     out = np.empty((g, 11 + 9 * m), dtype=np.float32)
+    table = _group_table(ellipses, group_velocities)
     centres = ellipses[:, 0:2]
     out[:, 0:2] = group_goals - centres
     out[:, 2:4] = group_velocities
-    out[:, 4:8] = _shape_columns(ellipses)
+    out[:, 4:8] = table[:, 2:6]
     if m > 0:
         diff = centres[None, :, :] - centres[:, None, :]
         dist = np.hypot(diff[..., 0], diff[..., 1])
         np.fill_diagonal(dist, np.inf)
         index, valid = _nearest_groups(dist, m)
-        out[:, 8:8 + 9 * m] = _group_entries(index, valid, centres, ellipses,
-                                             group_velocities).reshape(g, 9 * m)
+        _group_entries_into(out[:, 8:8 + 9 * m].reshape(g, m, 9), index, valid, centres,
+                            table)
+    # the robots' radial distance to their own group's border
+    own = np.take(table[:, 0:6].T, group_of, axis=1)
+    phi = _radial_distance_parts(robot_positions[:, 0], robot_positions[:, 1], own)
     sizes = np.bincount(group_of, minlength=g).astype(float)
-    phi = geometry.radial_distance(robot_positions, ellipses[group_of])
     out[:, -3] = np.bincount(group_of, weights=phi < 0, minlength=g) / sizes
     out[:, -2] = np.bincount(group_of, weights=phi, minlength=g) / sizes
     out[:, -1] = np.bincount(group_of, weights=at_goal, minlength=g) / sizes
@@ -505,14 +587,21 @@ class ObservationBuilder:
 
     def robots(self, sim: SwarmSim, tree: cKDTree | None = None) -> np.ndarray:
         """(N, D) float32 robot observations of the sim's current state; ``tree``, if
-        given, must be a ``cKDTree`` on the control points (``sim.control_points()[0]``)."""
-        points, velocities = sim.control_points()
-        return robot_observations(
+        given, must be a ``cKDTree`` on the control points (``sim.control_points()[0]``).
+
+        When the control points are the body centres (holonomic and kinematic models),
+        the neighbour query reuses the world's KD-tree of the current positions (the one
+        its contact search built this step) instead of building another."""
+        if sim._steers_centres:
+            points, velocities = sim.positions, sim.velocities
+            if tree is None and sim.n_robots > 1 and self.n_neighbors > 0:
+                tree = sim.world._kdtree()
+        else:
+            points, velocities = sim.control_points()
+        return _robot_observations(
             points, velocities, sim.headings, sim.group_of, sim.ellipses,
-            sim.group_velocities, sim.robot_goals, sim.group_goals,
-            n_neighbors=self.n_neighbors, n_nearby_groups=self.n_nearby_groups,
-            sensing_radius=self.sensing_radius, low=self.robot_low, high=self.robot_high,
-            tree=tree)
+            sim.group_velocities, sim.robot_goals, sim.group_goals, self.n_neighbors,
+            self.n_nearby_groups, self.sensing_radius, self.robot_low, self.robot_high, tree)
 
     def groups(self, sim: SwarmSim, at_goal: np.ndarray | None = None) -> np.ndarray:
         """(G, D) float32 group observations of the sim's current state."""

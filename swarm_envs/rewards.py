@@ -118,9 +118,16 @@ def begun_contacts_per_robot(pairs: np.ndarray, previous_keys: np.ndarray, n: in
     hi = np.maximum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
     keys = np.unique(lo * n + hi)
     begun = keys[~np.isin(keys, previous_keys, assume_unique=True)]
-    counts = (np.bincount(begun // n, minlength=n)
-              + np.bincount(begun % n, minlength=n)).astype(float)
-    return counts, keys
+    return _begun_counts(begun, n), keys
+
+
+def _begun_counts(begun: np.ndarray, n: int) -> np.ndarray:
+    """(N,) float: how many of the begun contacts (keys ``i * n + k``) involve each
+    robot."""
+    if begun.size == 0:
+        return np.zeros(n)
+    return (np.bincount(begun // n, minlength=n)
+            + np.bincount(begun % n, minlength=n)).astype(float)
 
 
 def robot_terms(
@@ -145,11 +152,20 @@ def robot_terms(
     arrived_before : (N,) bool, at the goal at some earlier step of the episode.
     slow_speed : speed below which a robot not at its goal counts as stalled (m/s).
     """
-    out = np.empty((len(speeds), len(ROBOT_TERMS)))
-    out[:, 0] = distance_before - distance_after
+    return _robot_terms_from_flags(distance_before, distance_after, contacts_begun,
+                                   (speeds < slow_speed) & ~at_goal, at_goal & ~arrived_before)
+
+
+def _robot_terms_from_flags(distance_before: np.ndarray, distance_after: np.ndarray,
+                            contacts_begun: np.ndarray, slow: np.ndarray, arrival: np.ndarray
+                            ) -> np.ndarray:
+    """``robot_terms`` with the stall and arrival flags already formed (the env takes
+    the stall flags the metrics tracker computed this step)."""
+    out = np.empty((len(slow), len(ROBOT_TERMS)))
+    np.subtract(distance_before, distance_after, out=out[:, 0])
     out[:, 1] = contacts_begun
-    out[:, 2] = (speeds < slow_speed) & ~at_goal
-    out[:, 3] = at_goal & ~arrived_before
+    out[:, 2] = slow
+    out[:, 3] = arrival
     return out
 
 
@@ -164,7 +180,16 @@ def group_overlap_areas(ellipses: np.ndarray) -> np.ndarray:
     close = geometry.bounding_circles_overlap(ellipses[i], ellipses[k])
     if close.any():
         i, k = i[close], k[close]
-        area = geometry.overlap_area_batched(ellipses[i], ellipses[k])
+        return _pair_areas_per_group(g, i, k, geometry.overlap_area_batched(ellipses[i],
+                                                                            ellipses[k]))
+    return out
+
+
+def _pair_areas_per_group(g: int, i: np.ndarray, k: np.ndarray, area: np.ndarray
+                          ) -> np.ndarray:
+    """(G,) per group the summed ``area`` of the pairs ``(i, k)`` it is part of."""
+    out = np.zeros(g)
+    if len(area):
         out += np.bincount(i, weights=area, minlength=g) + np.bincount(k, weights=area,
                                                                       minlength=g)
     return out

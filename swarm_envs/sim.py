@@ -15,12 +15,13 @@ by group, and a step has no Python loop over robots.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from swarm_envs import control, geometry
-from swarm_envs.metrics import MetricsTracker, checkpoint_passed
+from swarm_envs.metrics import MetricsTracker, _sorted_pair_keys
 from swarm_envs.robots import make_robot_model
 from swarm_envs.scenarios import Scenario, make_scenario, place_robots
 from swarm_envs.world import World
@@ -63,6 +64,42 @@ def _support(ellipses: np.ndarray, directions: np.ndarray) -> np.ndarray:
     across = -directions[:, 0] * s + directions[:, 1] * c
     return np.hypot(ellipses[:, 3] * along, ellipses[:, 4] * across)
 
+
+def _ellipse_columns(ellipses: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """(6, N) columns ``x, y, cos theta, sin theta, s, t`` of the ellipses (G, 5) picked
+    by ``index`` (N,): the trig once per ellipse, then one gather into contiguous rows
+    (column arrays keep the elementwise work below on contiguous memory)."""
+    table = np.empty((6, len(ellipses)))
+    table[0:2] = ellipses[:, 0:2].T
+    np.cos(ellipses[:, 2], out=table[2])
+    np.sin(ellipses[:, 2], out=table[3])
+    table[4:6] = ellipses[:, 3:5].T
+    return np.take(table, index, axis=1)
+
+
+def _inside_columns(points: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """(N,) whether each point (N, 2) lies strictly inside its ellipse, given as
+    ``_ellipse_columns`` (6, N): ``geometry.radial_distance(points, ellipses) < 0``.
+
+    ``phi = r (1 - 1/rho) < 0`` exactly when ``rho < 1`` (and at the centre, where
+    ``phi = -min(s, t)``), so the test is ``(x/s)^2 + (y/t)^2 < 1`` in the local frame
+    ``(x, y) = R(theta)^T (q - mu)``: no square roots or ``hypot`` (ten times dearer
+    than a product here); only a point within rounding of the border can differ."""
+    cx, cy, c, s, a, b = cols
+    dx = points[:, 0] - cx
+    dy = points[:, 1] - cy
+    x = c * dx
+    y = c * dy
+    dy *= s
+    dx *= s
+    x += dy
+    y -= dx
+    x /= a
+    y /= b
+    x *= x
+    y *= y
+    x += y
+    return x < 1.0
 
 class SwarmSim:
     """A swarm of robots in groups, with the paper's two control levels.
@@ -109,6 +146,9 @@ class SwarmSim:
 
         self.model = make_robot_model(scenario.robot_model, **scenario.model_params)
         self.damping = self.model.input_kind == "acceleration"
+        # the holonomic and kinematic models steer the body centres themselves (no offset
+        # point): their control points and velocities are the world's arrays
+        self._steers_centres = float(getattr(self.model, "offset", 0.0)) == 0.0
         self.n_robots = scenario.n_robots
         self.n_groups = scenario.n_groups
         self.group_of = scenario.group_of
@@ -120,6 +160,10 @@ class SwarmSim:
         self.tracker = MetricsTracker(self.group_of, self.n_groups, scenario.dt,
                                       scenario.max_speed, scenario.robot_radius)
         self._pair_i, self._pair_k = np.triu_indices(self.n_groups, k=1)
+        self._last_overlap: tuple[np.ndarray, ...] | None = None
+        # per-robot columns of the goal regions (see at_goal), gathered once per episode
+        self._goal_rows_of: np.ndarray | None = None
+        self._goal_rows_src: np.ndarray | None = None
         self.t = 0
 
     # ------------------------------------------------------------------ state
@@ -179,6 +223,7 @@ class SwarmSim:
         self._checkpoint_origin = centres[self.group_of]
         self._checkpoint_direction = unit[self.group_of]
         self._checkpoint_distance = self.checkpoint_distance[self.group_of]
+        self._goal_rows_of = None
         self.tracker.reset()
         self.last_world_step = None
         self.last_at_goal = self.at_goal()
@@ -269,43 +314,68 @@ class SwarmSim:
 
     # ---------------------------------------------------------------- metrics
     def _overlap_area(self) -> float:
+        """Sum of the pairwise intersection areas of the groups' ellipses now; the
+        ellipses, pairs and areas are kept as ``_last_overlap`` for the groups' rewards."""
+        e = self.ellipses
+        self._last_overlap = (e, np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp),
+                              np.empty(0))
         if self.n_groups < 2:
             return 0.0
-        a, b = self.ellipses[self._pair_i], self.ellipses[self._pair_k]
+        a, b = e[self._pair_i], e[self._pair_k]
         close = geometry.bounding_circles_overlap(a, b)
         if not close.any():
             return 0.0
-        return float(geometry.overlap_area_batched(a[close], b[close]).sum())
+        area = geometry.overlap_area_batched(a[close], b[close])
+        self._last_overlap = (e, self._pair_i[close], self._pair_k[close], area)
+        return float(area.sum())
 
     def _measure(self, result, pairs: np.ndarray) -> dict[str, float]:
-        pos = self.world.positions
-        self.last_at_goal = self.at_goal()
+        """The step's metrics from the state after the step and the pre-step neighbour
+        ``pairs``, handed to the tracker without its validation (the arrays are built
+        here, from the world's own)."""
+        w = self.world
+        pos = w.positions
+        self.last_at_goal = at_goal = self.at_goal()
+        contacts = result.contact_pairs
         # The pre-step neighbour pairs plus the pairs now in contact hold the closest pair
         # whenever its gap is below delta - 2 v_max dt or below the contact tolerance.
-        candidates = np.vstack([pairs.reshape(-1, 2), result.contact_pairs.reshape(-1, 2)])
-        if len(candidates):
-            gaps = (np.linalg.norm(pos[candidates[:, 0]] - pos[candidates[:, 1]], axis=1)
-                    - 2 * self.radius)
-            clearance = float(gaps.min())
-        else:
-            clearance = float("inf")
-        return self.tracker.update(
-            positions=pos,
-            velocities=self.world.velocities,
-            passed=checkpoint_passed(pos, self._checkpoint_origin, self._checkpoint_direction,
-                                     self._checkpoint_distance),
-            at_goal=self.last_at_goal,
-            inside_own=geometry.radial_distance(pos, self.ellipses[self.group_of]) < 0,
-            contact_pairs=result.contact_pairs,
-            stalled=result.stalled,
-            overlap_area=self._overlap_area(),
-            clearance=clearance,
-        )
+        clearance = self._min_gap(pos, pairs, contacts)
+        own = _ellipse_columns(self.ellipses, self.group_of)
+        n_inside = int(np.count_nonzero(_inside_columns(pos, own)))
+        # checkpoint_passed: dot(position - origin, direction) >= distance
+        rel = pos - self._checkpoint_origin
+        rel *= self._checkpoint_direction
+        passed = np.add(rel[:, 0], rel[:, 1]) >= self._checkpoint_distance
+        return self.tracker._record(
+            w.velocities, passed, at_goal, n_inside, _sorted_pair_keys(contacts, self.n_robots),
+            result.stalled, self._overlap_area(), clearance)
+
+    def _min_gap(self, pos: np.ndarray, *pair_lists: np.ndarray) -> float:
+        """Smallest surface gap (centre distance - 2 r) over the rows of ``pair_lists``,
+        ``inf`` if there are none: the squared distances from 1-D gathers of x and y
+        (much cheaper than gathering rows), one square root at the end."""
+        best = math.inf
+        x, y = pos[:, 0], pos[:, 1]
+        for pairs in pair_lists:
+            if len(pairs):
+                i, k = pairs[:, 0], pairs[:, 1]
+                dx = x[i] - x[k]
+                dy = y[i] - y[k]
+                dx *= dx
+                dy *= dy
+                dx += dy
+                best = min(best, float(dx.min()))
+        # sqrt and - 2 r are monotone: the same as min over norm(...) - 2 r
+        return math.sqrt(best) - 2 * self.radius
 
     def at_goal(self) -> np.ndarray:
         """(N,) True for robots inside their group's goal region."""
-        return geometry.radial_distance(self.world.positions,
-                                        self.goal_regions[self.group_of]) < 0
+        regions = self.goal_regions
+        if self._goal_rows_of is None or self._goal_rows_src is not regions:
+            # the regions are fixed for the episode: gather their columns once
+            self._goal_rows_of = _ellipse_columns(regions, self.group_of)
+            self._goal_rows_src = regions
+        return _inside_columns(self.world.positions, self._goal_rows_of)
 
     def summary(self) -> dict:
         """Episode metrics so far (see ``metrics.MetricsTracker.summary``)."""
