@@ -331,12 +331,14 @@ def _group_entries_into(dest: np.ndarray, index: np.ndarray, valid: np.ndarray,
     """Write the ``(A, m, 9)`` other-group entries (GROUP_COLUMNS) relative to ``origin``
     (A, 2) into ``dest`` (a float32 view of the observations): rows of ``_group_table``
     gathered by ``index`` (A, m), zero where not ``valid``."""
-    e = table[index]  # (A, m, 8), float64 until the one cast into dest
-    np.subtract(e[..., 0:2], origin[:, None, :], out=e[..., 0:2])
-    dest[..., 0:8] = e
-    dest[..., 8] = 1.0
+    padded = np.empty((len(table), 9))
+    padded[:, 0:8] = table
+    padded[:, 8] = 1.0
+    e = np.take(padded, index, axis=0)  # (A, m, 9), float64 until the one cast into dest
+    e[..., 0:2] -= origin[:, None, :]
     if not valid.all():
-        dest[~valid] = 0.0
+        e *= valid[..., None]
+    dest[...] = e
 
 
 def _neighbor_indices(points: np.ndarray, k: int, sensing_radius: float,
@@ -357,30 +359,83 @@ def _neighbor_indices(points: np.ndarray, k: int, sensing_radius: float,
     return np.take_along_axis(idx, keep, axis=1)
 
 
+def _neighbor_indices_from_pairs(pairs: np.ndarray, points: np.ndarray, k: int,
+                                 sensing_radius: float) -> np.ndarray:
+    """``_neighbor_indices`` from a list of candidate pairs (M, 2), ``i < k``, sorted by
+    ``i`` (``SwarmSim.neighbor_pairs``), that holds every pair of ``points`` closer than
+    ``sensing_radius``: no second spatial search.
+
+    Each pair is entered in both of its robots' rows of a dense (N, D) table of squared
+    distances (D the largest degree; the pairs are grouped by ``i`` already, a stable
+    sort groups them by ``k``), and a row-wise stable argsort picks the nearest ``k``.
+    The cut ``d^2 < R^2`` on ``(x_i - x_k)^2 + (y_i - y_k)^2`` is the KD-tree query's own.
+    """
+    n = len(points)
+    out = np.full((n, k), n, dtype=np.intp)
+    if len(pairs) == 0:
+        return out
+    i, j = pairs[:, 0], pairs[:, 1]
+    x, y = points[:, 0], points[:, 1]
+    d2 = x[i] - x[j]
+    dy = y[i] - y[j]
+    d2 *= d2
+    dy *= dy
+    d2 += dy
+    if sensing_radius != math.inf:
+        near = d2 < sensing_radius * sensing_radius
+        if not near.all():
+            i, j, d2 = i[near], j[near], d2[near]
+            if len(i) == 0:
+                return out
+    m = len(i)
+    deg_i = np.bincount(i, minlength=n)
+    deg_j = np.bincount(j, minlength=n)
+    width = int((deg_i + deg_j).max())
+    dist = np.full((n, width), np.inf)
+    index = np.full((n, width), n, dtype=np.intp)
+    # slots 0 .. deg_i - 1 of row r: the pairs (r, j); then those (i, r)
+    at = np.arange(m)
+    slot_i = at - (np.cumsum(deg_i) - deg_i)[i]
+    dist[i, slot_i] = d2
+    index[i, slot_i] = j
+    by_j = np.argsort(j, kind="stable")
+    js = j[by_j]
+    slot_j = at - (np.cumsum(deg_j) - deg_j)[js] + deg_i[js]
+    dist[js, slot_j] = d2[by_j]
+    index[js, slot_j] = i[by_j]
+    take = min(k, width)
+    order = np.argsort(dist, axis=1, kind="stable")[:, :take]
+    # take_along_axis as one flat take (cheaper)
+    order += (np.arange(n) * width)[:, None]
+    out[:, :take] = np.take(index, order)
+    return out
+
+
 def _neighbor_entries_into(dest: np.ndarray, idx: np.ndarray, points: np.ndarray,
                            velocities: np.ndarray, group_of: np.ndarray) -> None:
     """Write the ``(N, K, 6)`` neighbour entries (NEIGHBOR_COLUMNS) of the neighbour
     indices ``idx`` (N, K; ``N`` for padding) into ``dest`` (a float32 view).
 
-    Tables with a padding row at index ``N`` make every gather valid: the padding row
-    of ``[x, y, vx, vy]`` is subtracted from itself (zeros) and its group is -1 (never
-    the same group), so no masking pass is needed. ``np.take`` on whole rows is several
-    times cheaper than fancy indexing or a boolean assignment here."""
+    Tables with a padding row at index ``N`` make every gather valid (``np.take`` on
+    whole rows is several times cheaper than fancy indexing or a boolean assignment
+    here); the padding is then zeroed by the mask, and its group -1 is never the same
+    group."""
     n = len(points)
     state = np.empty((n + 1, 4))
     state[:n, 0:2] = points
     state[:n, 2:4] = velocities
     state[n] = 0.0
-    missing = idx == n
-    own = np.where(missing, n, np.arange(n)[:, None])
+    present = np.not_equal(idx, n)
     nb = np.take(state, idx, axis=0)  # (N, K, 4)
-    nb -= np.take(state, own, axis=0)
+    nb -= state[:n, None, :]
+    if not present.all():
+        nb *= present[..., None]
     dest[..., 0:4] = nb
     groups = np.empty(n + 1, dtype=np.int64)
     groups[:n] = group_of
     groups[n] = -1
     np.equal(np.take(groups, idx), group_of[:, None], out=dest[..., 4], casting="unsafe")
-    np.logical_not(missing, out=dest[..., 5], casting="unsafe")
+    dest[..., 5] = present
 
 
 # ------------------------------------------------------------------------ observations
@@ -434,7 +489,10 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
                         group_velocities: np.ndarray, robot_goals: np.ndarray,
                         group_goals: np.ndarray, k: int, m: int, sensing_radius: float,
                         low: np.ndarray | None, high: np.ndarray | None,
-                        tree: cKDTree | None) -> np.ndarray:
+                        tree: cKDTree | None, pairs: np.ndarray | None = None
+                        ) -> np.ndarray:
+    """``robot_observations``; ``pairs``, if given, replaces the neighbour query (see
+    ``_neighbor_indices_from_pairs``)."""
     n = len(points)
     g = len(ellipses)
     points = np.asarray(points, dtype=float)
@@ -459,7 +517,8 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
     if k > 0:
         block = out[:, 16:16 + 6 * k]
         if n > 1:
-            idx = _neighbor_indices(points, k, sensing_radius, tree)
+            idx = (_neighbor_indices(points, k, sensing_radius, tree) if pairs is None
+                   else _neighbor_indices_from_pairs(pairs, points, k, sensing_radius))
             _neighbor_entries_into(block.reshape(n, k, 6), idx, points, velocities, group_of)
         else:
             block[:] = 0.0
@@ -471,8 +530,20 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
             cols = (table[:, 0], table[:, 1], table[:, 2], table[:, 3], table[:, 4],
                     table[:, 5])
             phi = _radial_distance_parts(points[:, 0, None], points[:, 1, None], cols)
+            finite = bool(np.isfinite(phi).all())
             phi[np.arange(n), group_of] = np.inf
-            index, valid = _nearest_groups(phi, m)
+            if finite:
+                # only the own group is inf and it sorts last: the first min(m, G - 1)
+                # slots are real groups, the rest padding
+                take = min(m, g)
+                index = np.argsort(phi, axis=1, kind="stable")[:, :take]
+                valid = np.zeros((n, m), dtype=bool)
+                valid[:, :min(m, g - 1)] = True
+                if take < m:
+                    index = np.concatenate(
+                        [index, np.zeros((n, m - take), dtype=index.dtype)], axis=1)
+            else:
+                index, valid = _nearest_groups(phi, m)
             _group_entries_into(block, index, valid, points, table)
         else:
             block[:] = 0.0
@@ -589,19 +660,23 @@ class ObservationBuilder:
         """(N, D) float32 robot observations of the sim's current state; ``tree``, if
         given, must be a ``cKDTree`` on the control points (``sim.control_points()[0]``).
 
-        When the control points are the body centres (holonomic and kinematic models),
-        the neighbour query reuses the world's KD-tree of the current positions (the one
-        its contact search built this step) instead of building another."""
-        if sim._steers_centres:
-            points, velocities = sim.positions, sim.velocities
-            if tree is None and sim.n_robots > 1 and self.n_neighbors > 0:
+        Without a tree, the neighbours come from the sim's neighbour pairs of the current
+        state when they cover the sensing radius (the default radius is their range):
+        the search the next step's controller needs anyway, done once. Otherwise one
+        KD-tree query runs, on the world's tree of the positions when the control points
+        are the body centres (holonomic and kinematic models)."""
+        points, velocities = sim._control_state()
+        pairs = None
+        if tree is None and sim.n_robots > 1 and self.n_neighbors > 0:
+            if self.sensing_radius <= sim._default_delta() + 2.0 * sim.radius:
+                pairs = sim._neighbor_pairs()
+            elif sim._steers_centres:
                 tree = sim.world._kdtree()
-        else:
-            points, velocities = sim.control_points()
         return _robot_observations(
             points, velocities, sim.headings, sim.group_of, sim.ellipses,
             sim.group_velocities, sim.robot_goals, sim.group_goals, self.n_neighbors,
-            self.n_nearby_groups, self.sensing_radius, self.robot_low, self.robot_high, tree)
+            self.n_nearby_groups, self.sensing_radius, self.robot_low, self.robot_high, tree,
+            pairs)
 
     def groups(self, sim: SwarmSim, at_goal: np.ndarray | None = None) -> np.ndarray:
         """(G, D) float32 group observations of the sim's current state."""

@@ -161,6 +161,7 @@ class SwarmSim:
                                       scenario.max_speed, scenario.robot_radius)
         self._pair_i, self._pair_k = np.triu_indices(self.n_groups, k=1)
         self._last_overlap: tuple[np.ndarray, ...] | None = None
+        self._pairs_cache: tuple | None = None
         # per-robot columns of the goal regions (see at_goal), gathered once per episode
         self._goal_rows_of: np.ndarray | None = None
         self._goal_rows_src: np.ndarray | None = None
@@ -224,6 +225,7 @@ class SwarmSim:
         self._checkpoint_direction = unit[self.group_of]
         self._checkpoint_distance = self.checkpoint_distance[self.group_of]
         self._goal_rows_of = None
+        self._pairs_cache = None
         self.tracker.reset()
         self.last_world_step = None
         self.last_at_goal = self.at_goal()
@@ -246,18 +248,47 @@ class SwarmSim:
         sensing range ``delta`` (default: that of the sim's robot controller): the
         spatial index. Control points ahead of the body (the unicycle's offset point) can
         be up to twice the offset closer than the bodies, so the body search is widened
-        by that much and filtered on the control points."""
+        by that much and filtered on the control points.
+
+        Returns a fresh (M, 2) array; the search itself runs once per state (the step
+        and the robot observations share it, see ``_neighbor_pairs``)."""
+        return self._neighbor_pairs(delta).copy()
+
+    def _default_delta(self) -> float:
+        return (self.flat_gains if self.robot_controller == "flat"
+                else self.hierarchical_gains).repulsion.delta
+
+    def _neighbor_pairs(self, delta: float | None = None) -> np.ndarray:
+        """``neighbor_pairs`` as a read-only array cached for the current state: the
+        observations after a step search the same pairs the next step's controller and
+        clearance use (the world's positions and headings are fresh arrays after every
+        step and reset, so their identity names the state)."""
         if delta is None:
-            delta = (self.flat_gains if self.robot_controller == "flat"
-                     else self.hierarchical_gains).repulsion.delta
+            delta = self._default_delta()
+        w = self.world
+        cache = self._pairs_cache
+        if (cache is not None and cache[0] == delta and cache[1] is w.positions
+                and cache[2] is w.headings):
+            return cache[3]
         reach = delta + 2.0 * self.radius
         offset = float(getattr(self.model, "offset", 0.0))
-        pairs = self.world.neighbor_pairs(reach + 2.0 * offset)
+        pairs = w.neighbor_pairs(reach + 2.0 * offset)
         if offset > 0.0 and len(pairs):
-            points = self.model.control_points(self.world.positions, self.world.headings)
+            points = self.model.control_points(w.positions, w.headings)
             d = points[pairs[:, 0]] - points[pairs[:, 1]]
             pairs = pairs[np.hypot(d[:, 0], d[:, 1]) < reach]
+        if pairs.flags.writeable:
+            pairs = pairs.copy() if pairs.base is not None else pairs
+            pairs.flags.writeable = False
+        self._pairs_cache = (delta, w.positions, w.headings, pairs)
         return pairs
+
+    def _control_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """``control_points()`` without the copies when the control points are the body
+        centres (the world's read-only arrays)."""
+        if self._steers_centres:
+            return self.world.positions, self.world.velocities
+        return self.control_points()
 
     def scripted_robot_actions(
         self,
@@ -270,9 +301,9 @@ class SwarmSim:
         controller = controller or self.robot_controller
         if gains is None:
             gains = self.flat_gains if controller == "flat" else self.hierarchical_gains
-        points, velocities = self.control_points()
+        points, velocities = self._control_state()
         if pairs is None:
-            pairs = self.neighbor_pairs(gains.repulsion.delta)
+            pairs = self._neighbor_pairs(gains.repulsion.delta)
         if controller == "flat":
             return control.flat_robot_control(points, velocities, self.robot_goals, pairs,
                                               self.radius, gains, self.damping)
@@ -294,7 +325,7 @@ class SwarmSim:
             group_actions = _check_action("group_actions", group_actions, (self.n_groups, 2))
 
         # both levels act on the same observed state, as an external policy does
-        pairs = self.neighbor_pairs()
+        pairs = self._neighbor_pairs()
         u_groups = self.scripted_group_actions() if group_actions is None else group_actions
         u_robots = (self.scripted_robot_actions(pairs) if robot_actions is None
                     else robot_actions)

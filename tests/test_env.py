@@ -495,3 +495,73 @@ def test_shape_control_is_rate_limited_and_bounded() -> None:
     assert s * t >= lim["min_area_factor"] * start[0, 3] * start[0, 4] * (1 - 1e-9)
     obs = e._observations(e.sim.at_goal())["group_0"]
     np.testing.assert_allclose(e.group_layout.get(obs, "shape")[2:], [s, t], rtol=1e-6)
+
+
+# ------------------------------------------------------------- fast paths vs reference
+@pytest.mark.parametrize("control", CONTROLS)
+def test_reused_step_quantities_match_the_recomputed_ones(control: str) -> None:
+    """The env takes the per-robot contact and stall flags and the overlap areas from
+    the step's metrics; forcing the fallback (recomputing them as before) gives the
+    same rewards and infos."""
+    kw = {"n_robots": 24, "n_groups": 3, "max_cycles": 80}
+    fast, slow = parallel_env("shared_goal", control, **kw), parallel_env(
+        "shared_goal", control, **kw)
+    for e in (fast, slow):
+        e.reset(seed=4)
+        # two ellipses on top of each other: overlap areas from the first step
+        moved = e.sim.ellipses.copy()
+        moved[1, :2] = moved[0, :2] + 0.5
+        e.sim.ellipses = moved
+    rng = np.random.default_rng(1)
+    overlap = 0.0
+    while fast.agents:
+        acts = _random_actions(fast, rng)
+        slow._contact_keys = slow._contact_keys.copy()  # not the tracker's: recompute
+        slow.sim.tracker._last_vel = None
+        slow.sim._last_overlap = None
+        a, b = fast.step(acts), slow.step(acts)
+        for got, want in zip(a, b, strict=True):
+            assert got.keys() == want.keys()
+        for agent in a[0]:
+            np.testing.assert_array_equal(a[0][agent], b[0][agent])
+            assert a[1][agent] == b[1][agent]
+            assert a[4][agent]["reward_terms"] == b[4][agent]["reward_terms"]
+            assert a[4][agent]["metrics"] == b[4][agent]["metrics"]
+        np.testing.assert_array_equal(fast._contact_keys, slow._contact_keys)
+        overlap += next(iter(a[4].values()))["metrics"]["overlap_area"]
+    assert overlap > 0 and fast.sim.summary()["collisions"] > 0
+
+
+def test_infos_and_observations_are_fresh_each_step() -> None:
+    e = parallel_env("headon", "both", n_robots=6)
+    e.reset(seed=0)
+    rng = np.random.default_rng(0)
+    obs, _, _, _, infos = e.step(_random_actions(e, rng))
+    kept = {a: o.copy() for a, o in obs.items()}
+    terms = {a: dict(i["reward_terms"]) for a, i in infos.items()}
+    e.step(_random_actions(e, rng))
+    for a in obs:
+        np.testing.assert_array_equal(obs[a], kept[a])
+        assert infos[a]["reward_terms"] == terms[a]
+    names = {"robot": rw.ROBOT_TERMS, "group": rw.GROUP_TERMS}
+    for a, info in infos.items():
+        assert tuple(info["reward_terms"]) == names[a.split("_")[0]]
+        assert set(info) == {"reward_terms", "metrics"}
+
+
+@pytest.mark.parametrize(("value", "error"), [
+    (np.zeros((1, 2), np.float32), ValueError),   # every agent: stacks to (N, 1, 2)
+    (np.zeros(3, np.float32), ValueError),        # every agent: stacks to (N, 3)
+    (np.zeros(2, np.float64), None),              # another float dtype: accepted
+])
+def test_uniform_bad_shapes_are_caught_by_the_stacked_check(value, error) -> None:
+    e = parallel_env("headon", "robots", n_robots=4)
+    e.reset(seed=0)
+    before = _snapshot(e)
+    acts = dict.fromkeys(e.agents, value)
+    if error is None:
+        e.step(acts)
+        return
+    with pytest.raises(error, match="robot_0"):
+        e.step(acts)
+    _assert_same(before, _snapshot(e))

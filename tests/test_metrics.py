@@ -370,3 +370,51 @@ def test_reset_bad_velocities():
     tr = make_tracker()
     with pytest.raises(ValueError, match="velocities"):
         tr.reset(velocities=np.zeros((2, 2)))
+
+
+# ------------------------------------------------------------------ fast paths vs reference
+
+
+def _reference_keys(pairs, n):
+    """The validated path's normalisation: order within a pair, duplicates merged."""
+    pairs = np.asarray(pairs)
+    if pairs.size == 0:
+        return np.empty(0, dtype=np.int64)
+    lo = np.minimum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+    hi = np.maximum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+    return np.unique(lo * n + hi)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_new_keys_and_pair_keys_match_numpy_set_operations(seed):
+    from swarm_envs.metrics import _new_keys, _sorted_pair_keys
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 40))
+    for m in (0, 1, 2, 5, 60):
+        raw = rng.integers(0, n, (m, 2))
+        raw = raw[raw[:, 0] != raw[:, 1]]
+        canonical = np.unique(np.sort(raw, axis=1), axis=0)  # the world's form
+        for pairs in (canonical, raw, raw[::-1]):
+            np.testing.assert_array_equal(_sorted_pair_keys(pairs, n),
+                                          _reference_keys(pairs, n))
+        keys = _reference_keys(raw, n)
+        for prev in (np.empty(0, np.int64), keys, keys[::2], keys + 1,
+                     np.unique(rng.integers(0, n * n, 30))):
+            np.testing.assert_array_equal(_new_keys(keys, prev),
+                                          np.setdiff1d(keys, prev, assume_unique=True))
+
+
+def test_update_rejects_non_finite_velocities_before_changing_anything():
+    t = make_tracker()
+    step(t)
+    before = t.summary()
+    bad = np.tile([1.0, 0.0], (3, 1))
+    bad[1, 0] = np.inf
+    with pytest.raises(ValueError, match="velocities"):
+        step(t, velocities=bad)
+    assert same_summary(before, t.summary())
+    # huge but finite velocities are valid (their acceleration overflows to inf)
+    with np.errstate(over="ignore"):
+        out = step(t, velocities=np.full((3, 2), 1e200))
+    assert out["mean_accel"] == math.inf

@@ -292,3 +292,205 @@ def test_flat_controller_from_observations_alone() -> None:
     expected = env.sim.scripted_robot_actions(controller="flat")
     np.testing.assert_allclose(u, expected, atol=2e-3)
     assert np.abs(force).max() > 0  # the scene has neighbours within range
+
+
+# ------------------------------------------------ fast paths vs the reference implementation
+def _ref_nearest_groups(distance, m):
+    a, g = distance.shape
+    take = min(m, g)
+    if take == 0:
+        return np.zeros((a, m), dtype=np.intp), np.zeros((a, m), dtype=bool)
+    order = np.argsort(distance, axis=1, kind="stable")[:, :take]
+    valid = np.isfinite(np.take_along_axis(distance, order, axis=1))
+    if take < m:
+        order = np.concatenate([order, np.zeros((a, m - take), dtype=order.dtype)], axis=1)
+        valid = np.concatenate([valid, np.zeros((a, m - take), dtype=bool)], axis=1)
+    return order, valid
+
+
+def _ref_group_entries(index, valid, origin, ellipses, group_velocities):
+    e = ellipses[index]
+    out = np.empty(index.shape + (9,))
+    out[..., 0:2] = e[..., 0:2] - origin[:, None, :]
+    out[..., 2] = np.cos(e[..., 2])
+    out[..., 3] = np.sin(e[..., 2])
+    out[..., 4:6] = e[..., 3:5]
+    out[..., 6:8] = group_velocities[index]
+    out[..., 8] = 1.0
+    out *= valid[..., None]
+    return out
+
+
+def _ref_robot_observations(points, velocities, headings, group_of, ellipses,
+                            group_velocities, robot_goals, group_goals, *, n_neighbors=8,
+                            n_nearby_groups=3, sensing_radius=np.inf, low=None, high=None):
+    """robot_observations as it was before the speed work (a fresh KD-tree, per-robot
+    trig, fancy-index gathers)."""
+    from scipy.spatial import cKDTree
+
+    n, g = len(points), len(ellipses)
+    k, m = n_neighbors, n_nearby_groups
+    own = ellipses[group_of]
+    out = np.empty((n, 16 + 6 * k + 9 * m), dtype=np.float32)
+    out[:, 0:2] = velocities
+    out[:, 2:4] = points - own[:, 0:2]
+    out[:, 4] = np.cos(own[:, 2])
+    out[:, 5] = np.sin(own[:, 2])
+    out[:, 6:8] = own[:, 3:5]
+    out[:, 8:10] = group_velocities[group_of]
+    out[:, 10:12] = robot_goals - points
+    out[:, 12:14] = group_goals[group_of] - points
+    out[:, 14] = np.cos(headings)
+    out[:, 15] = np.sin(headings)
+    if k > 0:
+        if n > 1:
+            dist, idx = cKDTree(points).query(points, k=k + 1,
+                                              distance_upper_bound=sensing_radius)
+            idx = idx.reshape(n, k + 1)
+            rows = np.arange(n)
+            if np.array_equal(idx[:, 0], rows):
+                idx = idx[:, 1:]
+            else:
+                keep = np.argsort(idx == rows[:, None], axis=1, kind="stable")[:, :k]
+                idx = np.take_along_axis(idx, keep, axis=1)
+            valid = idx < n
+            state = np.empty((n, 6))
+            state[:, 0:2] = points
+            state[:, 2:4] = velocities
+            state[:, 4] = group_of
+            state[:, 5] = 0.0
+            nb = state[np.where(valid, idx, 0)]
+            nb -= state[:, None, :]
+            nb[..., 4] = nb[..., 4] == 0.0
+            nb[..., 5] = 1.0
+            nb *= valid[..., None]
+            out[:, 16:16 + 6 * k] = nb.reshape(n, 6 * k)
+        else:
+            out[:, 16:16 + 6 * k] = 0.0
+    if m > 0:
+        phi = geometry.radial_distance(points[:, None, :], ellipses[None, :, :])
+        phi[np.arange(n), group_of] = np.inf
+        index, valid = _ref_nearest_groups(phi, m) if g > 1 else (
+            np.zeros((n, m), dtype=np.intp), np.zeros((n, m), dtype=bool))
+        out[:, 16 + 6 * k:] = _ref_group_entries(index, valid, points, ellipses,
+                                                 group_velocities).reshape(n, 9 * m)
+    if low is not None and high is not None:
+        np.clip(out, low, high, out=out)
+    return out
+
+
+def _ref_group_observations(ellipses, group_velocities, group_goals, group_of,
+                            robot_positions, at_goal, *, n_nearby_groups=3):
+    g, m = len(ellipses), n_nearby_groups
+    out = np.empty((g, 11 + 9 * m), dtype=np.float32)
+    centres = ellipses[:, 0:2]
+    out[:, 0:2] = group_goals - centres
+    out[:, 2:4] = group_velocities
+    out[:, 4:8] = np.column_stack([np.cos(ellipses[:, 2]), np.sin(ellipses[:, 2]),
+                                   ellipses[:, 3], ellipses[:, 4]])
+    if m > 0:
+        diff = centres[None, :, :] - centres[:, None, :]
+        dist = np.hypot(diff[..., 0], diff[..., 1])
+        np.fill_diagonal(dist, np.inf)
+        index, valid = _ref_nearest_groups(dist, m)
+        out[:, 8:8 + 9 * m] = _ref_group_entries(index, valid, centres, ellipses,
+                                                 group_velocities).reshape(g, 9 * m)
+    sizes = np.bincount(group_of, minlength=g).astype(float)
+    phi = geometry.radial_distance(robot_positions, ellipses[group_of])
+    out[:, -3] = np.bincount(group_of, weights=phi < 0, minlength=g) / sizes
+    out[:, -2] = np.bincount(group_of, weights=phi, minlength=g) / sizes
+    out[:, -1] = np.bincount(group_of, weights=at_goal, minlength=g) / sizes
+    return out
+
+
+def _random_scene(rng, n, g, coincident=False):
+    group_of = np.sort(rng.integers(0, g, n))
+    group_of[:g] = np.arange(g) if n >= g else group_of[:g]
+    ellipses = np.column_stack([rng.uniform(-6, 6, (g, 2)), rng.uniform(-4, 4, g),
+                                rng.uniform(0.3, 2.5, (g, 2))])
+    points = rng.uniform(-7, 7, (n, 2))
+    if coincident and n > 3:
+        points[1] = points[0]
+        points[3] = points[2]
+    return (points, rng.normal(0, 0.3, (n, 2)), rng.uniform(-4, 4, n), group_of, ellipses,
+            rng.normal(0, 0.3, (g, 2)), rng.uniform(-7, 7, (n, 2)), rng.uniform(-7, 7, (g, 2)))
+
+
+def _pairs_within(points, radius):
+    d = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    return np.argwhere(np.triu(d < radius, k=1))
+
+
+def _assert_same_neighbors(got, want, k):
+    """Equal up to the choice among neighbours at exactly equal distances (coincident
+    robots): the KD-tree and the pair list break such ties differently, as any two
+    spatial indices may; the relative positions and masks still agree."""
+    np.testing.assert_allclose(got[:, :16], want[:, :16], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(got[:, 16 + 6 * k:], want[:, 16 + 6 * k:], rtol=0, atol=1e-6)
+    gn = got[:, 16:16 + 6 * k].reshape(len(got), k, 6)
+    wn = want[:, 16:16 + 6 * k].reshape(len(want), k, 6)
+    dist = np.hypot(wn[..., 0], wn[..., 1])
+    for r in range(len(got)):
+        if np.array_equal(gn[r], wn[r]):
+            continue
+        np.testing.assert_allclose(np.hypot(gn[r, :, 0], gn[r, :, 1]), dist[r], atol=1e-6)
+        place = lambda a: sorted(map(tuple, np.round(a[:, [0, 1, 5]], 5)))  # noqa: E731
+        assert place(gn[r]) == place(wn[r])
+
+
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize(("n", "g", "k", "m"), [
+    (1, 1, 4, 2), (2, 1, 4, 3), (5, 2, 8, 3), (30, 3, 4, 2), (30, 1, 3, 0), (40, 5, 0, 3),
+    (60, 8, 8, 3), (12, 2, 20, 5),
+])
+def test_robot_observations_match_the_reference(seed, n, g, k, m) -> None:
+    rng = np.random.default_rng(seed)
+    scene = _random_scene(rng, n, g, coincident=seed % 2 == 1)
+    points = scene[0]
+    for radius in (1.5, 4.0, np.inf):
+        want = _ref_robot_observations(*scene, n_neighbors=k, n_nearby_groups=m,
+                                       sensing_radius=radius)
+        got = robot_observations(*scene, n_neighbors=k, n_nearby_groups=m,
+                                 sensing_radius=radius)
+        _assert_same_neighbors(got, want, k)
+        if np.isfinite(radius):
+            # the neighbours from a pair list (the sim's neighbour pairs) instead of a query
+            pairs = _pairs_within(points, radius * 1.3)
+            got = obs_mod._robot_observations(*scene, k, m, radius, None, None, None, pairs)
+            _assert_same_neighbors(got, want, k)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_group_observations_match_the_reference(seed) -> None:
+    rng = np.random.default_rng(seed)
+    g = int(rng.integers(1, 7))
+    scene = _random_scene(rng, 50, g)
+    points, _, _, group_of, ellipses, gvel, _, ggoals = scene
+    at_goal = rng.random(50) < 0.3
+    for m in (0, 2, 3, 8):
+        want = _ref_group_observations(ellipses, gvel, ggoals, group_of, points, at_goal,
+                                       n_nearby_groups=m)
+        got = group_observations(ellipses, gvel, ggoals, group_of, points, at_goal,
+                                 n_nearby_groups=m)
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("model", ["holonomic", "unicycle", "kinematic"])
+def test_builder_matches_the_reference_on_a_running_sim(model) -> None:
+    e = parallel_env("scale", n_robots=80, n_groups=4, robot_model=model)
+    e.reset(seed=2)
+    rng = np.random.default_rng(0)
+    ob = e.observer
+    for _ in range(15):
+        e.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in e.agents})
+        points, velocities = e.sim.control_points()
+        s = e.sim
+        want = _ref_robot_observations(
+            points, velocities, s.headings, s.group_of, s.ellipses, s.group_velocities,
+            s.robot_goals, s.group_goals, n_neighbors=ob.n_neighbors,
+            n_nearby_groups=ob.n_nearby_groups, sensing_radius=ob.sensing_radius,
+            low=ob.robot_low, high=ob.robot_high)
+        got = e.robot_observations()
+        _assert_same_neighbors(got, want, ob.n_neighbors)
+        # fresh arrays every call, not views of a reused buffer
+        assert not np.shares_memory(got, e.robot_observations())

@@ -479,3 +479,121 @@ def test_random_actions_holonomic_stay_inside(contact):
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         _long_run(sim, 6_000, 600, 400, seed=1, recover=contact == "slide")
+
+
+# ------------------------------------------------------- fast per-step paths vs reference
+def _reference_measure(sim, tracker, result, pairs):
+    """The step's metrics as ``SwarmSim._measure`` computed them before the speed work:
+    public geometry and metrics functions, the validated ``MetricsTracker.update``."""
+    from swarm_envs.metrics import checkpoint_passed
+
+    pos = sim.world.positions
+    at_goal = geometry.radial_distance(pos, sim.goal_regions[sim.group_of]) < 0
+    candidates = np.vstack([pairs.reshape(-1, 2), result.contact_pairs.reshape(-1, 2)])
+    if len(candidates):
+        gaps = (np.linalg.norm(pos[candidates[:, 0]] - pos[candidates[:, 1]], axis=1)
+                - 2 * sim.radius)
+        clearance = float(gaps.min())
+    else:
+        clearance = float("inf")
+    area = 0.0
+    if sim.n_groups > 1:
+        i, k = np.triu_indices(sim.n_groups, k=1)
+        a, b = sim.ellipses[i], sim.ellipses[k]
+        close = geometry.bounding_circles_overlap(a, b)
+        if close.any():
+            area = float(geometry.overlap_area_batched(a[close], b[close]).sum())
+    return at_goal, tracker.update(
+        positions=pos, velocities=sim.world.velocities,
+        passed=checkpoint_passed(pos, sim._checkpoint_origin, sim._checkpoint_direction,
+                                 sim._checkpoint_distance),
+        at_goal=at_goal,
+        inside_own=geometry.radial_distance(pos, sim.ellipses[sim.group_of]) < 0,
+        contact_pairs=result.contact_pairs, stalled=result.stalled, overlap_area=area,
+        clearance=clearance)
+
+
+@pytest.mark.parametrize(("name", "kw"), [
+    ("headon", {"n_robots": 24}),
+    ("headon", {"n_robots": 24, "contact": "stall"}),
+    ("crossing", {"n_robots": 16, "n_groups": 4, "robot_model": "unicycle"}),
+    ("shared_goal", {"n_robots": 12, "n_groups": 3, "robot_model": "kinematic"}),
+    ("scale", {"n_robots": 64, "n_groups": 8}),
+    ("shared_goal", {"n_robots": 2, "n_groups": 2}),  # one robot per group
+])
+def test_measure_matches_the_reference_implementation(name, kw):
+    from swarm_envs.metrics import MetricsTracker
+
+    sim = make(name, seed=3, **kw)
+    ref = MetricsTracker(sim.group_of, sim.n_groups, sim.dt, sim.scenario.max_speed,
+                         sim.radius)
+    rng = np.random.default_rng(0)
+    for t in range(60):
+        # strong random group pushes drive groups into each other (contacts, overlaps)
+        pairs = sim.neighbor_pairs()
+        out = sim.step(group_actions=rng.uniform(-3, 3, (sim.n_groups, 2)) if t % 2 else None)
+        at_goal, want = _reference_measure(sim, ref, sim.last_world_step, pairs)
+        np.testing.assert_array_equal(sim.last_at_goal, at_goal)
+        assert out.metrics.keys() == want.keys()
+        for key, value in want.items():
+            assert out.metrics[key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
+    got, want = sim.summary(), ref.summary()
+    for key, value in want.items():
+        if isinstance(value, float) and math.isnan(value):
+            assert math.isnan(got[key]), key
+        else:
+            assert got[key] == pytest.approx(value, rel=1e-12), key
+
+
+def test_inside_test_matches_the_radial_distance():
+    from swarm_envs.sim import _ellipse_columns, _inside_columns
+
+    rng = np.random.default_rng(1)
+    ellipses = np.column_stack([rng.uniform(-5, 5, (7, 2)), rng.uniform(-4, 4, 7),
+                                rng.uniform(0.2, 3, (7, 2))])
+    group = rng.integers(0, 7, 5000)
+    points = ellipses[group, :2] + rng.normal(0, 2.0, (5000, 2))
+    points[:7] = ellipses[:7, :2]                                   # the centres
+    points[7:14] = ellipses[:7, :2] + rng.uniform(-1e-300, 1e-300, (7, 2))
+    group[:14] = np.tile(np.arange(7), 2)
+    want = geometry.radial_distance(points, ellipses[group]) < 0
+    got = _inside_columns(points, _ellipse_columns(ellipses, group))
+    np.testing.assert_array_equal(got, want)
+    assert got[:14].all()
+
+
+def test_min_gap_matches_norms_and_handles_empty_lists():
+    sim = make("headon", n_robots=30)
+    pos = sim.positions
+    rng = np.random.default_rng(2)
+    a = np.sort(rng.integers(0, 30, (40, 2)), axis=1)
+    a = a[a[:, 0] != a[:, 1]]
+    b = a[:5]
+    want = float((np.linalg.norm(pos[a[:, 0]] - pos[a[:, 1]], axis=1) - 2 * sim.radius).min())
+    assert sim._min_gap(pos, a, b) == want
+    assert sim._min_gap(pos, np.empty((0, 2), int), b) == float(
+        (np.linalg.norm(pos[b[:, 0]] - pos[b[:, 1]], axis=1) - 2 * sim.radius).min())
+    assert sim._min_gap(pos, np.empty((0, 2), int), np.empty((0, 2), int)) == math.inf
+
+
+def test_neighbor_pairs_are_searched_once_per_state_and_handed_out_fresh():
+    sim = make("headon", n_robots=40, robot_model="unicycle")
+    first = sim.neighbor_pairs()
+    assert first.flags.writeable
+    first[:] = -1  # a caller's copy: the cache does not see it
+    cached = sim._neighbor_pairs()
+    assert cached is sim._neighbor_pairs() and not cached.flags.writeable
+    reach = sim._default_delta() + 2 * sim.radius
+    points = sim.model.control_points(sim.positions, sim.headings)
+    d = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    want = np.argwhere(np.triu(d < reach, k=1))
+    np.testing.assert_array_equal(cached, want)
+    sim.step()
+    assert sim._neighbor_pairs() is not cached
+    points = sim.model.control_points(sim.positions, sim.headings)
+    d = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    np.testing.assert_array_equal(sim._neighbor_pairs(), np.argwhere(np.triu(d < reach, k=1)))
+    other = sim._neighbor_pairs(delta=0.05)
+    assert len(other) <= len(sim._neighbor_pairs())
+    sim.reset(1)
+    assert sim._pairs_cache is None or sim._pairs_cache[1] is sim.positions
