@@ -13,6 +13,7 @@ batched ellipse intersection inside ``geometry``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, fields, is_dataclass
 
 import numpy as np
@@ -161,9 +162,16 @@ def resolve_gains(default, value, name: str = "gains"):
                     f"got {type(value).__name__}")
 
 
+def _norm(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    # sqrt of the sum of squares: several times faster than np.hypot or np.linalg.norm on
+    # these arrays, and the values here are far from overflow
+    return np.sqrt(x * x + y * y)
+
+
 def _clip_norm(v: np.ndarray, cap: float) -> np.ndarray:
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v * np.minimum(1.0, cap / np.maximum(norm, _EPS))
+    v = np.asarray(v, dtype=float)
+    norm = _norm(v[..., 0], v[..., 1])
+    return v * np.minimum(1.0, cap / np.maximum(norm, _EPS))[..., None]
 
 
 def _scatter_add(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
@@ -193,20 +201,34 @@ def local_repulsion(
     n = len(positions)
     if len(pairs) == 0 or gains.k_r == 0:
         return np.zeros((n, 2))
+    positions = np.asarray(positions, dtype=float)
     i, k = pairs[:, 0], pairs[:, 1]
-    diff = positions[i] - positions[k]
-    dist = np.linalg.norm(diff, axis=1)
+    # take is several times faster than fancy indexing for row gathers
+    diff = positions.take(i, axis=0)
+    diff -= positions.take(k, axis=0)
+    dx, dy = diff[:, 0], diff[:, 1]
+    dist = _norm(dx, dy)
     gap = np.maximum(dist - 2.0 * radius, 1e-3 * radius)
-    magnitude = np.where(
-        gap < gains.delta,
-        np.minimum(gains.k_r * (1.0 / gap - 1.0 / gains.delta) / gap**2, gains.cap),
-        0.0,
-    )
-    # Coincident centres have no direction; a fixed one keeps the push deterministic.
-    unit = np.where(dist[:, None] > _EPS, diff / np.maximum(dist, _EPS)[:, None], [1.0, 0.0])
-    force = magnitude[:, None] * unit
-    total = _scatter_add(i, force, n) - _scatter_add(k, force, n)
-    return _clip_norm(total, gains.cap)
+    inv_gap = 1.0 / gap
+    # k_r (1/d - 1/delta) / d^2 is <= 0 exactly where d >= delta, so clipping below at 0
+    # is the cut-off at delta
+    magnitude = gains.k_r * (inv_gap - 1.0 / gains.delta) * (inv_gap * inv_gap)
+    np.minimum(magnitude, gains.cap, out=magnitude)
+    np.maximum(magnitude, 0.0, out=magnitude)
+    scale = magnitude / np.maximum(dist, _EPS)
+    fx, fy = scale * dx, scale * dy
+    coincident = dist <= _EPS
+    if coincident.any():
+        # coincident centres have no direction; a fixed one keeps the push deterministic
+        fx[coincident] = magnitude[coincident]
+        fy[coincident] = 0.0
+    tx = np.bincount(i, weights=fx, minlength=n) - np.bincount(k, weights=fx, minlength=n)
+    ty = np.bincount(i, weights=fy, minlength=n) - np.bincount(k, weights=fy, minlength=n)
+    clip = np.minimum(1.0, gains.cap / np.maximum(_norm(tx, ty), _EPS))
+    out = np.empty((n, 2))
+    np.multiply(tx, clip, out=out[:, 0])
+    np.multiply(ty, clip, out=out[:, 1])
+    return out
 
 
 def group_gamma(ellipses: np.ndarray, gains: HierarchicalGains) -> np.ndarray:
@@ -216,6 +238,125 @@ def group_gamma(ellipses: np.ndarray, gains: HierarchicalGains) -> np.ndarray:
         return np.full(len(ellipses), float(gains.gamma))
     small = np.minimum(ellipses[:, 3], ellipses[:, 4])
     return 1.0 / (gains.wall_ratio * small) ** 2
+
+
+# columns of the per-group table that ``_grouping_terms`` gathers per (robot, group) term
+_CX, _CY, _COS, _SIN, _INV_S, _INV_T, _INV_S2, _INV_T2, _NEG_GAMMA, _BOWL, _REACH, _SMALL = (
+    range(12))
+_E_HALF = float(np.exp(0.5))
+# below this many (robot, other group) pairs every pair is evaluated in one batch: cheaper
+# than finding the few that are within reach
+_DENSE_MAX = 2048
+
+
+def _group_table(ellipses: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    """(G, 12) per-group constants of the grouping term (columns ``_CX`` ... ``_SMALL``)."""
+    table = np.empty((len(ellipses), 12))
+    table[:, _CX:_CY + 1] = ellipses[:, 0:2]
+    np.cos(ellipses[:, 2], out=table[:, _COS])
+    np.sin(ellipses[:, 2], out=table[:, _SIN])
+    np.divide(1.0, ellipses[:, 3:5], out=table[:, _INV_S:_INV_T + 1])
+    np.square(table[:, _INV_S:_INV_T + 1], out=table[:, _INV_S2:_INV_T2 + 1])
+    np.negative(gamma, out=table[:, _NEG_GAMMA])
+    root = np.sqrt(gamma)
+    # 2 gamma over the bowl's steepest slope sqrt(2 gamma) e^-1/2
+    np.multiply(root, np.sqrt(2.0) * _E_HALF, out=table[:, _BOWL])
+    np.divide(3.0, root, out=table[:, _REACH])  # three wall thicknesses 1/sqrt(gamma)
+    np.minimum(ellipses[:, 3], ellipses[:, 4], out=table[:, _SMALL])
+    return table
+
+
+def _grouping_terms(
+    qx: np.ndarray, qy: np.ndarray, table: np.ndarray, own: bool | np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World-frame terms of eq. (4)'s grouping sum for M (point, group) pairs, each clipped
+    to norm 1, and the points' distances to the groups' centres.
+
+    ``table`` is (M, 12), the group's row of ``_group_table`` for each pair. ``own`` (a
+    bool, or an (M,) bool array) selects the one-sided correction: outside the own border
+    the term is a unit pull inwards; inside another group's border a unit push outwards,
+    and beyond three wall thicknesses outside it nothing. One local-frame transform serves
+    phi, grad phi and the bowl; ``r`` and ``rho`` are shared by all three.
+    """
+    c, s = table[:, _COS], table[:, _SIN]
+    dx, dy = qx - table[:, _CX], qy - table[:, _CY]
+    x = c * dx + s * dy  # psi(q) = R(theta)^T (q - mu)
+    y = c * dy - s * dx
+    r = _norm(x, y)
+    rho = _norm(x * table[:, _INV_S], y * table[:, _INV_T])
+    with np.errstate(divide="ignore", invalid="ignore"):  # the centre is patched below
+        inv_rho = 1.0 / rho
+        border = r * inv_rho
+        phi = r - border  # r (1 - 1/rho), accurate near the centre
+        # grad phi = (q/r)(1 - 1/rho) + (r/rho^3) (x/s^2, y/t^2)
+        radial = (1.0 - inv_rho) / r
+        shape = border * inv_rho * inv_rho
+        gx = x * (radial + shape * table[:, _INV_S2])
+        gy = y * (radial + shape * table[:, _INV_T2])
+    centre = r <= _EPS
+    if centre.any():
+        # as geometry.radial_distance(_gradient): phi = r - min(s, t) where rho vanishes,
+        # and no gradient within eps of the centre
+        at_centre = rho == 0.0
+        phi[at_centre] = r[at_centre] - table[at_centre, _SMALL]
+        gx[centre] = 0.0
+        gy[centre] = 0.0
+    g_norm = _norm(gx, gy)
+    # -grad f = 2 gamma phi f grad phi over the steepest slope, its norm clipped to 1:
+    # b / max(|b| |grad phi|, 1)
+    bowl = table[:, _BOWL] * phi * np.exp(table[:, _NEG_GAMMA] * (phi * phi))
+    k = bowl / np.maximum(np.abs(bowl) * g_norm, 1.0)
+    unit = 1.0 / np.maximum(g_norm, _EPS)
+    if own is True:
+        np.copyto(k, -unit, where=phi > 0.0)
+    elif own is False:
+        np.copyto(k, unit, where=phi < 0.0)
+        k *= phi < table[:, _REACH]
+    else:
+        np.copyto(k, -unit, where=own & (phi > 0.0))
+        np.copyto(k, unit, where=~own & (phi < 0.0))
+        k *= own | (phi < table[:, _REACH])
+    lx, ly = k * gx, k * gy
+    return c * lx - s * ly, s * lx + c * ly, r
+
+
+def _within_reach(
+    px: np.ndarray, py: np.ndarray, own_group: np.ndarray, r: np.ndarray,
+    ellipses: np.ndarray, table: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(robot, other group) pairs that may be within three wall thicknesses of that
+    group's border: a superset, tested exactly by ``_grouping_terms``.
+
+    phi is at least the centre distance minus the larger semi-axis, so group b is out of
+    reach of a robot farther than ``reach_b = max(s_b, t_b) + 3/sqrt(gamma_b)`` from its
+    centre. By the triangle inequality a robot of group a at ``r`` from a's centre is that
+    far when ``r <= |mu_a - mu_b| - reach_b``; this prunes whole groups (by their farthest
+    robot) and then robots, before the distance test of the rest.
+    """
+    g = len(ellipses)
+    slack = 1.0 + 1e-6  # for rounding: the bounds must not lose a pair
+    reach = (np.maximum(ellipses[:, 3], ellipses[:, 4]) + table[:, _REACH]) * slack
+    farthest = np.zeros(g)
+    np.maximum.at(farthest, own_group, r)
+    ddx = ellipses[:, None, 0] - ellipses[None, :, 0]
+    ddy = ellipses[:, None, 1] - ellipses[None, :, 1]
+    bound = _norm(ddx, ddy) / slack - reach[None, :]  # (a, b)
+    np.fill_diagonal(bound, np.inf)
+    pair = farthest[:, None] * slack > bound
+    if not pair.any():
+        return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp)
+    rows = np.flatnonzero(r * slack > bound.min(axis=1).take(own_group))
+    cols = np.flatnonzero(pair.any(axis=0))
+    # (group, robot) layout: the long axis innermost broadcasts fastest
+    cx = ellipses[cols, 0:1] - px.take(rows)
+    cx *= cx
+    cy = ellipses[cols, 1:2] - py.take(rows)
+    cy *= cy
+    cx += cy
+    cand = cx < (reach[cols] ** 2)[:, None]
+    cand &= own_group.take(rows) != cols[:, None]
+    flat = np.flatnonzero(cand)
+    return rows.take(flat % len(rows)), cols.take(flat // len(rows))
 
 
 def grouping_force(
@@ -241,6 +382,14 @@ def grouping_force(
     - a robot inside another group's border gets the same constant push outwards, instead
       of the inner slope, which would pull it deeper into the other group.
 
+    grad phi has an angular part that grows like 1/r near the centre of an elongated
+    ellipse; each group's term is clipped to norm 1 (before ``k1``) to keep ``k1`` the
+    peak force there too.
+
+    Small problems evaluate every (robot, group) pair in one batch; larger ones the own
+    group for every robot and only the (robot, other group) pairs that can be within
+    reach (``_within_reach``).
+
     Parameters
     ----------
     points : (N, 2) controlled points.
@@ -253,30 +402,33 @@ def grouping_force(
     -------
     (N, 2) world-frame force.
     """
+    points = np.asarray(points, dtype=float)
+    ellipses = np.asarray(ellipses, dtype=float)
+    own_group = np.asarray(own_group)
     n, g = len(points), len(ellipses)
-    e = ellipses[None, :, :]  # (1, G, 5)
-    q = points[:, None, :]  # (N, 1, 2)
-    phi = geometry.radial_distance(q, e)  # (N, G)
-    grad_phi = geometry.radial_distance_gradient(q, e)  # (N, G, 2), world frame
-    gam = gamma[None, :]
-    f = np.exp(-gam * phi**2)
-    # -grad f = 2 gamma phi f grad phi, divided by the bowl's steepest slope
-    # sqrt(2 gamma) exp(-1/2) so that k1 is the wall's peak force whatever its thickness
-    steepest = np.sqrt(2.0 * gam) * np.exp(-0.5)
-    bowl = (2.0 * gam * phi * f / steepest)[..., None] * grad_phi
-    unit = grad_phi / np.maximum(np.linalg.norm(grad_phi, axis=-1, keepdims=True), _EPS)
-    own = own_group[:, None] == np.arange(g)[None, :]
-    inward, outward = -unit, unit
-    force = np.where(
-        own[..., None],
-        np.where((phi > 0)[..., None], inward, bowl),
-        np.where((phi < 0)[..., None], outward, bowl),
-    )
-    near = own | (phi < 3.0 / np.sqrt(gam))
-    # grad phi has an angular part that grows like 1/r near the centre of an elongated
-    # ellipse; bounding each group's term keeps k1 the peak force there too
-    force = _clip_norm(np.where(near[..., None], force, 0.0), 1.0)
-    return k1 * force.sum(axis=1).reshape(n, 2)
+    out = np.empty((n, 2))
+    if n == 0:
+        return out
+    table = _group_table(ellipses, np.asarray(gamma, dtype=float))
+    px, py = points[:, 0], points[:, 1]
+    if 1 < g and n * (g - 1) <= _DENSE_MAX:
+        own = (own_group[:, None] == np.arange(g)).ravel()
+        fx, fy, _ = _grouping_terms(np.repeat(px, g), np.repeat(py, g),
+                                    np.tile(table, (n, 1)), own)
+        np.sum(fx.reshape(n, g), axis=1, out=out[:, 0])
+        np.sum(fy.reshape(n, g), axis=1, out=out[:, 1])
+    else:
+        fx, fy, r = _grouping_terms(px, py, table.take(own_group, axis=0), own=True)
+        out[:, 0], out[:, 1] = fx, fy
+        if g > 1:
+            robots, groups = _within_reach(px, py, own_group, r, ellipses, table)
+            if len(robots):
+                ox, oy, _ = _grouping_terms(px.take(robots), py.take(robots),
+                                            table.take(groups, axis=0), own=False)
+                out[:, 0] += np.bincount(robots, weights=ox, minlength=n)
+                out[:, 1] += np.bincount(robots, weights=oy, minlength=n)
+    out *= k1
+    return out
 
 
 def hierarchical_robot_control(
@@ -304,13 +456,15 @@ def hierarchical_robot_control(
     """
     gamma = group_gamma(ellipses, gains)
     u = grouping_force(points, own_group, ellipses, gamma, gains.k1)
-    own_velocity = group_velocities[own_group]
     if damping:
-        reference = own_velocity if gains.relative_damping else 0.0
-        u = u - gains.k2 * (velocities - reference)
+        if gains.relative_damping:
+            u -= gains.k2 * (velocities - np.take(group_velocities, own_group, axis=0))
+        else:
+            u -= gains.k2 * velocities
     else:
-        u = u + own_velocity
-    return u + local_repulsion(points, pairs, radius, gains.repulsion)
+        u += np.take(group_velocities, own_group, axis=0)
+    u += local_repulsion(points, pairs, radius, gains.repulsion)
+    return u
 
 
 def flat_robot_control(
@@ -327,14 +481,38 @@ def flat_robot_control(
     ``u_i = k_goal * sat(goal_i - q_i) - k2 qdot_i + sum_k F_r(q_i, q_k)``; the kinematic
     model drops the damping term.
     """
-    u = gains.k_goal * _clip_norm(goals - points, gains.goal_saturation)
+    to_goal = goals - points
+    u = to_goal * (gains.k_goal * np.minimum(
+        1.0, gains.goal_saturation / np.maximum(_norm(to_goal[:, 0], to_goal[:, 1]), _EPS)
+    ))[:, None]
     if damping:
-        u = u - gains.k2 * velocities
-    return u + local_repulsion(points, pairs, radius, gains.repulsion)
+        u -= gains.k2 * velocities
+    u += local_repulsion(points, pairs, radius, gains.repulsion)
+    return u
 
 
-def _perpendicular_right(v: np.ndarray) -> np.ndarray:
-    return np.stack([v[..., 1], -v[..., 0]], axis=-1)
+@functools.lru_cache(maxsize=64)
+def _group_pairs(g: int) -> tuple[np.ndarray, np.ndarray]:
+    i, j = np.triu_indices(g, k=1)
+    i.setflags(write=False)
+    j.setflags(write=False)
+    return i, j
+
+
+def _radial_distance(px: np.ndarray, py: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """``geometry.radial_distance`` of points (px, py) against ellipse rows e (M, 5), for
+    the few pairs of the group level: the same formula without the general broadcasting."""
+    c, s = np.cos(e[:, 2]), np.sin(e[:, 2])
+    dx, dy = px - e[:, 0], py - e[:, 1]
+    x, y = c * dx + s * dy, c * dy - s * dx
+    r = _norm(x, y)
+    rho = _norm(x / e[:, 3], y / e[:, 4])
+    at_centre = rho == 0.0
+    if at_centre.any():
+        border = np.minimum(e[:, 3], e[:, 4])
+        border[~at_centre] = r[~at_centre] / rho[~at_centre]
+        return r - border
+    return r - r / rho
 
 
 def deviation_forces(
@@ -359,53 +537,71 @@ def deviation_forces(
     ``sum_n R_g(m, n)`` with ``R_g = (-F_y, F_x)`` (both groups then swerve to their own
     right: "keep right").
     """
+    ellipses = np.asarray(ellipses, dtype=float)
     g = len(ellipses)
     fg = np.zeros((g, 2))
     if g < 2:
         return fg, fg.copy()
-    i, j = np.triu_indices(g, k=1)
-    close = geometry.bounding_circles_overlap(ellipses[i], ellipses[j])
-    i, j = i[close], j[close]
-    if len(i) == 0:
+    i, j = _group_pairs(g)
+    cx, cy = ellipses[:, 0], ellipses[:, 1]
+    large = np.maximum(ellipses[:, 3], ellipses[:, 4])
+    # geometry.bounding_circles_overlap, with its slack
+    close = (_norm(cx[i] - cx[j], cy[i] - cy[j])
+             <= (large[i] + large[j]) * (1.0 + 1e-9))
+    if not close.any():
         return fg, fg.copy()
+    i, j = i[close], j[close]
     # the crossing points of a pair are the same seen from either group: solve once
     points, valid, coincident = geometry.intersect_batched(ellipses[i], ellipses[j])
     count = valid.sum(axis=1)
     centroid = (points * valid[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
-    m_idx, n_idx = np.concatenate([i, j]), np.concatenate([j, i])
-    count, coincident = np.tile(count, 2), np.tile(coincident, 2)
-    centroid = np.tile(centroid, (2, 1))
-    a, b = ellipses[m_idx], ellipses[n_idx]
-    mu_m, mu_n = a[:, :2], b[:, :2]
-
-    to_goal = goals[m_idx] - mu_m
-    to_goal_unit = to_goal / np.maximum(np.linalg.norm(to_goal, axis=1, keepdims=True), _EPS)
-    to_goal_unit = np.where(np.linalg.norm(to_goal, axis=1, keepdims=True) > _EPS,
-                            to_goal_unit, [1.0, 0.0])
-    fallback_dir = _perpendicular_right(to_goal_unit)
+    crossing = count > 0
+    p = len(i)
+    # ordered pairs (m, n): first (i, j), then (j, i)
+    m_idx = np.concatenate([i, j])
+    a = ellipses[m_idx]
+    mu_n = ellipses[np.concatenate([j, i]), :2]
+    # one batch of phi: the centroid against m (the depth), n's centre against m (nesting)
+    phi = _radial_distance(np.concatenate([centroid[:, 0], centroid[:, 0], mu_n[:, 0]]),
+                           np.concatenate([centroid[:, 1], centroid[:, 1], mu_n[:, 1]]),
+                           np.concatenate([a, a]))
+    crossing2 = np.concatenate([crossing, crossing])
+    # the direction's vector: away from the centroid when crossing, else away from n
+    base = np.where(crossing2[:, None], np.concatenate([centroid, centroid]), mu_n)
+    vx, vy = a[:, 0] - base[:, 0], a[:, 1] - base[:, 1]
     small_axis = np.minimum(a[:, 3], a[:, 4])
-
-    away = mu_m - centroid
-    away_norm = np.linalg.norm(away, axis=1)
-    depth = np.abs(geometry.radial_distance(centroid, a))
-    direction = np.where((away_norm > 1e-6 * small_axis)[:, None],
-                         away / np.maximum(away_norm, _EPS)[:, None], fallback_dir)
-    force = np.where((count > 0)[:, None], depth[:, None] * direction, 0.0)
-
-    # Nested without crossing: one centre inside the other ellipse.
-    nested = (count == 0) & ~coincident & (
-        (geometry.radial_distance(mu_m, b) < 0) | (geometry.radial_distance(mu_n, a) < 0)
-    )
-    apart = mu_m - mu_n
-    apart_norm = np.linalg.norm(apart, axis=1)
-    apart_dir = np.where((apart_norm > 1e-6 * small_axis)[:, None],
-                         apart / np.maximum(apart_norm, _EPS)[:, None], fallback_dir)
-    nested_depth = np.minimum(small_axis, np.minimum(b[:, 3], b[:, 4]))
-    force = np.where(nested[:, None], nested_depth[:, None] * apart_dir, force)
-    force = np.where(coincident[:, None], small_axis[:, None] * fallback_dir, force)
-
-    fg = _scatter_add(m_idx, force, g)
-    rg = _scatter_add(m_idx, np.stack([-force[:, 1], force[:, 0]], axis=1), g)
+    depth = np.abs(phi[:2 * p]) * crossing2
+    # nested without crossing: one centre inside the other ellipse
+    inside = phi[2 * p:] < 0.0
+    nested = ~crossing & ~coincident & (inside[:p] | inside[p:])
+    if nested.any():
+        nested_depth = np.minimum(small_axis[:p], small_axis[p:])
+        depth = np.where(np.concatenate([nested, nested]),
+                         np.concatenate([nested_depth, nested_depth]), depth)
+    if coincident.any():
+        coincident2 = np.concatenate([coincident, coincident])
+        depth = np.where(coincident2, small_axis, depth)
+        vx, vy = vx * ~coincident2, vy * ~coincident2
+    v_norm = _norm(vx, vy)
+    scale = depth / np.maximum(v_norm, _EPS)
+    fx, fy = scale * vx, scale * vy
+    weak = v_norm <= 1e-6 * small_axis
+    if weak.any():
+        # no direction from the geometry: to the right of the direction to the goal
+        w = m_idx[weak]
+        to_goal = goals[w] - ellipses[w, :2]
+        to_goal_norm = _norm(to_goal[:, 0], to_goal[:, 1])
+        has_goal = to_goal_norm > _EPS
+        ux = np.where(has_goal, to_goal[:, 0] / np.maximum(to_goal_norm, _EPS), 1.0)
+        uy = np.where(has_goal, to_goal[:, 1] / np.maximum(to_goal_norm, _EPS), 0.0)
+        fx[weak] = depth[weak] * uy
+        fy[weak] = -depth[weak] * ux
+    fg[:, 0] = np.bincount(m_idx, weights=fx, minlength=g)
+    fg[:, 1] = np.bincount(m_idx, weights=fy, minlength=g)
+    # R_g = (-F_y, F_x) is linear: the sum of the rotated forces is the rotated sum
+    rg = np.empty((g, 2))
+    np.negative(fg[:, 1], out=rg[:, 0])
+    rg[:, 1] = fg[:, 0]
     return fg, rg
 
 
@@ -425,12 +621,14 @@ def group_control(
     (G, 2) commanded group acceleration.
     """
     to_goal = goals - ellipses[:, :2]
-    u = gains.k_goal * _clip_norm(to_goal, gains.goal_saturation) - gains.k4 * velocities
+    distance = _norm(to_goal[:, 0], to_goal[:, 1])
+    u = to_goal * (gains.k_goal * np.minimum(
+        1.0, gains.goal_saturation / np.maximum(distance, _EPS)))[:, None]
+    u -= gains.k4 * velocities
     if gains.avoidance and len(ellipses) > 1:
         fg, rg = deviation_forces(ellipses, goals)
-        near_goal = np.linalg.norm(to_goal, axis=1) < gains.r_goal
-        rg = np.where(near_goal[:, None], 0.0, rg)
-        u = u + gains.k3 * (fg + rg)
+        rg *= (distance >= gains.r_goal)[:, None]
+        u += gains.k3 * (fg + rg)
     return u
 
 
