@@ -14,6 +14,7 @@ batched ellipse intersection inside ``geometry``.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, fields, is_dataclass
 
 import numpy as np
@@ -246,7 +247,7 @@ _CX, _CY, _COS, _SIN, _INV_S, _INV_T, _INV_S2, _INV_T2, _NEG_GAMMA, _BOWL, _REAC
 _E_HALF = float(np.exp(0.5))
 # below this many (robot, other group) pairs every pair is evaluated in one batch: cheaper
 # than finding the few that are within reach
-_DENSE_MAX = 2048
+_DENSE_MAX = 800
 
 
 def _group_table(ellipses: np.ndarray, gamma: np.ndarray) -> np.ndarray:
@@ -515,6 +516,52 @@ def _radial_distance(px: np.ndarray, py: np.ndarray, e: np.ndarray) -> np.ndarra
     return r - r / rho
 
 
+def _radial_distance_float(px: float, py: float, e: list[float]) -> float:
+    """``geometry.radial_distance`` of one point against one ellipse, in floats."""
+    c, s = math.cos(e[2]), math.sin(e[2])
+    dx, dy = px - e[0], py - e[1]
+    x, y = c * dx + s * dy, c * dy - s * dx
+    r = math.hypot(x, y)
+    rho = math.hypot(x / e[3], y / e[4])
+    return r - (min(e[3], e[4]) if rho == 0.0 else r / rho)
+
+
+def _pair_deviation(
+    a: list[float], b: list[float], goal_a: list[float], goal_b: list[float],
+    crossings: list[list[float]], coincident: bool,
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """F_g(a, b) and F_g(b, a) of one pair, in floats: ``deviation_forces``' cases."""
+    if crossings:
+        px = sum(p[0] for p in crossings) / len(crossings)
+        py = sum(p[1] for p in crossings) / len(crossings)
+    nested = (not crossings and not coincident
+              and (_radial_distance_float(a[0], a[1], b) < 0.0
+                   or _radial_distance_float(b[0], b[1], a) < 0.0))
+    out = []
+    for m, n, goal in ((a, b, goal_a), (b, a, goal_b)):
+        small = min(m[3], m[4])
+        if coincident:
+            depth, vx, vy = small, 0.0, 0.0
+        elif crossings:
+            depth, vx, vy = abs(_radial_distance_float(px, py, m)), m[0] - px, m[1] - py
+        elif nested:
+            depth, vx, vy = min(small, n[3], n[4]), m[0] - n[0], m[1] - n[1]
+        else:
+            out.append((0.0, 0.0))
+            continue
+        v_norm = math.hypot(vx, vy)
+        if v_norm > 1e-6 * small:
+            scale = depth / max(v_norm, _EPS)
+            out.append((scale * vx, scale * vy))
+            continue
+        # no direction from the geometry: to the right of the direction to the goal
+        tx, ty = goal[0] - m[0], goal[1] - m[1]
+        t_norm = math.hypot(tx, ty)
+        ux, uy = (tx / t_norm, ty / t_norm) if t_norm > _EPS else (1.0, 0.0)
+        out.append((depth * uy, -depth * ux))
+    return out[0], out[1]
+
+
 def deviation_forces(
     ellipses: np.ndarray, goals: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -543,16 +590,31 @@ def deviation_forces(
     if g < 2:
         return fg, fg.copy()
     i, j = _group_pairs(g)
-    cx, cy = ellipses[:, 0], ellipses[:, 1]
-    large = np.maximum(ellipses[:, 3], ellipses[:, 4])
-    # geometry.bounding_circles_overlap, with its slack
-    close = (_norm(cx[i] - cx[j], cy[i] - cy[j])
-             <= (large[i] + large[j]) * (1.0 + 1e-9))
-    if not close.any():
-        return fg, fg.copy()
-    i, j = i[close], j[close]
+    if g == 2:  # one pair: the bounding-circle test in floats
+        a, b = ellipses.tolist()
+        if (math.hypot(a[0] - b[0], a[1] - b[1])
+                > (max(a[3], a[4]) + max(b[3], b[4])) * (1.0 + 1e-9)):
+            return fg, fg.copy()
+    else:
+        cx, cy = ellipses[:, 0], ellipses[:, 1]
+        large = np.maximum(ellipses[:, 3], ellipses[:, 4])
+        # geometry.bounding_circles_overlap, with its slack
+        close = (_norm(cx[i] - cx[j], cy[i] - cy[j])
+                 <= (large[i] + large[j]) * (1.0 + 1e-9))
+        if not close.any():
+            return fg, fg.copy()
+        i, j = i[close], j[close]
     # the crossing points of a pair are the same seen from either group: solve once
     points, valid, coincident = geometry.intersect_batched(ellipses[i], ellipses[j])
+    if len(i) == 1:
+        # a single pair (always so with two groups): the same cases in floats, without
+        # the overhead of a batch
+        m, n = int(i[0]), int(j[0])
+        goals = np.asarray(goals, dtype=float)
+        fg[m], fg[n] = _pair_deviation(
+            ellipses[m].tolist(), ellipses[n].tolist(), goals[m].tolist(),
+            goals[n].tolist(), points[0][valid[0]].tolist(), bool(coincident[0]))
+        return fg, np.stack([-fg[:, 1], fg[:, 0]], axis=1)
     count = valid.sum(axis=1)
     centroid = (points * valid[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
     crossing = count > 0
@@ -646,8 +708,10 @@ def integrate_groups(
 
     Returns the new (G, 5) ellipses and (G, 2) velocities; shape and orientation unchanged.
     """
-    accelerations = _clip_norm(accelerations, max_accel)
+    accelerations = np.asarray(accelerations, dtype=float)
+    if max_accel < np.inf:  # an infinite cap scales by exactly 1
+        accelerations = _clip_norm(accelerations, max_accel)
     new_velocities = _clip_norm(velocities + accelerations * dt, max_speed)
-    new = ellipses.copy()
+    new = np.array(ellipses, dtype=float)
     new[:, :2] += new_velocities * dt
     return new, new_velocities
