@@ -8,7 +8,8 @@ forces") is here too. Every function takes arrays indexed by robot (N, ...) or b
 (G, ...); ellipses are (G, 5) arrays [x, y, theta, s, t] (see ``geometry``).
 
 Nothing here loops over robots; the only Python loops are over the few rounds of the
-batched ellipse intersection inside ``geometry``.
+batched ellipse intersection inside ``geometry``, and over the two orderings of a single
+close pair of groups, which is handled in floats (a batch of one costs more).
 """
 
 from __future__ import annotations
