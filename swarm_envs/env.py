@@ -444,7 +444,8 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         if set(map(type, values)) == {np.ndarray} and set(
                 map(attrgetter("dtype"), values)) == {_ACTION_DTYPE}:
             try:
-                arr = np.array(values, dtype=np.float64)
+                # stacked in float32 (exact), then widened: cheaper than stacking to float64
+                arr = np.array(values).astype(np.float64)
             except ValueError:  # ragged shapes: the per-agent check names the culprit
                 arr = None
             if arr is not None and arr.shape != (len(names), *shape):
@@ -458,7 +459,9 @@ class SwarmEnv(pettingzoo.ParallelEnv):
             row = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
             raise ValueError(f"action for agent {names[row]!r} is not finite: "
                              f"{arr[row].tolist()}")
-        return np.clip(arr, -1.0, 1.0, out=arr)
+        # np.clip for finite values, without its Python-level dispatch
+        np.minimum(arr, 1.0, out=arr)
+        return np.maximum(arr, -1.0, out=arr)
 
     def _parse_actions(self, actions: Mapping[str, object]
                        ) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -514,7 +517,7 @@ class SwarmEnv(pettingzoo.ParallelEnv):
             raise RuntimeError("the episode has ended (every agent is done); call reset()")
         robot_a, group_a = self._parse_actions(actions)
         names = self.agents
-        out = self.step_arrays(robot_a, group_a)
+        out = self._step_arrays(robot_a, group_a, True)
         if self._robots_act and not self._groups_act:
             # one kind of agent: build each dict at once, no merging
             obs = dict(zip(self.robot_agents, out.robot_obs, strict=True))
@@ -561,6 +564,13 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         if (robot_actions is None) == self._robots_act or \
                 (group_actions is None) == self._groups_act:
             raise ValueError(f"control={self.control!r} needs actions for exactly its agents")
+        return self._step_arrays(robot_actions, group_actions, False)
+
+    def _step_arrays(self, robot_actions: np.ndarray | None, group_actions: np.ndarray | None,
+                     checked: bool) -> ArrayStep:
+        """``step_arrays`` after its checks of the env's state; ``checked`` says that the
+        actions are the env's own validated float64 arrays (``_stack``'s output), so that
+        the simulation's validation is skipped."""
         sim = self.sim
         robot_u = None if robot_actions is None else robot_actions * self.robot_action_scale
         group_u = None
@@ -570,7 +580,8 @@ class SwarmEnv(pettingzoo.ParallelEnv):
             if self.shape_control:
                 sim.ellipses = self._shaped_ellipses(group_actions[:, 2:])
         try:
-            out = sim.step(robot_actions=robot_u, group_actions=group_u)
+            out = (sim._step(robot_u, group_u) if checked
+                   else sim.step(robot_actions=robot_u, group_actions=group_u))
         except Exception:
             sim.ellipses = old_ellipses
             raise
@@ -603,15 +614,16 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         robot_reward = rw.weighted_sum(robot_terms, rw.ROBOT_TERMS, self.reward_weights)
         self._robot_distance = distance
         self._arrived |= at_goal
-        g_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2], axis=1)
         group_terms = group_reward = group_obs = robot_obs = None
         if self._groups_act:
+            # the groups' distances feed only their own progress term
+            g_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2], axis=1)
             group_terms = rw.group_terms(self._group_distance, g_distance,
                                          self._group_overlap_areas(), sim.dt,
                                          robot_reward, sim.group_of)
             group_reward = rw.weighted_sum(group_terms, rw.GROUP_TERMS, self.reward_weights)
             group_obs = self.observer.groups(sim, at_goal)
-        self._group_distance = g_distance
+            self._group_distance = g_distance
         if self._robots_act:
             # the neighbour query reuses the world's KD-tree when the points are the bodies
             robot_obs = self.observer.robots(sim)
@@ -635,6 +647,16 @@ class SwarmEnv(pettingzoo.ParallelEnv):
     @staticmethod
     def _infos(names: list[str], term_names: tuple[str, ...], terms: np.ndarray,
                metrics: dict[str, float], summary: dict | None) -> dict[str, dict]:
+        # one comprehension over the term columns builds each agent's dicts at once
+        cols = terms.T.tolist()
+        if len(term_names) == 4 and summary is None:
+            a, b, c, d = term_names
+            return {name: {"reward_terms": {a: w, b: x, c: y, d: z}, "metrics": metrics}
+                    for name, w, x, y, z in zip(names, *cols, strict=True)}
+        if len(term_names) == 3 and summary is None:
+            a, b, c = term_names
+            return {name: {"reward_terms": {a: w, b: x, c: y}, "metrics": metrics}
+                    for name, w, x, y in zip(names, *cols, strict=True)}
         term_dicts = _term_dicts(term_names, terms.tolist())
         if summary is None:
             per_agent = [{"reward_terms": rt, "metrics": metrics} for rt in term_dicts]

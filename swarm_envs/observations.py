@@ -359,58 +359,6 @@ def _neighbor_indices(points: np.ndarray, k: int, sensing_radius: float,
     return np.take_along_axis(idx, keep, axis=1)
 
 
-def _neighbor_indices_from_pairs(pairs: np.ndarray, points: np.ndarray, k: int,
-                                 sensing_radius: float) -> np.ndarray:
-    """``_neighbor_indices`` from a list of candidate pairs (M, 2), ``i < k``, sorted by
-    ``i`` (``SwarmSim.neighbor_pairs``), that holds every pair of ``points`` closer than
-    ``sensing_radius``: no second spatial search.
-
-    Each pair is entered in both of its robots' rows of a dense (N, D) table of squared
-    distances (D the largest degree; the pairs are grouped by ``i`` already, a stable
-    sort groups them by ``k``), and a row-wise stable argsort picks the nearest ``k``.
-    The cut ``d^2 < R^2`` on ``(x_i - x_k)^2 + (y_i - y_k)^2`` is the KD-tree query's own.
-    """
-    n = len(points)
-    out = np.full((n, k), n, dtype=np.intp)
-    if len(pairs) == 0:
-        return out
-    i, j = pairs[:, 0], pairs[:, 1]
-    x, y = points[:, 0], points[:, 1]
-    d2 = x[i] - x[j]
-    dy = y[i] - y[j]
-    d2 *= d2
-    dy *= dy
-    d2 += dy
-    if sensing_radius != math.inf:
-        near = d2 < sensing_radius * sensing_radius
-        if not near.all():
-            i, j, d2 = i[near], j[near], d2[near]
-            if len(i) == 0:
-                return out
-    m = len(i)
-    deg_i = np.bincount(i, minlength=n)
-    deg_j = np.bincount(j, minlength=n)
-    width = int((deg_i + deg_j).max())
-    dist = np.full((n, width), np.inf)
-    index = np.full((n, width), n, dtype=np.intp)
-    # slots 0 .. deg_i - 1 of row r: the pairs (r, j); then those (i, r)
-    at = np.arange(m)
-    slot_i = at - (np.cumsum(deg_i) - deg_i)[i]
-    dist[i, slot_i] = d2
-    index[i, slot_i] = j
-    by_j = np.argsort(j, kind="stable")
-    js = j[by_j]
-    slot_j = at - (np.cumsum(deg_j) - deg_j)[js] + deg_i[js]
-    dist[js, slot_j] = d2[by_j]
-    index[js, slot_j] = i[by_j]
-    take = min(k, width)
-    order = np.argsort(dist, axis=1, kind="stable")[:, :take]
-    # take_along_axis as one flat take (cheaper)
-    order += (np.arange(n) * width)[:, None]
-    out[:, :take] = np.take(index, order)
-    return out
-
-
 def _neighbor_entries_into(dest: np.ndarray, idx: np.ndarray, points: np.ndarray,
                            velocities: np.ndarray, group_of: np.ndarray) -> None:
     """Write the ``(N, K, 6)`` neighbour entries (NEIGHBOR_COLUMNS) of the neighbour
@@ -436,6 +384,89 @@ def _neighbor_entries_into(dest: np.ndarray, idx: np.ndarray, points: np.ndarray
     groups[n] = -1
     np.equal(np.take(groups, idx), group_of[:, None], out=dest[..., 4], casting="unsafe")
     dest[..., 5] = present
+
+
+def _neighbor_block_from_pairs(dest: np.ndarray, pairs: np.ndarray, points: np.ndarray,
+                               velocities: np.ndarray, group_of: np.ndarray, k: int,
+                               sensing_radius: float) -> None:
+    """``_neighbor_entries_into`` of the neighbours found in a list of candidate pairs
+    (M, 2), ``i < k``, sorted by ``i`` (``SwarmSim.neighbor_pairs``), that holds every
+    pair of ``points`` closer than ``sensing_radius``: no second spatial search. Writes
+    the ``(N, k, 6)`` entries into ``dest`` (a float32 view), scattering only the real
+    entries (about 3 per robot in a crowd, against ``k`` slots) into a zeroed block.
+
+    Each pair within ``sensing_radius`` is an entry of both its robots' rows; the entries
+    are ordered by (row, squared distance, direction, pair index) - the order of the
+    dense-table version: the pairs ``(r, j)`` before the pairs ``(i, r)`` at equal
+    distances, each in list order - and the first ``k`` of each row fill its slots. The
+    order comes from one sort of unique integer keys built from the distances' dense
+    ranks (an unstable sort of unique keys is as deterministic as a stable one, and
+    several times cheaper than two stable sorts once there are some hundred pairs)."""
+    n = len(points)
+    dest[...] = 0.0
+    if len(pairs) == 0:
+        return
+    i, j = pairs[:, 0], pairs[:, 1]
+    x, y = points[:, 0], points[:, 1]
+    d2 = x[i] - x[j]
+    dy = y[i] - y[j]
+    d2 *= d2
+    dy *= dy
+    d2 += dy
+    if sensing_radius != math.inf:
+        near = d2 < sensing_radius * sensing_radius
+        if not near.all():
+            i, j, d2 = i[near], j[near], d2[near]
+    m = len(i)
+    if m == 0:
+        return
+    rows = np.concatenate([i, j])
+    cols = np.concatenate([j, i])
+    if m <= 320:
+        # few entries: two stable sorts (by distance, then by row) are the cheapest
+        by_d = np.argsort(np.concatenate([d2, d2]), kind="stable")
+        rows = rows[by_d]
+        by_row = np.argsort(rows, kind="stable")
+        rows = rows[by_row]
+        cols = cols[by_d[by_row]]
+    else:
+        by_d = np.argsort(d2)
+        sd = d2[by_d]
+        dense = np.empty(m, dtype=np.intp)
+        dense[0] = 0
+        np.cumsum(sd[1:] != sd[:-1], out=dense[1:])
+        rank = np.empty(m, dtype=np.intp)
+        rank[by_d] = dense
+        # key = ((row * m + rank) * 2m + position): unique, in the order above
+        key = rows.astype(np.int64)
+        key *= m
+        key[:m] += rank
+        key[m:] += rank
+        key *= 2 * m
+        key += np.arange(2 * m)
+        order = np.argsort(key)
+        rows = rows[order]
+        cols = cols[order]
+    deg = np.bincount(rows, minlength=n)
+    start = np.cumsum(deg)
+    start -= deg
+    slot = np.arange(len(rows))
+    slot -= start[rows]
+    if int(deg.max()) > k:
+        keep = slot < k
+        rows, cols, slot = rows[keep], cols[keep], slot[keep]
+    # (dx, dy, dvx, dvy, group, 0) differences: the group column is 0 for the same group
+    # and the zero column becomes the mask
+    state = np.empty((n, 6))
+    state[:, 0:2] = points
+    state[:, 2:4] = velocities
+    state[:, 4] = group_of
+    state[:, 5] = 0.0
+    e = np.take(state, cols, axis=0)
+    e -= np.take(state, rows, axis=0)
+    np.equal(e[:, 4], 0.0, out=e[:, 4])
+    e[:, 5] = 1.0
+    dest[rows, slot] = e
 
 
 # ------------------------------------------------------------------------ observations
@@ -492,7 +523,7 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
                         tree: cKDTree | None, pairs: np.ndarray | None = None
                         ) -> np.ndarray:
     """``robot_observations``; ``pairs``, if given, replaces the neighbour query (see
-    ``_neighbor_indices_from_pairs``)."""
+    ``_neighbor_block_from_pairs``)."""
     n = len(points)
     g = len(ellipses)
     points = np.asarray(points, dtype=float)
@@ -517,9 +548,13 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
     if k > 0:
         block = out[:, 16:16 + 6 * k]
         if n > 1:
-            idx = (_neighbor_indices(points, k, sensing_radius, tree) if pairs is None
-                   else _neighbor_indices_from_pairs(pairs, points, k, sensing_radius))
-            _neighbor_entries_into(block.reshape(n, k, 6), idx, points, velocities, group_of)
+            if pairs is None:
+                idx = _neighbor_indices(points, k, sensing_radius, tree)
+                _neighbor_entries_into(block.reshape(n, k, 6), idx, points, velocities,
+                                       group_of)
+            else:
+                _neighbor_block_from_pairs(block.reshape(n, k, 6), pairs, points, velocities,
+                                           group_of, k, sensing_radius)
         else:
             block[:] = 0.0
 
@@ -549,8 +584,15 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
             block[:] = 0.0
 
     if low is not None and high is not None:
-        np.clip(out, low, high, out=out)
+        _clip_into(out, low, high)
     return out
+
+
+def _clip_into(out: np.ndarray, low: np.ndarray, high: np.ndarray) -> None:
+    """``np.clip(out, low, high, out=out)`` (for ``low <= high``) as two ufunc calls:
+    several times cheaper than ``np.clip`` with array bounds, NaN kept alike."""
+    np.minimum(out, high, out=out)
+    np.maximum(out, low, out=out)
 
 
 def group_observations(

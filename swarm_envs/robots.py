@@ -97,6 +97,18 @@ def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
     return v * scale[:, None]
 
 
+def _clip_rows(v: np.ndarray, limit: float) -> np.ndarray:
+    """``_clip_norm`` in place on a fresh float64 (N, 2) ``v`` the caller owns: the factor
+    ``limit / max(norm, limit)`` is exactly 1 for rows at or under the limit and the same
+    ``limit / norm`` otherwise, so the result is bit-identical, in four array operations
+    instead of a boolean gather and scatter."""
+    norm = np.hypot(v[:, 0], v[:, 1])
+    np.maximum(norm, limit, out=norm)
+    np.divide(limit, norm, out=norm)
+    v *= norm[:, None]
+    return v
+
+
 def _unit(heading: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(heading), np.sin(heading)], axis=1)
 
@@ -166,9 +178,16 @@ class Holonomic:
         omega_cmd : (N,) array
             Zeros.
         """
-        u, vel, heading, omega, dt = _inputs(u, vel, heading, omega, dt)
-        accel = _clip_norm(u, self.max_accel)
-        return _clip_norm(vel + accel * dt, self.max_speed), np.zeros(u.shape[0])
+        return self._command(*_inputs(u, vel, heading, omega, dt))
+
+    def _command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
+                 omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``command`` on inputs already valid (finite float64 arrays of matching shapes,
+        as the simulation passes them); ``u`` is not modified."""
+        accel = _clip_rows(u.copy(), self.max_accel)
+        accel *= dt
+        accel += vel
+        return _clip_rows(accel, self.max_speed), np.zeros(len(u))
 
     def control_points(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
         """The body centres, (N, 2) (a copy of ``pos``)."""
@@ -221,8 +240,12 @@ class Kinematic:
         omega_cmd : (N,) array
             Zeros.
         """
-        u, vel, heading, omega, dt = _inputs(u, vel, heading, omega, dt)
-        return _clip_norm(u, self.max_speed), np.zeros(u.shape[0])
+        return self._command(*_inputs(u, vel, heading, omega, dt))
+
+    def _command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
+                 omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``command`` on inputs already valid; ``u`` is not modified."""
+        return _clip_rows(u.copy(), self.max_speed), np.zeros(len(u))
 
     def control_points(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
         """The body centres, (N, 2) (a copy of ``pos``)."""
@@ -300,7 +323,11 @@ class Unicycle:
         omega_cmd : (N,) array
             ``w``.
         """
-        u, vel, heading, omega, dt = _inputs(u, vel, heading, omega, dt)
+        return self._command(*_inputs(u, vel, heading, omega, dt))
+
+    def _command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
+                 omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``command`` on inputs already valid; ``u`` is not modified."""
         cos_h, sin_h = np.cos(heading), np.sin(heading)
         b = self.offset
         vp = (vel + (b * omega)[:, None] * np.stack([-sin_h, cos_h], axis=1)

@@ -47,10 +47,10 @@ def _check_action(name: str, value: object, shape: tuple[int, int]) -> np.ndarra
     arr = np.asarray(value)
     if arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.floating) and not np.issubdtype(arr.dtype, np.integer):
+    if arr.dtype.kind not in "fiu":  # np.floating or np.integer (bool is neither)
         raise TypeError(f"{name} must be a numeric array, got dtype {arr.dtype}")
     arr = arr.astype(np.float64)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
         raise ValueError(f"{name} has a non-finite value at row {bad}")
     return arr
@@ -160,11 +160,15 @@ class SwarmSim:
         self.tracker = MetricsTracker(self.group_of, self.n_groups, scenario.dt,
                                       scenario.max_speed, scenario.robot_radius)
         self._pair_i, self._pair_k = np.triu_indices(self.n_groups, k=1)
+        self._no_pairs = (np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp), np.empty(0))
+        # the models' unchecked command: the step hands them its own float64 arrays
+        self._command = getattr(self.model, "_command", self.model.command)
         self._last_overlap: tuple[np.ndarray, ...] | None = None
         self._pairs_cache: tuple | None = None
         # per-robot columns of the goal regions (see at_goal), gathered once per episode
         self._goal_rows_of: np.ndarray | None = None
         self._goal_rows_src: np.ndarray | None = None
+        self._inside_src: np.ndarray | None = None
         self.t = 0
 
     # ------------------------------------------------------------------ state
@@ -225,6 +229,7 @@ class SwarmSim:
         self._checkpoint_direction = unit[self.group_of]
         self._checkpoint_distance = self.checkpoint_distance[self.group_of]
         self._goal_rows_of = None
+        self._inside_src = None
         self._pairs_cache = None
         self.tracker.reset()
         self.last_world_step = None
@@ -323,7 +328,12 @@ class SwarmSim:
             robot_actions = _check_action("robot_actions", robot_actions, (self.n_robots, 2))
         if group_actions is not None:
             group_actions = _check_action("group_actions", group_actions, (self.n_groups, 2))
+        return self._step(robot_actions, group_actions)
 
+    def _step(self, robot_actions: np.ndarray | None, group_actions: np.ndarray | None
+              ) -> SimStep:
+        """``step`` on actions already valid: float64 arrays of the right shapes, finite
+        (``_check_action``'s output, or the env's own validated arrays)."""
         # both levels act on the same observed state, as an external policy does
         pairs = self._neighbor_pairs()
         u_groups = self.scripted_group_actions() if group_actions is None else group_actions
@@ -333,13 +343,13 @@ class SwarmSim:
             self.ellipses, self.group_velocities, u_groups, self.group_max_speed, self.dt,
             self.group_gains.max_accel)
         w = self.world
-        vel_cmd, omega_cmd = self.model.command(u_robots, w.velocities, w.headings,
-                                                w.angular_velocities, self.dt)
+        vel_cmd, omega_cmd = self._command(u_robots, w.velocities, w.headings,
+                                           w.angular_velocities, self.dt)
         result = w.step(vel_cmd, omega_cmd)
         self.last_world_step = result
         self.t += 1
         metrics = self._measure(result, pairs)
-        terminated = bool(metrics["at_goal_fraction"] >= 1.0)
+        terminated = metrics["at_goal_fraction"] >= 1.0
         truncated = (not terminated) and self.t >= self.scenario.max_cycles
         return SimStep(metrics, terminated, truncated)
 
@@ -348,10 +358,21 @@ class SwarmSim:
         """Sum of the pairwise intersection areas of the groups' ellipses now; the
         ellipses, pairs and areas are kept as ``_last_overlap`` for the groups' rewards."""
         e = self.ellipses
-        self._last_overlap = (e, np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp),
-                              np.empty(0))
-        if self.n_groups < 2:
+        self._last_overlap = (e, *self._no_pairs)
+        g = self.n_groups
+        if g < 2:
             return 0.0
+        if g == 2:
+            # one pair: geometry.bounding_circles_overlap's test in Python floats (the
+            # same operations in the same order, so the same outcome)
+            (x0, y0, _, s0, t0), (x1, y1, _, s1, t1) = e.tolist()
+            dx, dy = x0 - x1, y0 - y1
+            reach = max(s0, t0) + max(s1, t1)
+            if not math.sqrt(dx * dx + dy * dy) <= reach * (1.0 + 1e-9):
+                return 0.0
+            area = geometry.overlap_area_batched(e[0:1], e[1:2])
+            self._last_overlap = (e, self._pair_i, self._pair_k, area)
+            return float(area[0])
         a, b = e[self._pair_i], e[self._pair_k]
         close = geometry.bounding_circles_overlap(a, b)
         if not close.any():
@@ -366,13 +387,13 @@ class SwarmSim:
         here, from the world's own)."""
         w = self.world
         pos = w.positions
-        self.last_at_goal = at_goal = self.at_goal()
+        inside = self._inside_own_and_goal(pos)
+        self.last_at_goal = at_goal = inside[1]
         contacts = result.contact_pairs
         # The pre-step neighbour pairs plus the pairs now in contact hold the closest pair
         # whenever its gap is below delta - 2 v_max dt or below the contact tolerance.
         clearance = self._min_gap(pos, pairs, contacts)
-        own = _ellipse_columns(self.ellipses, self.group_of)
-        n_inside = int(np.count_nonzero(_inside_columns(pos, own)))
+        n_inside = int(np.count_nonzero(inside[0]))
         # checkpoint_passed: dot(position - origin, direction) >= distance
         rel = pos - self._checkpoint_origin
         rel *= self._checkpoint_direction
@@ -381,23 +402,44 @@ class SwarmSim:
             w.velocities, passed, at_goal, n_inside, _sorted_pair_keys(contacts, self.n_robots),
             result.stalled, self._overlap_area(), clearance)
 
+    def _inside_own_and_goal(self, pos: np.ndarray) -> np.ndarray:
+        """(2, N): row 0 whether each robot is inside its own group's ellipse, row 1
+        whether it is inside its goal region (``at_goal``): both tests in one pass over
+        the columns of a (6, 2G) table of the ellipses and the regions (the regions' trig
+        once per episode), gathered by a (2, N) index."""
+        regions = self.goal_regions
+        g = self.n_groups
+        if self._inside_src is not regions:
+            table = np.empty((6, 2 * g))
+            table[:, g:] = _ellipse_columns(regions, np.arange(g))
+            self._inside_table = table
+            self._inside_index = np.stack([self.group_of, self.group_of + g])
+            self._inside_src = regions
+        table = self._inside_table
+        e = self.ellipses
+        table[0:2, :g] = e[:, 0:2].T
+        np.cos(e[:, 2], out=table[2, :g])
+        np.sin(e[:, 2], out=table[3, :g])
+        table[4:6, :g] = e[:, 3:5].T
+        return _inside_columns(pos, np.take(table, self._inside_index, axis=1))
+
     def _min_gap(self, pos: np.ndarray, *pair_lists: np.ndarray) -> float:
         """Smallest surface gap (centre distance - 2 r) over the rows of ``pair_lists``,
         ``inf`` if there are none: the squared distances from 1-D gathers of x and y
         (much cheaper than gathering rows), one square root at the end."""
-        best = math.inf
+        lists = [p for p in pair_lists if len(p)]
+        if not lists:
+            return math.inf
+        pairs = lists[0] if len(lists) == 1 else np.concatenate(lists)
         x, y = pos[:, 0], pos[:, 1]
-        for pairs in pair_lists:
-            if len(pairs):
-                i, k = pairs[:, 0], pairs[:, 1]
-                dx = x[i] - x[k]
-                dy = y[i] - y[k]
-                dx *= dx
-                dy *= dy
-                dx += dy
-                best = min(best, float(dx.min()))
+        i, k = pairs[:, 0], pairs[:, 1]
+        dx = x[i] - x[k]
+        dy = y[i] - y[k]
+        dx *= dx
+        dy *= dy
+        dx += dy
         # sqrt and - 2 r are monotone: the same as min over norm(...) - 2 r
-        return math.sqrt(best) - 2 * self.radius
+        return math.sqrt(float(dx.min())) - 2 * self.radius
 
     def at_goal(self) -> np.ndarray:
         """(N,) True for robots inside their group's goal region."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 
 import numpy as np
@@ -494,3 +495,135 @@ def test_builder_matches_the_reference_on_a_running_sim(model) -> None:
         _assert_same_neighbors(got, want, ob.n_neighbors)
         # fresh arrays every call, not views of a reused buffer
         assert not np.shares_memory(got, e.robot_observations())
+
+
+# ----------------------------------------------------------- neighbours from pair lists
+def _dense_neighbor_indices_from_pairs(pairs: np.ndarray, points: np.ndarray, k: int,
+                                 sensing_radius: float) -> np.ndarray:
+    """The previous pair-list neighbour search (a dense table per robot), kept as the
+    reference of ``_neighbor_block_from_pairs``: (N, k) indices, ``N`` for padding.
+
+    Each pair is entered in both of its robots' rows of a dense (N, D) table of squared
+    distances (D the largest degree; the pairs are grouped by ``i`` already, a stable
+    sort groups them by ``k``), and a row-wise stable argsort picks the nearest ``k``.
+    The cut ``d^2 < R^2`` on ``(x_i - x_k)^2 + (y_i - y_k)^2`` is the KD-tree query's own.
+    """
+    n = len(points)
+    out = np.full((n, k), n, dtype=np.intp)
+    if len(pairs) == 0:
+        return out
+    i, j = pairs[:, 0], pairs[:, 1]
+    x, y = points[:, 0], points[:, 1]
+    d2 = x[i] - x[j]
+    dy = y[i] - y[j]
+    d2 *= d2
+    dy *= dy
+    d2 += dy
+    if sensing_radius != math.inf:
+        near = d2 < sensing_radius * sensing_radius
+        if not near.all():
+            i, j, d2 = i[near], j[near], d2[near]
+            if len(i) == 0:
+                return out
+    m = len(i)
+    deg_i = np.bincount(i, minlength=n)
+    deg_j = np.bincount(j, minlength=n)
+    width = int((deg_i + deg_j).max())
+    dist = np.full((n, width), np.inf)
+    index = np.full((n, width), n, dtype=np.intp)
+    # slots 0 .. deg_i - 1 of row r: the pairs (r, j); then those (i, r)
+    at = np.arange(m)
+    slot_i = at - (np.cumsum(deg_i) - deg_i)[i]
+    dist[i, slot_i] = d2
+    index[i, slot_i] = j
+    by_j = np.argsort(j, kind="stable")
+    js = j[by_j]
+    slot_j = at - (np.cumsum(deg_j) - deg_j)[js] + deg_i[js]
+    dist[js, slot_j] = d2[by_j]
+    index[js, slot_j] = i[by_j]
+    take = min(k, width)
+    order = np.argsort(dist, axis=1, kind="stable")[:, :take]
+    # take_along_axis as one flat take (cheaper)
+    order += (np.arange(n) * width)[:, None]
+    out[:, :take] = np.take(index, order)
+    return out
+
+
+def _block_of_pairs(pairs, points, velocities, group_of, k, radius):
+    n = len(points)
+    dest = np.full((n, k, 6), np.nan, dtype=np.float32)  # every slot must be written
+    obs_mod._neighbor_block_from_pairs(dest, pairs, points, velocities, group_of, k, radius)
+    return dest
+
+
+def _dense_block(pairs, points, velocities, group_of, k, radius):
+    n = len(points)
+    dest = np.empty((n, k, 6), dtype=np.float32)
+    idx = _dense_neighbor_indices_from_pairs(pairs, points, k, radius)
+    obs_mod._neighbor_entries_into(dest, idx, points, velocities, group_of)
+    return dest
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize(("n", "spread", "k"), [
+    (2, 1.0, 4), (12, 2.0, 3), (40, 4.0, 8), (60, 3.0, 2), (150, 6.0, 8), (300, 8.0, 5),
+])
+def test_neighbor_block_matches_the_dense_version(seed, n, spread, k) -> None:
+    """Exactly the entries of the previous dense-table search, ties included (coincident
+    robots, a lattice of equal distances), on both sort paths (few and many pairs)."""
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-spread, spread, (n, 2))
+    if seed % 3 == 1 and n > 3:
+        points[1] = points[0]
+        points[3] = points[0]
+    elif seed % 3 == 2:
+        side = int(np.ceil(np.sqrt(n)))
+        points = np.stack(np.divmod(np.arange(n), side), axis=1) * 0.5
+    velocities = rng.normal(0, 0.3, (n, 2))
+    group_of = rng.integers(0, 3, n)
+    for radius in (0.8, 1.5, np.inf):
+        reach = 3.0 if np.isinf(radius) else radius * 1.3
+        pairs = _pairs_within(points, reach)
+        got = _block_of_pairs(pairs, points, velocities, group_of, k, radius)
+        want = _dense_block(pairs, points, velocities, group_of, k, radius)
+        np.testing.assert_array_equal(got, want)
+
+
+def test_neighbor_block_sort_paths_agree() -> None:
+    """The two sorts (few pairs: two stable sorts; many: unique integer keys) order the
+    same pairs alike, ties included."""
+    rng = np.random.default_rng(7)
+    side = 30
+    points = np.stack(np.divmod(np.arange(side * side), side), axis=1) * 0.5
+    points[:10] = points[0]  # a pile of coincident robots
+    velocities = rng.normal(0, 0.3, (len(points), 2))
+    group_of = rng.integers(0, 4, len(points))
+    pairs = _pairs_within(points, 1.2)
+    assert len(pairs) > 320
+    want = _dense_block(pairs, points, velocities, group_of, 8, 1.1)
+    np.testing.assert_array_equal(
+        _block_of_pairs(pairs, points, velocities, group_of, 8, 1.1), want)
+    # the same rows from a shorter list (the few-pairs path) of the first robots
+    few = pairs[pairs.max(axis=1) < 40]
+    assert 45 < len(few) <= 320
+    np.testing.assert_array_equal(
+        _block_of_pairs(few, points[:40], velocities[:40], group_of[:40], 8, 1.1),
+        _dense_block(few, points[:40], velocities[:40], group_of[:40], 8, 1.1))
+
+
+def test_neighbor_block_edge_cases() -> None:
+    points = np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 0.0]])
+    vel = np.zeros((3, 2))
+    groups = np.array([0, 1, 0])
+    empty = np.empty((0, 2), dtype=np.intp)
+    # no pairs, or every pair beyond the radius: all padding
+    assert not _block_of_pairs(empty, points, vel, groups, 4, 1.0).any()
+    far = np.array([[0, 1], [1, 2]])
+    assert not _block_of_pairs(far, points, vel, groups, 4, 1.0).any()
+    # one robot
+    assert not _block_of_pairs(empty, points[:1], vel[:1], groups[:1], 2, np.inf).any()
+    # coincident robots are each other's neighbours at distance 0, same group, mask 1
+    got = _block_of_pairs(np.array([[0, 1], [0, 2], [1, 2]]), points, vel, groups, 1, 1.0)
+    np.testing.assert_array_equal(got[0, 0], [0, 0, 0, 0, 1, 1])
+    np.testing.assert_array_equal(got[2, 0], [0, 0, 0, 0, 1, 1])
+    assert not got[1].any()

@@ -260,3 +260,52 @@ def test_bad_command_inputs_are_named(model):
         model.control_points(np.zeros(2), heading)
     with pytest.raises(ValueError, match="omega must be finite"):
         model.control_velocities(vel, heading, np.array([0.0, np.nan]))
+
+
+# ------------------------------------------------------------ the simulation's fast path
+def _reference_command(model, u, vel, heading, omega, dt):
+    """The commands as computed before the speed work (``_clip_norm`` on each call)."""
+    from swarm_envs.robots import _clip_norm
+
+    if isinstance(model, Holonomic):
+        return _clip_norm(vel + _clip_norm(u, model.max_accel) * dt, model.max_speed)
+    if isinstance(model, Kinematic):
+        return _clip_norm(u, model.max_speed)
+    return None
+
+
+@pytest.mark.parametrize("name", sorted(ROBOT_MODELS))
+def test_unchecked_command_is_bit_identical(name):
+    model = make_robot_model(name)
+    rng = np.random.default_rng(5)
+    n = 500
+    u = rng.normal(0, 4, (n, 2))
+    u[:5] = 0.0                                   # zero rows
+    u[5] = [model.max_speed if name == "kinematic" else model.max_accel, 0.0]  # at the cap
+    u[6] = [3.0, 4.0]                             # norm exactly 5
+    vel = rng.normal(0, 0.6, (n, 2))
+    vel[7] = [0.6, 0.8]                           # speed exactly 1
+    heading, omega = rng.uniform(-4, 4, n), rng.normal(0, 2, n)
+    u_before = u.copy()
+    v_fast, w_fast = model._command(u, vel, heading, omega, DT)
+    v_pub, w_pub = model.command(u, vel, heading, omega, DT)
+    assert np.array_equal(u, u_before)           # the caller's array is not modified
+    assert np.array_equal(v_fast, v_pub) and np.array_equal(w_fast, w_pub)
+    want = _reference_command(model, u, vel, heading, omega, DT)
+    if want is not None:
+        assert np.array_equal(v_fast, want)
+        assert np.array_equal(w_fast, np.zeros(n))
+
+
+def test_clip_rows_matches_clip_norm():
+    from swarm_envs.robots import _clip_norm, _clip_rows
+
+    rng = np.random.default_rng(6)
+    v = rng.normal(0, 2, (2000, 2))
+    v[:3] = 0.0
+    v[3] = [1.0, 0.0]
+    v[4] = [0.6, -0.8]
+    for limit in (1.0, 0.3, 7.5):
+        want = _clip_norm(v, limit)
+        got = _clip_rows(v.copy(), limit)
+        assert np.array_equal(got, want)

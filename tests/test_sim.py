@@ -597,3 +597,44 @@ def test_neighbor_pairs_are_searched_once_per_state_and_handed_out_fresh():
     assert len(other) <= len(sim._neighbor_pairs())
     sim.reset(1)
     assert sim._pairs_cache is None or sim._pairs_cache[1] is sim.positions
+
+
+def test_fused_inside_tests_match_the_separate_ones():
+    from swarm_envs.sim import _ellipse_columns, _inside_columns
+
+    for name, kw in (("headon", {"n_robots": 30}), ("scale", {"n_robots": 80, "n_groups": 8})):
+        sim = make(name, seed=4, **kw)
+        rng = np.random.default_rng(1)
+        for _ in range(5):
+            sim.step(group_actions=rng.uniform(-3, 3, (sim.n_groups, 2)))
+            pos = sim.positions
+            both = sim._inside_own_and_goal(pos)
+            own = _inside_columns(pos, _ellipse_columns(sim.ellipses, sim.group_of))
+            np.testing.assert_array_equal(both[0], own)
+            np.testing.assert_array_equal(both[1], sim.at_goal())
+        # the goal regions change identity at reset: the table follows
+        sim.goal_regions = sim.goal_regions.copy()
+        sim.goal_regions[:, :2] = sim.positions[:sim.n_groups]
+        np.testing.assert_array_equal(sim._inside_own_and_goal(sim.positions)[1],
+                                      sim.at_goal())
+
+
+def test_two_group_overlap_matches_the_batched_test():
+    """The float pre-test of two groups gives geometry's outcome, near tangency too."""
+    sim = make("headon", n_robots=10)
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        e = np.column_stack([rng.uniform(-3, 3, (2, 2)), rng.uniform(-4, 4, 2),
+                             rng.uniform(0.2, 2, (2, 2))])
+        if rng.random() < 0.5:
+            # the second centre at the bounding circles' reach, within rounding
+            reach = e[0, 3:].max() + e[1, 3:].max()
+            angle = rng.uniform(-np.pi, np.pi)
+            scale = 1.0 + rng.choice([-2e-9, -1e-9, 0.0, 1e-9, 2e-9, 1e-12])
+            e[1, :2] = e[0, :2] + reach * scale * np.array([np.cos(angle), np.sin(angle)])
+        sim.ellipses = e
+        close = bool(geometry.bounding_circles_overlap(e[0], e[1]))
+        want = float(geometry.overlap_area_batched(e[:1], e[1:])[0]) if close else 0.0
+        assert sim._overlap_area() == want
+        last = sim._last_overlap
+        assert last[0] is e and len(last[1]) == len(last[3]) == int(close)
