@@ -494,17 +494,15 @@ class MetricsTracker:
         ``keys`` (kept as the previous keys) and ``vel`` (as :attr:`_last_vel`, an
         identity tag for :attr:`_last_slow`)."""
         n = self.n_robots
-        # np.linalg.norm(., axis=1) as x * x + y * y on the columns (the same sums)
-        vx, vy = vel[:, 0], vel[:, 1]
-        speed = vx * vx
-        speed += vy * vy
+        # np.linalg.norm(., axis=1) as x * x + y * y (the same sums), squares taken on
+        # the (N, 2) rows at once
+        sq = vel * vel
+        speed = np.add(sq[:, 0], sq[:, 1])
         np.sqrt(speed, out=speed)
-        dx = vx - self._prev_vel[:, 0]
-        dy = vy - self._prev_vel[:, 1]
-        dx *= dx
-        dy *= dy
-        dx += dy
-        accel = float(np.add.reduce(np.sqrt(dx, out=dx))) / n / self.dt
+        np.subtract(vel, self._prev_vel, out=sq)
+        sq *= sq
+        dv = np.add(sq[:, 0], sq[:, 1])
+        accel = float(np.add.reduce(np.sqrt(dv, out=dv))) / n / self.dt
         if not math.isfinite(accel) and not np.isfinite(vel).all():
             raise ValueError("velocities must be finite (no NaN or infinity)")
 

@@ -314,6 +314,27 @@ def _radial_distance_parts(px: np.ndarray, py: np.ndarray, cols: tuple[np.ndarra
     return np.subtract(r, border, out=r)
 
 
+def _radial_distance_is_finite(points: np.ndarray, table: np.ndarray) -> bool:
+    """A cheap sufficient condition for ``_radial_distance_parts`` of every point against
+    every group of ``_group_table`` to be finite: coordinates below 1e100 in magnitude,
+    semi-axes within [1e-100, 1e100], finite orientations.
+
+    Then the local coordinates stay below 4e100, ``r`` below 6e100, and ``rho`` is 0 (the
+    centre, handled), infinite (``r / rho = 0``) or at least ``sqrt(5e-324)`` (its square
+    is at least the smallest subnormal), so ``r / rho`` stays below 3e262 and ``phi`` is
+    finite. NaN fails every comparison and so the test."""
+    if points.size == 0:
+        return True
+    lo, hi = float(points.min()), float(points.max())
+    if not (-1e100 < lo and hi < 1e100):
+        return False
+    for x, y, c, s, a, b in table[:, 0:6].tolist():
+        if not (abs(x) < 1e100 and abs(y) < 1e100 and abs(c) <= 1.0 and abs(s) <= 1.0
+                and 1e-100 <= a <= 1e100 and 1e-100 <= b <= 1e100):
+            return False
+    return True
+
+
 def _group_table(ellipses: np.ndarray, group_velocities: np.ndarray) -> np.ndarray:
     """(G, 8) per-group rows ``x, y, cos theta, sin theta, s, t, vx, vy``: the trig once
     per group, then gathers of whole rows."""
@@ -561,7 +582,17 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
     # M other groups with the nearest borders (radial distance phi), own group excluded
     if m > 0:
         block = out[:, 16 + 6 * k:].reshape(n, m, 9)
-        if g > 1:
+        if g == 2 and _radial_distance_is_finite(points, table):
+            # one other group: nothing to rank. phi (finite here) would put it first and
+            # the own group (inf) second, then padding, as the general branch does
+            index = np.zeros((n, max(m, 2)), dtype=np.intp)
+            np.subtract(1, group_of, out=index[:, 0])
+            index[:, 1] = group_of
+            index = index[:, :m]
+            valid = np.zeros((n, m), dtype=bool)
+            valid[:, 0] = True
+            _group_entries_into(block, index, valid, points, table)
+        elif g > 1:
             cols = (table[:, 0], table[:, 1], table[:, 2], table[:, 3], table[:, 4],
                     table[:, 5])
             phi = _radial_distance_parts(points[:, 0, None], points[:, 1, None], cols)

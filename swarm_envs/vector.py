@@ -273,7 +273,9 @@ class SwarmVecEnv(VecEnv):
             w, k = divmod(i, self.agents_per_world)
             raise ValueError(f"action of slot {i} (world {w}, {self.agent_names[k]}) is not "
                              f"finite: {arr[i].tolist()}")
-        self._actions = np.clip(arr, -1.0, 1.0, out=arr)
+        # np.clip for finite values, without its Python-level dispatch
+        np.minimum(arr, 1.0, out=arr)
+        self._actions = np.maximum(arr, -1.0, out=arr)
 
     def step_wait(self) -> VecEnvStepReturn:
         """Step every world once with the stored actions; auto-reset the worlds that end.
@@ -293,29 +295,36 @@ class SwarmVecEnv(VecEnv):
         rewards = np.zeros(self.num_envs, np.float32)
         dones = np.zeros(self.num_envs, bool)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        # fresh observations, written once: a single world's own fresh array is returned
+        # as it is
+        obs_out = None if self.n_worlds == 1 else np.empty_like(self._obs)
+        robots = self.control == "robots"
         for w, env in enumerate(self.envs):
             rows = slice(w * A, (w + 1) * A)
-            if self.control == "robots":
-                out = env.step_arrays(robot_actions=actions[rows])
+            # the actions were validated and clipped by step_async: the env's checked path
+            if robots:
+                out = env._step_arrays(actions[rows], None, True)
                 obs, reward = out.robot_obs, out.robot_rewards
             else:
-                out = env.step_arrays(group_actions=actions[rows])
+                out = env._step_arrays(None, actions[rows], True)
                 obs, reward = out.group_obs, out.group_rewards
             truncated, summary = out.truncated, out.summary
             rewards[rows] = reward
-            if summary is None:
-                self._obs[rows] = obs
-                continue
-            dones[rows] = True
-            ended_seed = self.episode_seeds[w]
-            terminal = np.array(obs, dtype=np.float32)
-            for k in range(A):
-                infos[w * A + k] = {"terminal_observation": terminal[k],
-                                    "TimeLimit.truncated": bool(truncated),
-                                    "episode_metrics": summary,
-                                    "episode_seed": ended_seed}
-            self._obs[rows] = self._reset_world(w, self._next_seed(w))
-        return self._obs.copy(), rewards, dones, infos
+            if summary is not None:
+                dones[rows] = True
+                ended_seed = self.episode_seeds[w]
+                terminal = np.array(obs, dtype=np.float32)
+                for k in range(A):
+                    infos[w * A + k] = {"terminal_observation": terminal[k],
+                                        "TimeLimit.truncated": bool(truncated),
+                                        "episode_metrics": summary,
+                                        "episode_seed": ended_seed}
+                obs = self._reset_world(w, self._next_seed(w))
+            if obs_out is None:
+                obs_out = obs
+            else:
+                obs_out[rows] = obs
+        return obs_out, rewards, dones, infos
 
     # ---------------------------------------------------------------- attributes
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:

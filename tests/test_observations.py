@@ -627,3 +627,46 @@ def test_neighbor_block_edge_cases() -> None:
     np.testing.assert_array_equal(got[0, 0], [0, 0, 0, 0, 1, 1])
     np.testing.assert_array_equal(got[2, 0], [0, 0, 0, 0, 1, 1])
     assert not got[1].any()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_two_group_shortcut_is_bit_identical_to_ranking(seed, monkeypatch) -> None:
+    """With two groups the other one needs no ranking: the same bits (signed zeros of the
+    padding included) as the general branch, which the finiteness test falls back to."""
+    rng = np.random.default_rng(seed)
+    scene = list(_random_scene(rng, 40, 2))
+    points, ellipses = scene[0], scene[4]
+    points[0] = ellipses[1, :2]                     # at the other group's centre
+    points[1] = ellipses[1, :2] + 1e-300            # within rounding of it
+    for m in (1, 2, 3, 5):
+        fast = robot_observations(*scene, n_neighbors=3, n_nearby_groups=m)
+        with monkeypatch.context() as patch:
+            patch.setattr(obs_mod, "_radial_distance_is_finite", lambda *a: False)
+            slow = robot_observations(*scene, n_neighbors=3, n_nearby_groups=m)
+        np.testing.assert_array_equal(fast.view(np.uint32), slow.view(np.uint32))
+
+
+def test_radial_distance_finiteness_test() -> None:
+    rng = np.random.default_rng(0)
+    scene = _random_scene(rng, 30, 3)
+    points, ellipses, gvel = scene[0], scene[4], scene[5]
+    table = obs_mod._group_table(ellipses, gvel)
+    assert obs_mod._radial_distance_is_finite(points, table)
+    assert obs_mod._radial_distance_is_finite(np.empty((0, 2)), table)
+    for bad_points in (points * 1e101, np.where(points > 0, np.nan, points)):
+        assert not obs_mod._radial_distance_is_finite(bad_points, table)
+    for column, value in ((0, 2e100), (3, np.nan), (4, 1e-101), (5, 0.0), (5, np.inf)):
+        bad = table.copy()
+        bad[1, column] = value
+        assert not obs_mod._radial_distance_is_finite(points, bad)
+    # where it holds, phi is finite (extremes of the allowed ranges)
+    t = table.copy()
+    t[:, 4] = [1e-100, 1e100, 1.0]
+    t[:, 5] = [1e100, 1e-100, 1e-100]
+    t[0, 0:2] = 9.9e99
+    pts = np.vstack([points, [[-9.9e99, 9.9e99], t[1, 0:2], t[1, 0:2] + 1e-300]])
+    assert obs_mod._radial_distance_is_finite(pts, t)
+    with np.errstate(over="ignore"):  # rho overflows to inf there: phi = r
+        phi = obs_mod._radial_distance_parts(pts[:, 0, None], pts[:, 1, None],
+                                             tuple(t[:, c] for c in range(6)))
+    assert np.isfinite(phi).all()
