@@ -484,12 +484,13 @@ class MetricsTracker:
         return self._record(vel, passed_now, goal_now, int(np.count_nonzero(inside)), keys,
                             blocked, area, gap)
 
-    def _record(self, vel: NDArray[np.float64], passed_now: NDArray[np.bool_],
+    def _record(self, vel: NDArray[np.float64], passed_now: NDArray[np.bool_] | None,
                 goal_now: NDArray[np.bool_], n_inside: int, keys: NDArray[np.int64],
                 blocked: NDArray[np.bool_], area: float, gap: float) -> dict[str, float]:
         """The body of :meth:`update` on inputs already known to be valid: ``keys`` are
         the sorted unique contact keys ``i * N + k`` (``i < k``), ``n_inside`` the number
-        of robots inside their own ellipse. ``SwarmSim`` calls it directly with the
+        of robots inside their own ellipse; ``passed_now`` may be None once every robot
+        has passed (the latches are all set then). ``SwarmSim`` calls it directly with the
         arrays it built itself; nothing here keeps a reference to an argument except
         ``keys`` (kept as the previous keys) and ``vel`` (as :attr:`_last_vel`, an
         identity tag for :attr:`_last_slow`)."""

@@ -355,7 +355,14 @@ def _group_entries_into(dest: np.ndarray, index: np.ndarray, valid: np.ndarray,
     padded = np.empty((len(table), 9))
     padded[:, 0:8] = table
     padded[:, 8] = 1.0
-    e = np.take(padded, index, axis=0)  # (A, m, 9), float64 until the one cast into dest
+    _padded_group_entries_into(dest, index, valid, origin, padded)
+
+
+def _padded_group_entries_into(dest: np.ndarray, index: np.ndarray, valid: np.ndarray,
+                               origin: np.ndarray, padded: np.ndarray) -> None:
+    """``_group_entries_into`` from rows whose first 9 columns are ``_group_table``'s and
+    the mask 1 (``padded`` may be a column slice of a wider table)."""
+    e = np.take(padded[:, 0:9], index, axis=0)  # (A, m, 9), float64 until the cast
     e[..., 0:2] -= origin[:, None, :]
     if not valid.all():
         e *= valid[..., None]
@@ -550,18 +557,24 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
     points = np.asarray(points, dtype=float)
     velocities = np.asarray(velocities, dtype=float)
     group_of = np.asarray(group_of)
-    table = _group_table(ellipses, group_velocities)
+    # per group: _group_table's columns, the entry mask 1 and the goal, so that one
+    # table serves the own-group gather and the other-group entries
+    table = np.empty((g, 11))
+    table[:, 0:2] = ellipses[:, 0:2]
+    np.cos(ellipses[:, 2], out=table[:, 2])
+    np.sin(ellipses[:, 2], out=table[:, 3])
+    table[:, 4:6] = ellipses[:, 3:5]
+    table[:, 6:8] = group_velocities
+    table[:, 8] = 1.0
+    table[:, 9:11] = group_goals
     # one gather of the own group's row (its centre, shape, velocity and goal) per robot
-    own_table = np.empty((g, 10))
-    own_table[:, 0:8] = table
-    own_table[:, 8:10] = group_goals
-    own = np.take(own_table, group_of, axis=0)
+    own = np.take(table, group_of, axis=0)
     out = np.empty((n, 16 + 6 * k + 9 * m), dtype=np.float32)
     out[:, 0:2] = velocities
     np.subtract(points, own[:, 0:2], out=out[:, 2:4])
     out[:, 4:10] = own[:, 2:8]
     np.subtract(robot_goals, points, out=out[:, 10:12])
-    np.subtract(own[:, 8:10], points, out=out[:, 12:14])
+    np.subtract(own[:, 9:11], points, out=out[:, 12:14])
     np.cos(headings, out=out[:, 14], casting="unsafe")
     np.sin(headings, out=out[:, 15], casting="unsafe")
 
@@ -591,7 +604,7 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
             index = index[:, :m]
             valid = np.zeros((n, m), dtype=bool)
             valid[:, 0] = True
-            _group_entries_into(block, index, valid, points, table)
+            _padded_group_entries_into(block, index, valid, points, table)
         elif g > 1:
             cols = (table[:, 0], table[:, 1], table[:, 2], table[:, 3], table[:, 4],
                     table[:, 5])
@@ -610,7 +623,7 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
                         [index, np.zeros((n, m - take), dtype=index.dtype)], axis=1)
             else:
                 index, valid = _nearest_groups(phi, m)
-            _group_entries_into(block, index, valid, points, table)
+            _padded_group_entries_into(block, index, valid, points, table)
         else:
             block[:] = 0.0
 

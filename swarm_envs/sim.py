@@ -394,10 +394,12 @@ class SwarmSim:
         # whenever its gap is below delta - 2 v_max dt or below the contact tolerance.
         clearance = self._min_gap(pos, pairs, contacts)
         n_inside = int(np.count_nonzero(inside[0]))
-        # checkpoint_passed: dot(position - origin, direction) >= distance
-        rel = pos - self._checkpoint_origin
-        rel *= self._checkpoint_direction
-        passed = np.add(rel[:, 0], rel[:, 1]) >= self._checkpoint_distance
+        passed = None  # once every robot has passed, the tracker's latches need no flags
+        if self.tracker._n_passed < self.n_robots:
+            # checkpoint_passed: dot(position - origin, direction) >= distance
+            rel = pos - self._checkpoint_origin
+            rel *= self._checkpoint_direction
+            passed = np.add(rel[:, 0], rel[:, 1]) >= self._checkpoint_distance
         return self.tracker._record(
             w.velocities, passed, at_goal, n_inside, _sorted_pair_keys(contacts, self.n_robots),
             result.stalled, self._overlap_area(), clearance)
