@@ -617,7 +617,9 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         group_terms = group_reward = group_obs = robot_obs = None
         if self._groups_act:
             # the groups' distances feed only their own progress term
-            g_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2], axis=1)
+            g = sim.group_goals - sim.ellipses[:, :2]
+            g *= g
+            g_distance = np.sqrt(np.add(g[:, 0], g[:, 1]))  # norm(., axis=1)
             group_terms = rw.group_terms(self._group_distance, g_distance,
                                          self._group_overlap_areas(), sim.dt,
                                          robot_reward, sim.group_of)

@@ -306,6 +306,24 @@ def test_bad_action_names_the_agent_and_changes_nothing(agent, value, error, mes
         np.testing.assert_array_equal(o1[a], o2[a])
 
 
+@pytest.mark.parametrize(("robot", "group", "error", "message"), [
+    (np.array([[0.0, 0.0], [np.nan, 0.0], [0.0, 0.0], [0.0, 0.0]]), np.zeros((2, 2)),
+     ValueError, "row 1"),
+    (np.zeros((4, 2)), np.array([[0.0, np.inf], [0.0, 0.0]]), ValueError, "row 0"),
+    (np.zeros((4, 3)), np.zeros((2, 2)), ValueError, "shape"),
+])
+def test_step_arrays_keeps_validating_and_changes_nothing(robot, group, error, message) -> None:
+    """The array path hands its input to the validated simulation step (only the dict
+    path, whose actions the env checked itself, skips that check)."""
+    e = parallel_env("headon", "both", n_robots=4)
+    e.reset(seed=0)
+    e.step_arrays(np.full((4, 2), 0.5), np.full((2, 2), 0.5))
+    before = _snapshot(e)
+    with pytest.raises(error, match=message):
+        e.step_arrays(robot, group)
+    _assert_same(before, _snapshot(e))
+
+
 @pytest.mark.parametrize(("change", "message"), [
     ({"robot_9": np.zeros(2, np.float32)}, "robot_9"),
     ({"group_2": np.zeros(2, np.float32)}, "group_2"),
