@@ -539,7 +539,9 @@ class SwarmEnv(pettingzoo.ParallelEnv):
                                          out.metrics, out.summary))
                 obs.update(zip(self.group_agents, out.group_obs, strict=True))
         terminations = dict.fromkeys(names, out.terminated)
-        truncations = dict.fromkeys(names, out.truncated)
+        # the usual step: both all False, and a dict copy is cheaper than a second build
+        truncations = (terminations.copy() if out.truncated == out.terminated
+                       else dict.fromkeys(names, out.truncated))
         return obs, rewards, terminations, truncations, infos
 
     def step_arrays(self, robot_actions: np.ndarray | None = None,
