@@ -450,8 +450,9 @@ def _neighbor_block_from_pairs(dest: np.ndarray, pairs: np.ndarray, points: np.n
         return
     rows = np.concatenate([i, j])
     cols = np.concatenate([j, i])
-    if m <= 320:
-        # few entries: two stable sorts (by distance, then by row) are the cheapest
+    if m <= 320 or n * m * m >= 2**61:
+        # few entries: two stable sorts (by distance, then by row) are the cheapest (and
+        # the keys below would overflow int64 beyond some 10^6 robots)
         by_d = np.argsort(np.concatenate([d2, d2]), kind="stable")
         rows = rows[by_d]
         by_row = np.argsort(rows, kind="stable")

@@ -363,16 +363,18 @@ class SwarmSim:
         if g < 2:
             return 0.0
         if g == 2:
-            # one pair: geometry.bounding_circles_overlap's test in Python floats (the
-            # same operations in the same order, so the same outcome)
             (x0, y0, _, s0, t0), (x1, y1, _, s1, t1) = e.tolist()
-            dx, dy = x0 - x1, y0 - y1
-            reach = max(s0, t0) + max(s1, t1)
-            if not math.sqrt(dx * dx + dy * dy) <= reach * (1.0 + 1e-9):
-                return 0.0
-            area = geometry.overlap_area_batched(e[0:1], e[1:2])
-            self._last_overlap = (e, self._pair_i, self._pair_k, area)
-            return float(area[0])
+            # NaN semi-axes, where max and np.maximum differ, take the array path
+            if not math.isnan(s0 + t0 + s1 + t1):
+                # one pair: geometry.bounding_circles_overlap's test in Python floats
+                # (the same operations in the same order, so the same outcome)
+                dx, dy = x0 - x1, y0 - y1
+                reach = max(s0, t0) + max(s1, t1)
+                if not math.sqrt(dx * dx + dy * dy) <= reach * (1.0 + 1e-9):
+                    return 0.0
+                area = geometry.overlap_area_batched(e[0:1], e[1:2])
+                self._last_overlap = (e, self._pair_i, self._pair_k, area)
+                return float(area[0])
         a, b = e[self._pair_i], e[self._pair_k]
         close = geometry.bounding_circles_overlap(a, b)
         if not close.any():

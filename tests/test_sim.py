@@ -638,3 +638,7 @@ def test_two_group_overlap_matches_the_batched_test():
         assert sim._overlap_area() == want
         last = sim._last_overlap
         assert last[0] is e and len(last[1]) == len(last[3]) == int(close)
+    # a NaN semi-axis (where Python's max and np.maximum differ) takes the array path
+    e = np.array([[0.0, 0.0, 0.0, 1.0, np.nan], [0.5, 0.0, 0.0, 1.0, 1.0]])
+    sim.ellipses = e
+    assert sim._overlap_area() == 0.0 and not geometry.bounding_circles_overlap(e[0], e[1])
