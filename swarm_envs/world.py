@@ -19,7 +19,10 @@ models:
 
 Positions are in the world frame, headings in radians, unwrapped (they integrate the
 angular velocity and are never reduced to ``(-pi, pi]``). A step has no Python loop over
-robots; neighbour queries go through a KD-tree (``scipy.spatial.cKDTree``).
+robots. Neighbour queries go through a neighbour list (a Verlet list): one KD-tree query
+(``scipy.spatial.cKDTree``) at the radius needed plus a skin, whose pairs' distances are
+recomputed each step until some robot has moved half the skin; the pairs returned are
+exactly those of a fresh query (see :meth:`World._candidates`).
 """
 
 from __future__ import annotations
@@ -94,6 +97,13 @@ _MAX_SUBSTEPS = 64
 _COLLISION_BIAS = 1e-6
 _SOLVER_ITERATIONS = 10
 _MAX_STALL_ROUNDS = 50
+# Neighbour list (a Verlet list): one KD-tree query at the radius needed plus a skin of
+# this many robot radii serves the following steps, which only recompute the distances of
+# its pairs, until some robot has moved half the skin since the query. Robots move about
+# v dt per step (0.05 m at 1 m/s, dt = 0.05 s); with r = 0.25 m the 1 m skin lasts about
+# ten steps. On the benchmark's scenes at N = 1,000 and 10,000, skins of 2 to 4 r cost
+# about the same (4 r a little less), 1 r and 6 r clearly more.
+_SKIN_RADII = 4.0
 
 
 @dataclass(frozen=True)
@@ -247,15 +257,49 @@ def _sort_unique_pairs(pairs: np.ndarray, n: int) -> np.ndarray:
     return _decode(code, n)
 
 
-def _pair_distances(pos: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """Centre distances of ``pairs``: bit for bit ``np.linalg.norm(pos[i] - pos[k],
-    axis=1)`` (the same products and the same two-term sum), with ``take`` gathers that
-    cost a fraction of 2-D fancy indexing."""
-    diff = np.take(pos, pairs[:, 0], axis=0)
-    diff -= np.take(pos, pairs[:, 1], axis=0)
+def _distances(pos: np.ndarray, i: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Centre distances of the pairs ``(i[j], k[j])``: bit for bit ``np.linalg.norm(pos[i]
+    - pos[k], axis=1)`` (the same products and the same two-term sum), with ``take``
+    gathers that cost a fraction of 2-D fancy indexing (less with contiguous indices)."""
+    diff = np.take(pos, i, axis=0)
+    diff -= np.take(pos, k, axis=0)
     diff *= diff
     dist = diff[:, 0] + diff[:, 1]
     return np.sqrt(dist, out=dist)
+
+
+def _pair_distances(pos: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """Centre distances of the rows ``(i, k)`` of ``pairs`` (see :func:`_distances`)."""
+    return _distances(pos, pairs[:, 0], pairs[:, 1])
+
+
+def _select(pairs: np.ndarray, dist: np.ndarray,
+            max_distance: float) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of ``pairs`` and ``dist`` with ``dist < max_distance``, as new arrays.
+
+    ``take`` at the kept indices: boolean indexing of (M, 2) rows costs several times
+    more when the mask is irregular, as a distance filter's is.
+    """
+    keep = np.flatnonzero(dist < max_distance)
+    return pairs.take(keep, axis=0), dist.take(keep)
+
+
+@dataclass(frozen=True)
+class _NeighbourList:
+    """A Verlet list: the pairs closer than ``reach + skin`` at the ``anchor`` positions.
+
+    ``first`` and ``second`` are its pairs' columns (sorted lexicographically), ``dist``
+    their distances at the anchor; ``limit`` is the squared displacement from the anchor
+    up to which the list holds every pair closer than ``reach`` (see
+    :meth:`World._candidates`).
+    """
+
+    reach: float
+    anchor: np.ndarray
+    first: np.ndarray
+    second: np.ndarray
+    dist: np.ndarray
+    limit: float
 
 
 # ----------------------------------------------------------------------------- world
@@ -300,6 +344,14 @@ class World:
     iterations, ``collision_slop = 1e-3 * radius``): the same inputs give bitwise the same
     trajectory, also across processes. Robot bodies have mass 1 and an infinite moment,
     so contacts never spin them; their angular velocity is the commanded one.
+
+    Neighbour pairs (:meth:`neighbor_pairs`, the contact pairs, stall mode's candidates
+    while a step's moves fit in the skin) come from one neighbour list: a KD-tree query
+    at the largest radius asked for plus a skin of ``4 * radius``, kept while no robot
+    has moved more than half the skin from where it was at the query; a step then only
+    recomputes the distances of the list's pairs. The list is rebuilt after a reset, for
+    a larger radius, and after such a move. Which pairs are returned, in which order, and
+    their distances do not depend on it.
     """
 
     def __init__(self, radius: float, arena: Sequence[float],
@@ -327,6 +379,12 @@ class World:
         # neighbor_pairs call, typically at the same radius, filters that query's result.
         self._wanted_radius = 0.0
         self._asked_since_step = False
+        self._skin = _SKIN_RADII * self.radius
+        # Rounding allowance of the list's displacement test: distances computed at
+        # coordinates of magnitude x are off by a few ulp(x), far below this.
+        scale = max(abs(v) for v in self.arena) + self.radius
+        self._skin_margin = 1e-9 * self._skin + 1e-12 * scale
+        self._list_builds = 0
         self._install(np.empty((0, 2)), np.empty(0))
 
     # ------------------------------------------------------------------ state
@@ -488,6 +546,7 @@ class World:
         self._omega = _readonly(np.zeros(n))
         self._tree: cKDTree | None = None
         self._near: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._list: _NeighbourList | None = None
 
     # ------------------------------------------------------------------ geometry
     def _static_clearances(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -521,29 +580,65 @@ class World:
             self._tree = cKDTree(self._pos)
         return self._tree
 
+    def _candidates(self, reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pairs ``(i[j], k[j])``, ``i < k``, sorted lexicographically, among which are all
+        pairs closer than ``reach`` at the current positions, and their current centre
+        distances: three (M,) arrays (the first two may be the list's own, not to modify).
+
+        The neighbour list: a KD-tree query at ``reach + skin`` at earlier positions, the
+        anchor. If no robot has moved more than ``m <= skin / 2`` (less a rounding margin)
+        from its anchor position, a pair now closer than ``reach`` was closer than ``reach
+        + 2 m`` at the anchor (triangle inequality): the list holds it, and only the list's
+        pairs within ``reach + 2 m`` at the anchor need their distance recomputed. The list
+        is rebuilt when a robot has moved further, when a larger ``reach`` is asked for,
+        and after a reset.
+        """
+        pos = self._pos
+        held = self._list
+        if held is not None and held.reach >= reach:
+            step = pos - held.anchor
+            step *= step
+            moved = float((step[:, 0] + step[:, 1]).max(initial=0.0))
+            if moved <= held.limit:
+                cut = reach + 2.0 * math.sqrt(moved) + self._skin_margin
+                if cut >= held.reach + self._skin:
+                    first, second = held.first, held.second
+                else:
+                    near = np.flatnonzero(held.dist <= cut)
+                    first, second = held.first.take(near), held.second.take(near)
+                return first, second, _distances(pos, first, second)
+        found = self._kdtree().query_pairs(reach + self._skin, output_type="ndarray")
+        pairs = _sort_unique_pairs(found, self.n_robots)
+        # Contiguous columns: the gathers of every later step run faster.
+        first, second = pairs[:, 0].copy(), pairs[:, 1].copy()
+        dist = _distances(pos, first, second)
+        half = max(0.5 * self._skin - self._skin_margin, 0.0)
+        self._list = _NeighbourList(reach, pos, first, second, dist, half * half)
+        self._list_builds += 1
+        return first, second, dist
+
     def _pairs_below(self, max_distance: float,
                      query_distance: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Sorted pairs ``(i, k)``, ``i < k``, with centre distance below ``max_distance``,
         and those distances, at the current positions.
 
-        One KD-tree query per set of positions: its result, at ``max(max_distance,
-        query_distance)``, is kept until the positions change, and a call at a smaller
-        distance filters it. Membership is decided by the same test, ``distance <
-        max_distance`` on the same distances, whichever query found the pair; the rows of
-        the cache are never handed out (callers get masked or copied arrays).
+        One pass over the neighbour list (:meth:`_candidates`) per set of positions: its
+        result, at ``max(max_distance, query_distance)``, is kept until the positions
+        change, and a call at a smaller distance filters it. Membership is decided by the
+        same test, ``distance < max_distance`` on the same distances (bit for bit those of
+        a fresh query), whichever list or pass found the pair; the rows of the cache are
+        never handed out (callers get masked or copied arrays).
         """
         near = self._near
         if near is None or near[0] < max_distance:
             reach = max(max_distance, query_distance)
-            found = self._kdtree().query_pairs(reach, output_type="ndarray")
-            pairs = _sort_unique_pairs(found, self.n_robots)
-            dist = _pair_distances(self._pos, pairs)
-            keep = dist < reach
-            near = self._near = (reach, pairs[keep], dist[keep])
+            first, second, dist = self._candidates(reach)
+            keep = np.flatnonzero(dist < reach)
+            pairs = np.stack((first.take(keep), second.take(keep)), axis=1)
+            near = self._near = (reach, pairs, dist.take(keep))
         reach, pairs, dist = near
         if max_distance < reach:
-            keep = dist < max_distance
-            return pairs[keep], dist[keep]
+            return _select(pairs, dist, max_distance)
         return pairs.copy(), dist.copy()
 
     def _contacts(self) -> np.ndarray:
@@ -750,22 +845,33 @@ class World:
         clear_next = self._static_clearance(proposed[movers])
         moving[movers[(clear_next < r) & (clear_next < clear_now)]] = False
 
-        # Every pair that can overlap in any round is close in some combination of current
-        # and proposed positions, so one KD-tree over both gives all candidates up front;
-        # the rounds then only recompute distances over those candidate pairs.
-        points = np.vstack([pos, proposed[movers]])
-        owner = np.concatenate([np.arange(n), movers])
-        found = cKDTree(points).query_pairs(2 * r, output_type="ndarray")
-        a, b = owner[found[:, 0]], owner[found[:, 1]]
-        cand = _sorted_pairs(np.stack([a, b], axis=1)[a != b], n)
-        ci, ck = cand[:, 0], cand[:, 1]
-        d_now = np.linalg.norm(pos[ci] - pos[ck], axis=1)
+        # All candidate pairs up front; the rounds then only recompute distances over them.
+        # A pair that can overlap in some round, at some mix of current and proposed
+        # positions, is now closer than 2 r plus the two robots' moves (triangle
+        # inequality). While the moves fit in the neighbour list's skin, the list gives
+        # those pairs (and their current distances) without a new KD-tree; pairs that
+        # cannot overlap never conflict, so the rounds are the same as over the exact set.
+        # Faster moves take one KD-tree over both positions, pairs close in some mix.
+        shift = proposed[movers] - pos[movers]
+        shift *= shift
+        travel = math.sqrt(float((shift[:, 0] + shift[:, 1]).max(initial=0.0)))
+        if 2.0 * travel <= self._skin:
+            bound = (2.0 * r + 2.0 * travel) * (1.0 + 1e-9) + self._skin_margin
+            cand, d_now = self._pairs_below(bound, self._wanted_radius)
+        else:
+            points = np.vstack([pos, proposed[movers]])
+            owner = np.concatenate([np.arange(n), movers])
+            found = cKDTree(points).query_pairs(2 * r, output_type="ndarray")
+            a, b = owner[found[:, 0]], owner[found[:, 1]]
+            cand = _sorted_pairs(np.stack([a, b], axis=1)[a != b], n)
+            d_now = _pair_distances(pos, cand)
+        ci, ck = cand[:, 0].copy(), cand[:, 1].copy()
 
         blocked: list[np.ndarray] = []
         rounds = 0
         while len(cand):
             x = np.where(moving[:, None], proposed, pos)
-            d = np.linalg.norm(x[ci] - x[ck], axis=1)
+            d = _distances(x, ci, ck)
             # A pair where neither robot moves keeps d == d_now and never conflicts.
             conflict = (d < 2 * r) & (d < d_now)
             if not conflict.any():

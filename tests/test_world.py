@@ -465,6 +465,149 @@ def test_pair_helpers_match_the_straightforward_ones():
     assert world_module._pair_distances(np.zeros((3, 2)), empty).shape == (0,)
 
 
+
+# ----------------------------------------------------------------------------- neighbour list
+def crowding_velocities(rng, pos, top):
+    """Random velocities with a pull towards the origin: robots pile up in the middle."""
+    pull = -pos / np.maximum(np.linalg.norm(pos, axis=1, keepdims=True), 1e-9)
+    return 0.6 * top * pull + random_velocities(rng, len(pos), 0.6 * top)
+
+
+def stall_reference(world, vel, omega):
+    """Stall mode's candidates as they were before the neighbour list: a KD-tree over the
+    current and proposed positions, pairs within 2 r in some mix."""
+    r, pos = world.radius, world.positions
+    proposed = pos + vel * world.dt
+    movers = np.flatnonzero((vel != 0.0).any(axis=1))
+    points = np.vstack([pos, proposed[movers]])
+    owner = np.concatenate([np.arange(len(pos)), movers])
+    found = cKDTree(points).query_pairs(2 * r, output_type="ndarray")
+    a, b = owner[found[:, 0]], owner[found[:, 1]]
+    return world_module._sorted_pairs(np.stack([a, b], axis=1)[a != b], len(pos))
+
+
+LIST_RADII = (0.3, 2 * R + 0.002, 0.9, 1.3, 0.41, 1.29, 2.0, 0.7)
+
+
+@pytest.mark.parametrize("contact", CONTACT_MODELS)
+def test_neighbour_list_equals_a_fresh_query_over_long_crowded_runs(contact):
+    # Hundreds of steps of robots crowding into the middle (slide pushes, stall blocks),
+    # neighbour requests at changing radii (some beyond the list's reach, forcing a
+    # rebuild), steps without a request, and resets, one to a different robot count.
+    rng = np.random.default_rng(11)
+    n = 120
+    world = make(jittered_grid(n, 0.5, seed=11), contact=contact,
+                 obstacles=[0.3 * BOX + [3.8, 0.0]])
+    reach = 2 * R + world.contact_tolerance
+    steps = builds = 0
+    for episode, top in enumerate((1.0, 2.0, 0.5)):
+        for t in range(160):
+            if t % 7 != 3:                                  # some steps without a request
+                radii = LIST_RADII[t % 5:] + LIST_RADII[:t % 5]
+                for radius in radii[: 1 + t % 4]:
+                    assert_same_pairs(world.neighbor_pairs(radius),
+                                      fresh_pairs(world.positions, radius))
+            if t == 80:                                     # beyond the list's reach
+                assert_same_pairs(world.neighbor_pairs(3.5), fresh_pairs(world.positions, 3.5))
+            vel = crowding_velocities(rng, world.positions, top)
+            if contact == "stall":
+                # The list's candidates hold every pair the KD-tree over both positions finds.
+                want = stall_reference(world, vel, None) @ [n, 1]
+                travel = np.linalg.norm(vel * DT, axis=1).max()
+                got = world._pairs_below(2 * R + 2 * travel + 1e-9)[0] @ [n, 1]
+                assert np.isin(want, got).all()
+            result = world.step(vel, rng.normal(0, 1, n))
+            steps += 1
+            contacts = fresh_pairs(world.positions, reach)
+            if contact == "stall":
+                code = result.contact_pairs @ [n, 1]
+                assert np.isin(contacts @ [n, 1], code).all()
+                assert np.array_equal(np.unique(code), code)
+            else:
+                assert_same_pairs(result.contact_pairs, contacts)
+        builds += world._list_builds
+        # Fewer queries than steps, more than one: the list is kept and refreshed.
+        assert 1 < world._list_builds < 160 // 2
+        if contact == "slide":
+            assert world.min_clearance() < 0.05             # the crowd is packed
+        n = 120 if episode else 100
+        world = make(jittered_grid(n, 0.5, seed=20 + episode), contact=contact,
+                     obstacles=[0.3 * BOX + [3.8, 0.0]])
+        world.reset(jittered_grid(n, 0.45, seed=30 + episode))
+        assert_same_pairs(world.neighbor_pairs(0.9), fresh_pairs(world.positions, 0.9))
+    assert builds < steps
+
+
+@pytest.mark.parametrize("contact", CONTACT_MODELS)
+def test_neighbour_list_survives_resets_and_radius_increases(contact):
+    world = make(jittered_grid(90, 0.5, seed=3), contact=contact)
+    rng = np.random.default_rng(3)
+    for k, n in enumerate((90, 90, 40, 1, 2, 90)):
+        if k:
+            world.reset(jittered_grid(n, 0.46, seed=40 + k))
+        for radius in (0.6, 1.0, 1.8, 3.0, 0.5, 4.5):       # increasing, then back down
+            assert_same_pairs(world.neighbor_pairs(radius),
+                              fresh_pairs(world.positions, radius))
+            world.step(random_velocities(rng, n, 1.0), np.zeros(n))
+            assert_same_pairs(world.neighbor_pairs(radius),
+                              fresh_pairs(world.positions, radius))
+        np.testing.assert_allclose(world.clearances(),
+                                   cKDTree(world.positions).query(world.positions, k=2)[0][:, 1]
+                                   - 2 * R if n > 1 else [np.inf])
+
+
+def test_a_move_just_over_half_the_skin_rebuilds_the_list():
+    # Robots 0 and 1 start just outside radius + skin of each other and close in, each by
+    # just under half the skin (no rebuild, still apart), then a little further: just over
+    # half the skin, the list is rebuilt and the pair, now within the radius, is found.
+    world = make([[-2.0, 0.0], [2.0, 0.0], [0.0, 4.0]], contact="stall")
+    radius, half = 2.0, world._skin / 2
+    d0 = radius + world._skin + 1e-7
+    world.reset(np.array([[-d0 / 2, 0.0], [d0 / 2, 0.0], [0.0, 4.0]]))
+    assert world.neighbor_pairs(radius).shape == (0, 2)
+    built = world._list_builds
+    toward = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 0.0]]) / DT
+    world.step(toward * (half - 1e-6), np.zeros(3))
+    assert world.neighbor_pairs(radius).shape == (0, 2)
+    assert world._list_builds == built
+    world.step(toward * 2e-6, np.zeros(3))                  # now half + 1e-6 from the anchor
+    assert np.linalg.norm(world.positions[0] - world.positions[1]) < radius
+    assert world.neighbor_pairs(radius).tolist() == [[0, 1]]
+    assert world._list_builds == built + 1
+    # One robot alone just over half the skin also rebuilds.
+    world.step(np.array([[0.0, 0.0], [0.0, 0.0], [0.0, half + 1e-6]]) / DT, np.zeros(3))
+    world.neighbor_pairs(radius)
+    assert world._list_builds == built + 2
+
+
+@pytest.mark.parametrize("contact", CONTACT_MODELS)
+def test_steps_with_the_list_equal_steps_with_a_fresh_query_each_step(contact):
+    # A zero skin rebuilds the list at every step (a fresh KD-tree query each step) and
+    # sends every stall step through the KD-tree over current and proposed positions: the
+    # steps before the neighbour list. Fast robots send some steps of the default world
+    # there too.
+    n = 150
+    rng = np.random.default_rng(7)
+    worlds = [make(jittered_grid(n, 0.45, seed=7), contact=contact,
+                   obstacles=[0.3 * BOX + [4.2, 0.0]]) for _ in range(2)]
+    worlds[1]._skin = 0.0
+    for t in range(250):
+        top = 40.0 if t % 50 == 49 else 1.5
+        vel = crowding_velocities(rng, worlds[0].positions, top)
+        omega = rng.normal(0, 1, n)
+        radius = LIST_RADII[t % len(LIST_RADII)]
+        out = []
+        for world in worlds:
+            pairs = world.neighbor_pairs(radius)
+            result = world.step(vel, omega)
+            out.append((pairs, world.positions, world.velocities, world.headings,
+                        result.stalled, result.contact_pairs,
+                        np.array([result.substeps, result.stall_rounds])))
+        for a, b in zip(*out, strict=True):
+            assert np.array_equal(a, b)
+    assert worlds[1]._list_builds >= 250 > 3 * worlds[0]._list_builds
+
+
 def test_state_arrays_are_read_only_snapshots():
     world = make([[0.0, 0.0]])
     pos = world.positions
