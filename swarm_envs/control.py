@@ -8,14 +8,17 @@ forces") is here too. Every function takes arrays indexed by robot (N, ...) or b
 (G, ...); ellipses are (G, 5) arrays [x, y, theta, s, t] (see ``geometry``).
 
 Nothing here loops over robots; the only Python loops are over the few rounds of the
-batched ellipse intersection inside ``geometry``, and over the two orderings of a single
-close pair of groups, which is handled in floats (a batch of one costs more).
+batched ellipse intersection inside ``geometry`` (and over its pairs when there are only
+a few, solved in floats), and over the two orderings of a single close pair of groups,
+which is handled in floats (a batch of one costs more): with two groups the whole of
+eq. (5)-(6) runs in floats on geometry's one-pair solver.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields, is_dataclass
 
 import numpy as np
@@ -529,7 +532,7 @@ def _radial_distance_float(px: float, py: float, e: list[float]) -> float:
 
 def _pair_deviation(
     a: list[float], b: list[float], goal_a: list[float], goal_b: list[float],
-    crossings: list[list[float]], coincident: bool,
+    crossings: list[Sequence[float]], coincident: bool,
 ) -> tuple[tuple[float, float], tuple[float, float]]:
     """F_g(a, b) and F_g(b, a) of one pair, in floats: ``deviation_forces``' cases."""
     if crossings:
@@ -591,11 +594,19 @@ def deviation_forces(
     if g < 2:
         return fg, fg.copy()
     i, j = _group_pairs(g)
-    if g == 2:  # one pair: the bounding-circle test in floats
+    if g == 2:
+        # one pair (always so with two groups): the bounding-circle test, the
+        # intersection (geometry's one-pair solver) and the cases of the force in floats,
+        # without the overhead of a batch
         a, b = ellipses.tolist()
         if (math.hypot(a[0] - b[0], a[1] - b[1])
                 > (max(a[3], a[4]) + max(b[3], b[4])) * (1.0 + 1e-9)):
             return fg, fg.copy()
+        crossings, coincident = geometry._intersect_pair(a, b)
+        ga, gb = np.asarray(goals, dtype=float).tolist()
+        fa, fb = _pair_deviation(a, b, ga, gb, crossings, coincident)
+        return (np.array([fa, fb]),
+                np.array([[-fa[1], fa[0]], [-fb[1], fb[0]]]))
     else:
         cx, cy = ellipses[:, 0], ellipses[:, 1]
         large = np.maximum(ellipses[:, 3], ellipses[:, 4])
@@ -608,8 +619,7 @@ def deviation_forces(
     # the crossing points of a pair are the same seen from either group: solve once
     points, valid, coincident = geometry.intersect_batched(ellipses[i], ellipses[j])
     if len(i) == 1:
-        # a single pair (always so with two groups): the same cases in floats, without
-        # the overhead of a batch
+        # a single close pair: the same cases in floats
         m, n = int(i[0]), int(j[0])
         goals = np.asarray(goals, dtype=float)
         fg[m], fg[n] = _pair_deviation(

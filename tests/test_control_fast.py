@@ -99,6 +99,16 @@ def _perpendicular_right(v):
     return np.stack([v[..., 1], -v[..., 0]], axis=-1)
 
 
+def _numpy_intersect(a, b):
+    """``geometry.intersect_batched`` through its numpy batch (the implementation before
+    the float path for a few pairs): padded with far-apart pairs beyond that path's size."""
+    pad = geometry._FLOAT_PAIRS + 1
+    far = np.tile([[1e6, 0.0, 0.0, 1.0, 1.0]], (pad, 1))
+    points, valid, coincident = geometry.intersect_batched(np.vstack([a, far]),
+                                                           np.vstack([b, -far]))
+    return points[:len(a)], valid[:len(a)], coincident[:len(a)]
+
+
 def ref_deviation_forces(ellipses, goals):
     g = len(ellipses)
     fg = np.zeros((g, 2))
@@ -109,7 +119,7 @@ def ref_deviation_forces(ellipses, goals):
     i, j = i[close], j[close]
     if len(i) == 0:
         return fg, fg.copy()
-    points, valid, coincident = geometry.intersect_batched(ellipses[i], ellipses[j])
+    points, valid, coincident = _numpy_intersect(ellipses[i], ellipses[j])
     count = valid.sum(axis=1)
     centroid = (points * valid[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
     m_idx, n_idx = np.concatenate([i, j]), np.concatenate([j, i])

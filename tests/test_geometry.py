@@ -385,7 +385,7 @@ def _assert_same_points(got: np.ndarray, expected: np.ndarray, atol: float):
 def test_intersect_matches_dense_sampling_reference():
     rng = np.random.default_rng(11)
     pairs = _random_ellipses(rng, 700), _random_ellipses(rng, 700)
-    points, valid, coincident = intersect_batched(*pairs)
+    points, valid, coincident = intersect_batched(*pairs)  # the numpy batch
     assert not coincident.any()
     checked, counts = 0, set()
     for a, b, pts, ok in zip(*pairs, points, valid, strict=True):
@@ -394,10 +394,12 @@ def test_intersect_matches_dense_sampling_reference():
             continue
         checked += 1
         counts.add(len(expected))
-        _assert_same_points(pts[ok], expected, atol=1e-5)
-        # found points lie on both borders
-        assert np.abs(_implicit(pts[ok], a)).max(initial=0) < 1e-9
-        assert np.abs(_implicit(pts[ok], b)).max(initial=0) < 1e-9
+        one = intersect(Ellipse(*a), Ellipse(*b)).points  # the one-pair float path
+        for got in (pts[ok], one):
+            _assert_same_points(got, expected, atol=1e-5)
+            # found points lie on both borders
+            assert np.abs(_implicit(got, a)).max(initial=0) < 1e-9
+            assert np.abs(_implicit(got, b)).max(initial=0) < 1e-9
     assert checked >= 500
     assert counts == {0, 2, 4}
 
@@ -492,14 +494,16 @@ def test_batched_equals_scalar_and_broadcasts():
     for i in range(200):
         r = intersect(Ellipse(*a[i]), Ellipse(*b[i]))
         assert isinstance(r, Intersection) and r.coincident == coincident[i]
-        np.testing.assert_array_equal(r.points, points[i][valid[i]])
+        # one pair takes the float path, 200 the numpy batch: the same to rounding
+        assert r.count == valid[i].sum()
+        np.testing.assert_allclose(r.points, points[i][valid[i]], rtol=0, atol=1e-12)
         assert np.all(valid[i][: r.count]) and not np.any(valid[i][r.count:])
     groups = a[:6]
     p2, v2, c2 = intersect_batched(groups[:, None, :], groups[None, :, :])
     assert p2.shape == (6, 6, 4, 2) and c2.shape == (6, 6)
     assert np.all(np.diag(c2)) and not c2[~np.eye(6, dtype=bool)].any()
     p1, v1, _ = intersect_batched(groups[1], groups[4])
-    np.testing.assert_array_equal(p1, p2[1, 4])
+    np.testing.assert_allclose(p1, p2[1, 4], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(v1, v2[1, 4])
 
 
@@ -648,9 +652,11 @@ def test_batch_of_one_equals_batched_on_edge_cases():
     a, b = _edge_pairs(np.random.default_rng(21))
     points, valid, coincident = intersect_batched(a, b)
     for i in range(len(a)):
+        # a batch of one is solved in floats, the 32 pairs in numpy: the same counts, the
+        # same points to rounding (tangent points to the Newton polish's accuracy)
         p1, v1, c1 = intersect_batched(a[i:i + 1], b[i:i + 1])
-        np.testing.assert_array_equal(p1[0], points[i])
         np.testing.assert_array_equal(v1[0], valid[i])
+        np.testing.assert_allclose(p1[0], points[i], rtol=0, atol=1e-9)
         assert c1[0] == coincident[i]
     counts = dict(zip(map(tuple, np.round(b, 9)), valid.sum(axis=1), strict=True))
     assert counts[(3.0, 0.0, 0.3, 1.0, 1.0)] == 1
@@ -717,3 +723,139 @@ def test_point_functions_with_points_at_centres():
             geometry.radial_distance_gradient_local(q, ellipses[:, 3], ellipses[:, 4]),
             ellipses[:, 2]),
         geometry.radial_distance_gradient(pts, ellipses), atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------
+# The one-pair float path against the numpy batch
+# ---------------------------------------------------------------------------------------
+#
+# Up to ``_FLOAT_PAIRS`` pairs are solved one by one in floats (``_intersect_pair``:
+# Ferrari's roots, the companion eigenvalues where they fail their check, shortcuts for
+# pairs that provably have no crossing). The numpy batch, the implementation before, is
+# the reference: a batch padded with far-apart pairs beyond ``_FLOAT_PAIRS`` takes it.
+
+
+def _numpy_intersect(a: np.ndarray, b: np.ndarray):
+    """``intersect_batched`` through the numpy batch whatever the number of pairs."""
+    pad = geometry._FLOAT_PAIRS + 1
+    far = np.tile([[1e6, 0.0, 0.0, 1.0, 1.0]], (pad, 1))
+    points, valid, coincident = intersect_batched(np.vstack([a, far]), np.vstack([b, -far]))
+    return points[:len(a)], valid[:len(a)], coincident[:len(a)]
+
+
+def _float_families(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Random, elongated, multi-scale, near-circular, circular and nested pairs, pairs
+    near tangency, and the edge pairs."""
+    def draw(k, spread=1.5, lo=0.3, hi=2.5):
+        return np.column_stack([rng.uniform(-spread, spread, (k, 2)),
+                                rng.uniform(-np.pi, np.pi, k), rng.uniform(lo, hi, (k, 2))])
+    a = [draw(n), draw(n, lo=0.05, hi=5.0), draw(n, spread=30, lo=0.01, hi=30)]
+    b = [draw(n), draw(n, lo=0.05, hi=5.0), draw(n, spread=30, lo=0.01, hi=30)]
+    # near-circles (tiny leading coefficient: Ferrari's check fails, eigenvalues) and
+    # exact circles (the quadratic)
+    for rel in (1e-8, 1e-5, 0.0):
+        x, y = draw(n), draw(n)
+        x[:, 4] = x[:, 3] * (1 + rel)
+        y[:, 4] = y[:, 3] * (1 - rel)
+        a.append(x)
+        b.append(y)
+    # nested both ways, and a small ellipse just inside or outside the other's border
+    big = draw(n, spread=0.2, lo=3.0, hi=4.0)
+    small = draw(n, spread=0.2, lo=0.2, hi=0.8)
+    a += [big, small]
+    b += [small, big]
+    ang = rng.uniform(-np.pi, np.pi, n)
+    gap = rng.choice([-1e-3, -1e-7, 1e-7, 1e-3], n)
+    ring = draw(n, lo=1.0, hi=2.0)
+    ring[:, 4] = ring[:, 3]
+    dot = np.column_stack([ring[:, :2] + (ring[:, 3] + gap + 0.3)[:, None]
+                           * np.column_stack([np.cos(ang), np.sin(ang)]),
+                           ang, np.full(n, 0.3), np.full(n, 0.3)])
+    a.append(ring)
+    b.append(dot)
+    edge_a, edge_b = _edge_pairs(rng)
+    return np.vstack([*a, edge_a]), np.vstack([*b, edge_b])
+
+
+def test_float_path_matches_numpy_batch_and_previous_implementation(monkeypatch):
+    rng = np.random.default_rng(30)
+    a, b = _float_families(rng, 250)
+    calls = {"ferrari": 0, "rejected": 0, "apart": 0}
+    ferrari, apart = geometry._ferrari, geometry._apart
+
+    def counted_ferrari(*args):
+        roots = ferrari(*args)
+        calls["ferrari"] += 1
+        calls["rejected"] += roots is None
+        return roots
+
+    def counted_apart(*args):
+        out = apart(*args)
+        calls["apart"] += out
+        return out
+
+    monkeypatch.setattr(geometry, "_ferrari", counted_ferrari)
+    monkeypatch.setattr(geometry, "_apart", counted_apart)
+    want_points, want_valid, want_coincident = _numpy_intersect(a, b)
+    previous, previous_coincident = _previous_intersect(a, b)
+    for x, y, pts, ok, co, prev in zip(a, b, want_points, want_valid, want_coincident,
+                                       previous, strict=True):
+        got, coincident = geometry._intersect_pair(x.tolist(), y.tolist())
+        got = np.array(got).reshape(-1, 2)
+        assert coincident == co
+        # the same count, the same points in the same order (tangent points, where the
+        # two root finders hand the polish different starts, to about sqrt(eps))
+        assert len(got) == ok.sum()
+        np.testing.assert_allclose(got, pts[ok], rtol=0, atol=1e-7 * max(1.0, *x[3:], *y[3:]))
+        _assert_same_points(got, prev, atol=1e-7 * max(1.0, *x[3:], *y[3:]))
+    assert previous_coincident.sum() == want_coincident.sum() == 1
+    # every path was taken
+    assert calls["ferrari"] > 500 and 50 < calls["rejected"] < calls["ferrari"] // 4
+    assert calls["apart"] > 300
+
+
+def test_float_path_points_agree_to_rounding_away_from_tangency():
+    rng = np.random.default_rng(31)
+    a, b = _random_ellipses(rng, 2000), _random_ellipses(rng, 2000)
+    want_points, want_valid, _ = _numpy_intersect(a, b)
+    got_points, got_valid, _ = intersect_batched(a[:, None], b[:, None])  # pairs of one
+    np.testing.assert_array_equal(got_valid[:, 0], want_valid)
+    for x, y, got, want, ok in zip(a, b, got_points[:, 0], want_points, want_valid,
+                                   strict=True):
+        if _reference_crossings(x, y, n=2000) is None:
+            continue  # near tangency
+        np.testing.assert_allclose(got[ok], want[ok], rtol=0, atol=1e-9)
+
+
+def test_few_pairs_take_the_float_path_and_agree_with_the_batch():
+    rng = np.random.default_rng(32)
+    for p in (0, 1, 2, geometry._FLOAT_PAIRS):
+        a, b = _random_ellipses(rng, p), _random_ellipses(rng, p)
+        b[: p // 2] = a[: p // 2] + [9.0, 0.0, 0.0, 0.0, 0.0]  # some far apart
+        points, valid, coincident = intersect_batched(a, b)
+        want_points, want_valid, want_coincident = _numpy_intersect(a, b)
+        np.testing.assert_array_equal(valid, want_valid)
+        np.testing.assert_array_equal(coincident, want_coincident)
+        np.testing.assert_allclose(points, want_points, rtol=0, atol=1e-9)
+        assert np.all(points[~valid] == 0.0)
+
+
+@pytest.mark.parametrize("n_samples", [1, 64, 1024])
+def test_overlap_area_float_path_equals_numpy_batch(n_samples):
+    # up to _FLOAT_PAIRS pairs in floats, with shortcuts for disjoint and nested pairs:
+    # the very same areas as the batch
+    rng = np.random.default_rng(33)
+    a, b = _float_families(rng, 60)
+    e = _random_ellipses(rng, 5)
+    a, b = np.vstack([a, e]), np.vstack([b, e])  # coincident pairs
+    pad = geometry._FLOAT_PAIRS + 1
+    far = np.tile([[1e6, 0.0, 0.0, 1.0, 1.0]], (pad, 1))
+    want = geometry.overlap_area_batched(np.vstack([a, far]), np.vstack([b, -far]),
+                                         n_samples)[:len(a)]
+    got = np.array([geometry.overlap_area_batched(x, y, n_samples) for x, y in
+                    zip(a, b, strict=True)])
+    np.testing.assert_array_equal(got, want)
+    assert 0 < np.count_nonzero(want == 0.0) < len(want)
+    few = geometry.overlap_area_batched(a[:pad - 1], b[:pad - 1], n_samples)
+    np.testing.assert_array_equal(few, want[:pad - 1])
+    assert geometry.overlap_area_batched(np.zeros((0, 5)), np.zeros((0, 5))).shape == (0,)
