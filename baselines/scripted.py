@@ -37,11 +37,11 @@ in a frame centred on the agent, and the ``control`` functions are evaluated on 
   neighbours at their relative positions (F_r needs only ``q_i - q_k``); its velocity
   and its group's velocity for the damping. The repulsion is ``control.local_repulsion``
   on per-robot scenes stacked into one array (robot row plus K neighbour rows, one pair
-  per neighbour). The grouping term uses a thin batched adapter, ``grouping_force_local``
-  below: ``control.grouping_force`` evaluates every robot against one shared list of
-  ellipses indexed by absolute group number, whereas each robot here sees its own short
-  list (own group first), so the adapter evaluates the same per-group term on (N, S)
-  robot-ellipse pairs with ``geometry``'s radial distance and its gradient.
+  per neighbour). The grouping term is ``control.grouping_force_slots``: where
+  ``control.grouping_force`` evaluates every robot against one shared list of ellipses
+  indexed by absolute group number, each robot here sees its own short list (own group
+  first), and that function evaluates the same fused per-group kernel on the (N, S)
+  robot-slot pairs.
 - the flat controller: ``control.flat_robot_control`` itself, on the same stacked scenes
   (the goal relative to the robot is the ``goal`` field).
 - eq. (5)-(7): ``control.group_control`` itself, on all groups' local scenes at once
@@ -79,7 +79,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from baselines.orca import ORCAPolicy  # noqa: F401  (re-exported, DESIGN layout)
-from swarm_envs import control, geometry
+from swarm_envs import control
 from swarm_envs.control import (
     FlatGains,
     GroupGains,
@@ -110,9 +110,10 @@ _EPS = 1e-9  # the same guard as swarm_envs.control
 
 
 def _clip_norm(v: np.ndarray, cap: float) -> np.ndarray:
-    """``v`` with the norm of each last-axis vector clipped at ``cap``."""
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v * np.minimum(1.0, cap / np.maximum(norm, _EPS))
+    """``v`` (..., 2) with the norm of each last-axis vector clipped at ``cap``."""
+    # sqrt of the sum of squares: several times faster than np.linalg.norm here
+    norm = np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1])
+    return v * np.minimum(1.0, cap / np.maximum(norm, _EPS))[..., None]
 
 
 def _ellipses_from_columns(centre: np.ndarray, cos_sin_s_t: np.ndarray) -> np.ndarray:
@@ -133,23 +134,14 @@ def grouping_force_local(
     k1: float,
 ) -> np.ndarray:
     """The grouping term of eq. (4), ``-k1 sum_j R(theta_j) grad f(psi_j(q_i), a_j)``, for
-    robots that each see their own list of ellipses (a batched adapter of
-    ``control.grouping_force``).
-
-    ``control.grouping_force`` evaluates every robot against one shared list of groups
-    indexed by absolute group number; here robot i, at the origin of its local frame,
-    sees the S ellipses ``ellipses[i]`` (its own group and the nearby groups of its
-    observation, centres relative to the robot). The per-group term is the same: the
-    potential of eq. (2) normalised by the bowl's steepest slope, the one-sided walls
-    (a constant inward pull outside the own border, a constant outward push inside
-    another group's border), only groups within three wall thicknesses, each group's
-    term bounded by 1 before the sum.
+    robots at the origins of their own frames, each seeing its own list of ellipses:
+    ``control.grouping_force_slots`` with the robots at the origin.
 
     Parameters
     ----------
     ellipses : (N, S, 5) ellipses ``[x, y, theta, s, t]`` in each robot's frame (the
         robot at the origin).
-    own : (N, S) bool, the robot's own group.
+    own : (N, S) bool, the robot's own group: exactly one slot per robot.
     valid : (N, S) bool, real entries (padding contributes nothing; its ellipse must
         still be non-degenerate).
     gamma : (N, S) potential width of eq. (2) per entry (``control.group_gamma``).
@@ -159,21 +151,11 @@ def grouping_force_local(
     -------
     (N, 2) world-frame force on each robot.
     """
-    origin = np.zeros(ellipses.shape[:-1] + (2,))
-    phi = geometry.radial_distance(origin, ellipses)  # (N, S)
-    grad_phi = geometry.radial_distance_gradient(origin, ellipses)  # (N, S, 2)
-    f = np.exp(-gamma * phi**2)
-    steepest = np.sqrt(2.0 * gamma) * np.exp(-0.5)
-    bowl = (2.0 * gamma * phi * f / steepest)[..., None] * grad_phi
-    unit = grad_phi / np.maximum(np.linalg.norm(grad_phi, axis=-1, keepdims=True), _EPS)
-    force = np.where(
-        own[..., None],
-        np.where((phi > 0)[..., None], -unit, bowl),
-        np.where((phi < 0)[..., None], unit, bowl),
-    )
-    near = valid & (own | (phi < 3.0 / np.sqrt(gamma)))
-    force = _clip_norm(np.where(near[..., None], force, 0.0), 1.0)
-    return k1 * force.sum(axis=1)
+    own = np.asarray(own, dtype=bool)
+    if not np.all(own.sum(axis=1) == 1):
+        raise ValueError("own must mark exactly one slot per robot")
+    return control.grouping_force_slots(np.zeros((len(ellipses), 2)), ellipses,
+                                        np.argmax(own, axis=1), gamma, k1, valid)
 
 
 def _stacked_robot_scenes(neighbors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -383,10 +365,10 @@ class _ScriptedPolicy:
         valid[:, 1:] = nearby[..., 8] > 0.5
         # padding: a harmless unit circle off the robot, masked out of the sum
         ellipses[~valid] = (2.0, 0.0, 0.0, 1.0, 1.0)
-        own = np.zeros((n, 1 + m), dtype=bool)
-        own[:, 0] = True
         gamma = control.group_gamma(ellipses.reshape(-1, 5), gains).reshape(n, 1 + m)
-        u = grouping_force_local(ellipses, own, valid, gamma, gains.k1)
+        # the robot at the origin of its frame, its own group in slot 0
+        u = control.grouping_force_slots(np.zeros((n, 2)), ellipses, 0, gamma, gains.k1,
+                                         valid)
         group_velocity = lay.get(o, "group_velocity")
         if self.damping:
             reference = group_velocity if gains.relative_damping else 0.0

@@ -436,6 +436,70 @@ def grouping_force(
     return out
 
 
+def grouping_force_slots(
+    points: np.ndarray,
+    ellipses: np.ndarray,
+    own_slot: int | np.ndarray,
+    gamma: np.ndarray,
+    k1: float,
+    valid: np.ndarray | None = None,
+) -> np.ndarray:
+    """The grouping term of eq. (4), ``-k1 sum_j R(theta_j) grad f(psi_j(q_i), a_j)``, for
+    robots that each see their own list of ellipses.
+
+    ``grouping_force`` evaluates every robot against one shared list of groups indexed
+    by absolute group number; here robot i sees the S ellipses ``ellipses[i]`` (for
+    example its observation: its own group and the nearby groups, in a frame of its
+    own), of which slot ``own_slot[i]`` is its own group. The per-group term is the same
+    fused kernel (``_grouping_terms``): the potential of eq. (2) normalised by the bowl's
+    steepest slope, the one-sided walls (a constant inward pull outside the own border,
+    a constant outward push inside another group's border), only other groups within
+    three wall thicknesses, each group's term clipped to norm 1 before the sum.
+
+    Parameters
+    ----------
+    points : (N, 2) robot positions, in the frame of the ellipses of their rows.
+    ellipses : (N, S, 5) ellipses ``[x, y, theta, s, t]`` per robot.
+    own_slot : int, or (N,) ints in [0, S): the robot's own group's slot.
+    gamma : (N, S) potential width of eq. (2) per slot (``group_gamma``), or broadcastable
+        to (N, S).
+    k1 : gain (the wall's peak force, m/s^2).
+    valid : (N, S) bool, optional
+        Real slots; the others (padding, whose ellipse must still be non-degenerate)
+        contribute nothing. Default: every slot.
+
+    Returns
+    -------
+    (N, 2) world-frame force.
+    """
+    points = np.asarray(points, dtype=float)
+    ellipses = np.asarray(ellipses, dtype=float)
+    n, s = ellipses.shape[:2]
+    out = np.zeros((n, 2))
+    if n == 0 or s == 0:
+        return out
+    gamma = np.asarray(gamma, dtype=float)
+    if gamma.shape != (n, s):
+        gamma = np.broadcast_to(gamma, (n, s))
+    table = _group_table(ellipses.reshape(n * s, 5), gamma.reshape(n * s))
+    own = np.zeros((n, s), dtype=bool)
+    if isinstance(own_slot, (int, np.integer)):
+        own[:, own_slot] = True
+    else:
+        own[np.arange(n), own_slot] = True
+    if valid is not None:
+        # a padding slot is another group that is never within reach: its term is 0
+        padding = ~np.asarray(valid, dtype=bool).ravel()
+        table[padding, _REACH] = -np.inf
+        own.ravel()[padding] = False
+    fx, fy, _ = _grouping_terms(points[:, 0].repeat(s), points[:, 1].repeat(s), table,
+                                own.ravel())
+    np.add.reduce(fx.reshape(n, s), axis=1, out=out[:, 0])
+    np.add.reduce(fy.reshape(n, s), axis=1, out=out[:, 1])
+    out *= k1
+    return out
+
+
 def hierarchical_robot_control(
     points: np.ndarray,
     velocities: np.ndarray,

@@ -75,6 +75,26 @@ def ref_grouping_force(points, own_group, ellipses, gamma, k1):
     return k1 * force.sum(axis=1).reshape(n, 2)
 
 
+def ref_grouping_force_local(ellipses, own, valid, gamma, k1):
+    """``baselines.scripted.grouping_force_local`` before ``control.grouping_force_slots``
+    (robots at the origin of their frames), verbatim."""
+    origin = np.zeros(ellipses.shape[:-1] + (2,))
+    phi = geometry.radial_distance(origin, ellipses)  # (N, S)
+    grad_phi = geometry.radial_distance_gradient(origin, ellipses)  # (N, S, 2)
+    f = np.exp(-gamma * phi**2)
+    steepest = np.sqrt(2.0 * gamma) * np.exp(-0.5)
+    bowl = (2.0 * gamma * phi * f / steepest)[..., None] * grad_phi
+    unit = grad_phi / np.maximum(np.linalg.norm(grad_phi, axis=-1, keepdims=True), _EPS)
+    force = np.where(
+        own[..., None],
+        np.where((phi > 0)[..., None], -unit, bowl),
+        np.where((phi < 0)[..., None], unit, bowl),
+    )
+    near = valid & (own | (phi < 3.0 / np.sqrt(gamma)))
+    force = ref_clip_norm(np.where(near[..., None], force, 0.0), 1.0)
+    return k1 * force.sum(axis=1)
+
+
 def ref_hierarchical_robot_control(points, velocities, own_group, ellipses, group_velocities,
                                    pairs, radius, gains, damping=True):
     gamma = control.group_gamma(ellipses, gains)
@@ -356,6 +376,70 @@ def test_flat_robot_control_matches_reference(seed, damping):
     args = (points, velocities, goals, pairs, 0.25, FlatGains(), damping)
     np.testing.assert_allclose(control.flat_robot_control(*args),
                                ref_flat_robot_control(*args), rtol=RTOL, atol=ATOL)
+
+
+# ------------------------------------------------------------------ per-robot slots
+def slot_scene(rng, n, g, n_pad):
+    """A random scene as per-robot slot lists: every group in a slot of its own, in a
+    random order per robot (the own group somewhere), plus ``n_pad`` padding slots."""
+    points, own, ellipses, gamma = random_scene(rng, n, g)
+    n = len(points)
+    s = g + n_pad
+    order = np.argsort(rng.random((n, s)), axis=1)  # slot k holds group order[:, k]
+    is_group = order < g
+    group_of_slot = np.where(is_group, order, 0)
+    slots = np.where(is_group[..., None], ellipses[group_of_slot],
+                     np.array([3.0, 0.0, 0.0, 1.0, 1.0]))
+    slots[~is_group, :2] += points.repeat(n_pad, axis=0)  # padding off the robot
+    slot_gamma = np.where(is_group, gamma[group_of_slot], 1.0)
+    own_slot = np.argmax(is_group & (group_of_slot == own[:, None]), axis=1)
+    return points, own, ellipses, gamma, slots, own_slot, slot_gamma, is_group
+
+
+@pytest.mark.parametrize("seed", range(10))
+@pytest.mark.parametrize("n,g,n_pad", [(1, 1, 0), (1, 3, 2), (40, 1, 3), (200, 2, 1),
+                                       (300, 4, 0), (100, 5, 3)])
+def test_grouping_force_slots_matches_references(seed, n, g, n_pad):
+    rng = np.random.default_rng(100 * seed + 7 * n + g + n_pad)
+    points, own, ellipses, gamma, slots, own_slot, slot_gamma, valid = slot_scene(
+        rng, n, g, n_pad)
+    got = control.grouping_force_slots(points, slots, own_slot, slot_gamma, 12.0, valid)
+    # the shared-list controller over the same groups
+    np.testing.assert_allclose(got, ref_grouping_force(points, own, ellipses, gamma, 12.0),
+                               rtol=RTOL, atol=ATOL)
+    # the observation policy's former dense adapter, robots at the origin
+    local = slots.copy()
+    local[..., :2] -= points[:, None, :]
+    own_mask = np.arange(slots.shape[1]) == own_slot[:, None]
+    want = ref_grouping_force_local(local, own_mask, valid, slot_gamma, 12.0)
+    np.testing.assert_allclose(got, want, rtol=RTOL, atol=ATOL)
+    at_origin = control.grouping_force_slots(np.zeros_like(points), local, own_slot,
+                                             slot_gamma, 12.0, valid)
+    np.testing.assert_allclose(at_origin, want, rtol=RTOL, atol=ATOL)
+
+
+def test_grouping_force_slots_edge_cases():
+    e = np.array([[0.0, 0.0, 0.3, 2.0, 1.0], [1.5, 0.0, 0.0, 1.0, 1.0]])
+    gamma = control.group_gamma(e, HierarchicalGains())
+    # robots at the centres, one slot list shared by all (own slot an int)
+    points = np.array([[0.0, 0.0], [1.5, 0.0], [0.7, 0.2]])
+    slots = np.broadcast_to(e, (3, 2, 5))
+    got = control.grouping_force_slots(points, slots, 0, np.broadcast_to(gamma, (3, 2)), 5.0)
+    want = ref_grouping_force(points, np.zeros(3, dtype=np.intp), e, gamma, 5.0)
+    np.testing.assert_allclose(got, want, rtol=RTOL, atol=ATOL)
+    np.testing.assert_array_equal(
+        got, control.grouping_force_slots(points, slots, np.zeros(3, dtype=np.intp),
+                                          np.broadcast_to(gamma, (3, 2)), 5.0,
+                                          np.ones((3, 2), dtype=bool)))
+    # one slot, no robots, no slots
+    one = control.grouping_force_slots(points, slots[:, :1], 0, gamma[None, :1], 5.0)
+    np.testing.assert_allclose(one, ref_grouping_force(points, np.zeros(3, dtype=np.intp),
+                                                       e[:1], gamma[:1], 5.0),
+                               rtol=RTOL, atol=ATOL)
+    assert control.grouping_force_slots(np.empty((0, 2)), np.empty((0, 3, 5)), 0,
+                                        np.empty((0, 3)), 5.0).shape == (0, 2)
+    assert np.all(control.grouping_force_slots(points, np.empty((3, 0, 5)), 0,
+                                               np.empty((3, 0)), 5.0) == 0.0)
 
 
 # ------------------------------------------------------------------ group level

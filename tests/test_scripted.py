@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from baselines import scripted
 from baselines.scripted import (
     POLICIES,
     HierarchicalPolicy,
@@ -313,3 +314,22 @@ def test_hierarchical_policy_with_default_observations_completes(scenario, kwarg
     summary = env.sim.summary()
     assert summary["n_not_passed"] == 0 and not summary["censored"]
     assert summary["intergroup_collisions"] == 0
+
+
+def test_grouping_force_local_is_the_slot_controller_at_the_origin():
+    rng = np.random.default_rng(5)
+    n, s = 30, 4
+    ellipses = np.column_stack([rng.uniform(-3, 3, (n * s, 2)), rng.uniform(-3, 3, n * s),
+                                rng.uniform(0.5, 3.0, (n * s, 2))]).reshape(n, s, 5)
+    own = np.zeros((n, s), dtype=bool)
+    own[np.arange(n), rng.integers(0, s, n)] = True
+    valid = rng.random((n, s)) < 0.8
+    valid[own] = True
+    gamma = rng.uniform(0.5, 5.0, (n, s))
+    got = scripted.grouping_force_local(ellipses, own, valid, gamma, 12.0)
+    want = control.grouping_force_slots(np.zeros((n, 2)), ellipses, np.argmax(own, axis=1),
+                                        gamma, 12.0, valid)
+    np.testing.assert_array_equal(got, want)
+    own[0] = False
+    with pytest.raises(ValueError, match="exactly one"):
+        scripted.grouping_force_local(ellipses, own, valid, gamma, 12.0)
