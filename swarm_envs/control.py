@@ -8,14 +8,17 @@ forces") is here too. Every function takes arrays indexed by robot (N, ...) or b
 (G, ...); ellipses are (G, 5) arrays [x, y, theta, s, t] (see ``geometry``).
 
 Nothing here loops over robots; the only Python loops are over the few rounds of the
-batched ellipse intersection inside ``geometry``, and over the two orderings of a single
-close pair of groups, which is handled in floats (a batch of one costs more).
+batched ellipse intersection inside ``geometry`` (and over its pairs when there are only
+a few, solved in floats), and over the two orderings of a single close pair of groups,
+which is handled in floats (a batch of one costs more): with two groups the whole of
+eq. (5)-(6) runs in floats on geometry's one-pair solver.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields, is_dataclass
 
 import numpy as np
@@ -433,6 +436,70 @@ def grouping_force(
     return out
 
 
+def grouping_force_slots(
+    points: np.ndarray,
+    ellipses: np.ndarray,
+    own_slot: int | np.ndarray,
+    gamma: np.ndarray,
+    k1: float,
+    valid: np.ndarray | None = None,
+) -> np.ndarray:
+    """The grouping term of eq. (4), ``-k1 sum_j R(theta_j) grad f(psi_j(q_i), a_j)``, for
+    robots that each see their own list of ellipses.
+
+    ``grouping_force`` evaluates every robot against one shared list of groups indexed
+    by absolute group number; here robot i sees the S ellipses ``ellipses[i]`` (for
+    example its observation: its own group and the nearby groups, in a frame of its
+    own), of which slot ``own_slot[i]`` is its own group. The per-group term is the same
+    fused kernel (``_grouping_terms``): the potential of eq. (2) normalised by the bowl's
+    steepest slope, the one-sided walls (a constant inward pull outside the own border,
+    a constant outward push inside another group's border), only other groups within
+    three wall thicknesses, each group's term clipped to norm 1 before the sum.
+
+    Parameters
+    ----------
+    points : (N, 2) robot positions, in the frame of the ellipses of their rows.
+    ellipses : (N, S, 5) ellipses ``[x, y, theta, s, t]`` per robot.
+    own_slot : int, or (N,) ints in [0, S): the robot's own group's slot.
+    gamma : (N, S) potential width of eq. (2) per slot (``group_gamma``), or broadcastable
+        to (N, S).
+    k1 : gain (the wall's peak force, m/s^2).
+    valid : (N, S) bool, optional
+        Real slots; the others (padding, whose ellipse must still be non-degenerate)
+        contribute nothing. Default: every slot.
+
+    Returns
+    -------
+    (N, 2) world-frame force.
+    """
+    points = np.asarray(points, dtype=float)
+    ellipses = np.asarray(ellipses, dtype=float)
+    n, s = ellipses.shape[:2]
+    out = np.zeros((n, 2))
+    if n == 0 or s == 0:
+        return out
+    gamma = np.asarray(gamma, dtype=float)
+    if gamma.shape != (n, s):
+        gamma = np.broadcast_to(gamma, (n, s))
+    table = _group_table(ellipses.reshape(n * s, 5), gamma.reshape(n * s))
+    own = np.zeros((n, s), dtype=bool)
+    if isinstance(own_slot, (int, np.integer)):
+        own[:, own_slot] = True
+    else:
+        own[np.arange(n), own_slot] = True
+    if valid is not None:
+        # a padding slot is another group that is never within reach: its term is 0
+        padding = ~np.asarray(valid, dtype=bool).ravel()
+        table[padding, _REACH] = -np.inf
+        own.ravel()[padding] = False
+    fx, fy, _ = _grouping_terms(points[:, 0].repeat(s), points[:, 1].repeat(s), table,
+                                own.ravel())
+    np.add.reduce(fx.reshape(n, s), axis=1, out=out[:, 0])
+    np.add.reduce(fy.reshape(n, s), axis=1, out=out[:, 1])
+    out *= k1
+    return out
+
+
 def hierarchical_robot_control(
     points: np.ndarray,
     velocities: np.ndarray,
@@ -529,7 +596,7 @@ def _radial_distance_float(px: float, py: float, e: list[float]) -> float:
 
 def _pair_deviation(
     a: list[float], b: list[float], goal_a: list[float], goal_b: list[float],
-    crossings: list[list[float]], coincident: bool,
+    crossings: list[Sequence[float]], coincident: bool,
 ) -> tuple[tuple[float, float], tuple[float, float]]:
     """F_g(a, b) and F_g(b, a) of one pair, in floats: ``deviation_forces``' cases."""
     if crossings:
@@ -591,11 +658,19 @@ def deviation_forces(
     if g < 2:
         return fg, fg.copy()
     i, j = _group_pairs(g)
-    if g == 2:  # one pair: the bounding-circle test in floats
+    if g == 2:
+        # one pair (always so with two groups): the bounding-circle test, the
+        # intersection (geometry's one-pair solver) and the cases of the force in floats,
+        # without the overhead of a batch
         a, b = ellipses.tolist()
         if (math.hypot(a[0] - b[0], a[1] - b[1])
                 > (max(a[3], a[4]) + max(b[3], b[4])) * (1.0 + 1e-9)):
             return fg, fg.copy()
+        crossings, coincident = geometry._intersect_pair(a, b)
+        ga, gb = np.asarray(goals, dtype=float).tolist()
+        fa, fb = _pair_deviation(a, b, ga, gb, crossings, coincident)
+        return (np.array([fa, fb]),
+                np.array([[-fa[1], fa[0]], [-fb[1], fb[0]]]))
     else:
         cx, cy = ellipses[:, 0], ellipses[:, 1]
         large = np.maximum(ellipses[:, 3], ellipses[:, 4])
@@ -608,8 +683,7 @@ def deviation_forces(
     # the crossing points of a pair are the same seen from either group: solve once
     points, valid, coincident = geometry.intersect_batched(ellipses[i], ellipses[j])
     if len(i) == 1:
-        # a single pair (always so with two groups): the same cases in floats, without
-        # the overhead of a batch
+        # a single close pair: the same cases in floats
         m, n = int(i[0]), int(j[0])
         goals = np.asarray(goals, dtype=float)
         fg[m], fg[n] = _pair_deviation(
