@@ -43,6 +43,7 @@ __all__ = [
     "radial_distance_gradient_local",
     "radial_distance_local",
     "rotation_matrix",
+    "squared_pair_distances",
     "to_local",
     "to_world_vectors",
 ]
@@ -445,6 +446,22 @@ def inside(points: ArrayLike, ellipses: ArrayLike) -> BoolArray:
     x, y, _, _ = _local_of(points, e)
     # rho < 1 is the same test as phi < 0 without the square roots.
     return np.square(x / e[..., 3]) + np.square(y / e[..., 4]) < 1.0
+
+
+def squared_pair_distances(points: FloatArray, i: NDArray[np.intp],
+                           k: NDArray[np.intp]) -> FloatArray:
+    """``|points[i] - points[k]|^2`` for index arrays ``i, k`` (M,): a new (M,) array.
+
+    From 1-D gathers of the x and y columns and in-place products: several times cheaper
+    than gathering (M, 2) rows and a norm, and exact to the last bit of each product.
+    """
+    x, y = points[:, 0], points[:, 1]
+    d2 = x[i] - x[k]
+    dy = y[i] - y[k]
+    d2 *= d2
+    dy *= dy
+    d2 += dy
+    return d2
 
 
 def bounding_circles_overlap(a: ArrayLike, b: ArrayLike) -> BoolArray:
@@ -1310,16 +1327,7 @@ def overlap_area_batched(a: ArrayLike, b: ArrayLike, n_samples: int = 1024) -> F
             v[:, None] for v in _affine_in_frame_of(sampled[part], other[part])
         )
         # the lattice in the other ellipse's normalised frame, in place: (P, n) buffers
-        x = ux * disk_x
-        x += cx
-        x += vx * disk_y
-        y = uy * disk_x
-        y += cy
-        y += vy * disk_y
-        x *= x
-        y *= y
-        x += y
-        frac = np.count_nonzero(x < 1.0, axis=-1) / int(n_samples)
+        frac = _lattice_inside(cx, cy, ux, uy, vx, vy, disk_x, disk_y) / int(n_samples)
         out[near[part]] = np.pi * sampled[part, 3] * sampled[part, 4] * frac
     return out.reshape(lead)
 
@@ -1355,6 +1363,12 @@ def _overlap_pair(a: list[float], b: list[float], n_samples: int) -> float:
     if norm_c + math.sqrt(half + math.hypot(0.5 * (uu - vv), uv)) < 1.0 - 1e-9:
         return area * 1.0
     disk_x, disk_y = _sunflower(n_samples)
+    return area * (_lattice_inside(cx, cy, ux, uy, vx, vy, disk_x, disk_y) / n_samples)
+
+
+def _lattice_inside(cx, cy, ux, uy, vx, vy, disk_x: FloatArray, disk_y: FloatArray):
+    """How many lattice points ``c + u disk_x + v disk_y`` lie inside the unit disk, along
+    the last axis: the coefficients are floats (one pair) or (P, 1) columns (a batch)."""
     x = ux * disk_x
     x += cx
     x += vx * disk_y
@@ -1364,7 +1378,7 @@ def _overlap_pair(a: list[float], b: list[float], n_samples: int) -> float:
     x *= x
     y *= y
     x += y
-    return area * (np.count_nonzero(x < 1.0) / n_samples)
+    return np.count_nonzero(x < 1.0, axis=-1)
 
 
 # ---------------------------------------------------------------------------------------

@@ -79,6 +79,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
+from swarm_envs.geometry import squared_pair_distances
+
 if TYPE_CHECKING:
     from swarm_envs.sim import SwarmSim
 
@@ -435,12 +437,7 @@ def _neighbor_block_from_pairs(dest: np.ndarray, pairs: np.ndarray, points: np.n
     if len(pairs) == 0:
         return
     i, j = pairs[:, 0], pairs[:, 1]
-    x, y = points[:, 0], points[:, 1]
-    d2 = x[i] - x[j]
-    dy = y[i] - y[j]
-    d2 *= d2
-    dy *= dy
-    d2 += dy
+    d2 = squared_pair_distances(points, i, j)
     if sensing_radius != math.inf:
         near = d2 < sensing_radius * sensing_radius
         if not near.all():

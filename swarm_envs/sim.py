@@ -435,15 +435,9 @@ class SwarmSim:
         if not lists:
             return math.inf
         pairs = lists[0] if len(lists) == 1 else np.concatenate(lists)
-        x, y = pos[:, 0], pos[:, 1]
-        i, k = pairs[:, 0], pairs[:, 1]
-        dx = x[i] - x[k]
-        dy = y[i] - y[k]
-        dx *= dx
-        dy *= dy
-        dx += dy
+        d2 = geometry.squared_pair_distances(pos, pairs[:, 0], pairs[:, 1])
         # sqrt and - 2 r are monotone: the same as min over norm(...) - 2 r
-        return math.sqrt(float(dx.min())) - 2 * self.radius
+        return math.sqrt(float(d2.min())) - 2 * self.radius
 
     def at_goal(self) -> np.ndarray:
         """(N,) True for robots inside their group's goal region."""

@@ -859,3 +859,14 @@ def test_overlap_area_float_path_equals_numpy_batch(n_samples):
     few = geometry.overlap_area_batched(a[:pad - 1], b[:pad - 1], n_samples)
     np.testing.assert_array_equal(few, want[:pad - 1])
     assert geometry.overlap_area_batched(np.zeros((0, 5)), np.zeros((0, 5))).shape == (0,)
+
+
+def test_squared_pair_distances_match_row_norms():
+    rng = np.random.default_rng(5)
+    points = rng.normal(size=(50, 2)) * 10
+    i, k = rng.integers(0, 50, 200), rng.integers(0, 50, 200)
+    d2 = geometry.squared_pair_distances(points, i, k)
+    np.testing.assert_allclose(d2, np.sum((points[i] - points[k]) ** 2, axis=1), rtol=1e-15)
+    assert d2.shape == (200,) and not np.shares_memory(d2, points)
+    empty = np.empty(0, dtype=np.intp)
+    assert geometry.squared_pair_distances(points, empty, empty).shape == (0,)
