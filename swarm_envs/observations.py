@@ -364,7 +364,7 @@ def _padded_group_entries_into(dest: np.ndarray, index: np.ndarray, valid: np.nd
                                origin: np.ndarray, padded: np.ndarray) -> None:
     """``_group_entries_into`` from rows whose first 9 columns are ``_group_table``'s and
     the mask 1 (``padded`` may be a column slice of a wider table)."""
-    e = np.take(padded[:, 0:9], index, axis=0)  # (A, m, 9), float64 until the cast
+    e = padded[:, 0:9].take(index, axis=0)  # (A, m, 9), float64 until the cast
     e[..., 0:2] -= origin[:, None, :]
     if not valid.all():
         e *= valid[..., None]
@@ -404,7 +404,7 @@ def _neighbor_entries_into(dest: np.ndarray, idx: np.ndarray, points: np.ndarray
     state[:n, 2:4] = velocities
     state[n] = 0.0
     present = np.not_equal(idx, n)
-    nb = np.take(state, idx, axis=0)  # (N, K, 4)
+    nb = state.take(idx, axis=0)  # (N, K, 4)
     nb -= state[:n, None, :]
     if not present.all():
         nb *= present[..., None]
@@ -412,7 +412,7 @@ def _neighbor_entries_into(dest: np.ndarray, idx: np.ndarray, points: np.ndarray
     groups = np.empty(n + 1, dtype=np.int64)
     groups[:n] = group_of
     groups[n] = -1
-    np.equal(np.take(groups, idx), group_of[:, None], out=dest[..., 4], casting="unsafe")
+    np.equal(groups.take(idx), group_of[:, None], out=dest[..., 4], casting="unsafe")
     dest[..., 5] = present
 
 
@@ -450,17 +450,17 @@ def _neighbor_block_from_pairs(dest: np.ndarray, pairs: np.ndarray, points: np.n
     if m <= 320 or n * m * m >= 2**61:
         # few entries: two stable sorts (by distance, then by row) are the cheapest (and
         # the keys below would overflow int64 beyond some 10^6 robots)
-        by_d = np.argsort(np.concatenate([d2, d2]), kind="stable")
+        by_d = np.concatenate([d2, d2]).argsort(kind="stable")
         rows = rows[by_d]
-        by_row = np.argsort(rows, kind="stable")
+        by_row = rows.argsort(kind="stable")
         rows = rows[by_row]
         cols = cols[by_d[by_row]]
     else:
-        by_d = np.argsort(d2)
+        by_d = d2.argsort()
         sd = d2[by_d]
         dense = np.empty(m, dtype=np.intp)
         dense[0] = 0
-        np.cumsum(sd[1:] != sd[:-1], out=dense[1:])
+        (sd[1:] != sd[:-1]).cumsum(out=dense[1:])
         rank = np.empty(m, dtype=np.intp)
         rank[by_d] = dense
         # key = ((row * m + rank) * 2m + position): unique, in the order above
@@ -470,11 +470,11 @@ def _neighbor_block_from_pairs(dest: np.ndarray, pairs: np.ndarray, points: np.n
         key[m:] += rank
         key *= 2 * m
         key += np.arange(2 * m)
-        order = np.argsort(key)
+        order = key.argsort()
         rows = rows[order]
         cols = cols[order]
     deg = np.bincount(rows, minlength=n)
-    start = np.cumsum(deg)
+    start = deg.cumsum()
     start -= deg
     slot = np.arange(len(rows))
     slot -= start[rows]
@@ -488,8 +488,8 @@ def _neighbor_block_from_pairs(dest: np.ndarray, pairs: np.ndarray, points: np.n
     state[:, 2:4] = velocities
     state[:, 4] = group_of
     state[:, 5] = 0.0
-    e = np.take(state, cols, axis=0)
-    e -= np.take(state, rows, axis=0)
+    e = state.take(cols, axis=0)
+    e -= state.take(rows, axis=0)
     np.equal(e[:, 4], 0.0, out=e[:, 4])
     e[:, 5] = 1.0
     dest[rows, slot] = e
@@ -566,7 +566,7 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
     table[:, 8] = 1.0
     table[:, 9:11] = group_goals
     # one gather of the own group's row (its centre, shape, velocity and goal) per robot
-    own = np.take(table, group_of, axis=0)
+    own = table.take(group_of, axis=0)
     out = np.empty((n, 16 + 6 * k + 9 * m), dtype=np.float32)
     out[:, 0:2] = velocities
     np.subtract(points, own[:, 0:2], out=out[:, 2:4])
@@ -682,7 +682,7 @@ def group_observations(
         _group_entries_into(out[:, 8:8 + 9 * m].reshape(g, m, 9), index, valid, centres,
                             table)
     # the robots' radial distance to their own group's border
-    own = np.take(table[:, 0:6].T, group_of, axis=1)
+    own = table[:, 0:6].T.take(group_of, axis=1)
     phi = _radial_distance_parts(robot_positions[:, 0], robot_positions[:, 1], own)
     sizes = np.bincount(group_of, minlength=g).astype(float)
     out[:, -3] = np.bincount(group_of, weights=phi < 0, minlength=g) / sizes

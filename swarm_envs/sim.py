@@ -74,7 +74,7 @@ def _ellipse_columns(ellipses: np.ndarray, index: np.ndarray) -> np.ndarray:
     np.cos(ellipses[:, 2], out=table[2])
     np.sin(ellipses[:, 2], out=table[3])
     table[4:6] = ellipses[:, 3:5].T
-    return np.take(table, index, axis=1)
+    return table.take(index, axis=1)
 
 
 def _inside_columns(points: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -425,7 +425,7 @@ class SwarmSim:
         np.cos(e[:, 2], out=table[2, :g])
         np.sin(e[:, 2], out=table[3, :g])
         table[4:6, :g] = e[:, 3:5].T
-        return _inside_columns(pos, np.take(table, self._inside_index, axis=1))
+        return _inside_columns(pos, table.take(self._inside_index, axis=1))
 
     def _min_gap(self, pos: np.ndarray, *pair_lists: np.ndarray) -> float:
         """Smallest surface gap (centre distance - 2 r) over the rows of ``pair_lists``,

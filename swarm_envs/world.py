@@ -35,6 +35,7 @@ from numbers import Real
 import numpy as np
 import pymunk
 import pymunk.batch as pbatch
+from pymunk._chipmunk import lib as _cp
 from scipy.spatial import cKDTree
 
 __all__ = [
@@ -166,6 +167,31 @@ def _array(name: str, value: object, shape: tuple[int | None, ...]) -> np.ndarra
     return arr
 
 
+
+def _space_steps(space: pymunk.Space, h: float, count: int) -> None:
+    """``count`` calls of ``space.step(h)``.
+
+    With no Python callbacks anywhere (no collision handlers, post-step callbacks or
+    deferred adds and removes, nothing threaded) ``Space.step``'s Python bookkeeping
+    around chipmunk's ``cpSpaceStep`` has nothing to do: the C step is called directly,
+    the same calls with the same ``h``, so the state is bit for bit that of ``step``.
+    Anything else (a user's handler on ``ROBOT_COLLISION_TYPE``, say) takes ``step``.
+    """
+    if (space._handlers or space._post_step_callbacks or space._add_later
+            or space._remove_later or space._bodies_to_check or space.threaded):
+        for _ in range(count):
+            space.step(h)
+        return
+    ptr, step = space._space, _cp.cpSpaceStep
+    space._locked = True
+    try:
+        for _ in range(count):
+            step(ptr, h)
+    finally:
+        space._locked = False
+    space._removed_shapes.clear()
+
+
 def _arena(arena: object, radius: float) -> tuple[float, float, float, float]:
     if isinstance(arena, (str, bytes)) or not isinstance(arena, (Sequence, np.ndarray)):
         raise TypeError("arena must be a sequence (xmin, ymin, xmax, ymax)")
@@ -261,8 +287,8 @@ def _distances(pos: np.ndarray, i: np.ndarray, k: np.ndarray) -> np.ndarray:
     """Centre distances of the pairs ``(i[j], k[j])``: bit for bit ``np.linalg.norm(pos[i]
     - pos[k], axis=1)`` (the same products and the same two-term sum), with ``take``
     gathers that cost a fraction of 2-D fancy indexing (less with contiguous indices)."""
-    diff = np.take(pos, i, axis=0)
-    diff -= np.take(pos, k, axis=0)
+    diff = pos.take(i, axis=0)
+    diff -= pos.take(k, axis=0)
     diff *= diff
     dist = diff[:, 0] + diff[:, 1]
     return np.sqrt(dist, out=dist)
@@ -280,7 +306,7 @@ def _select(pairs: np.ndarray, dist: np.ndarray,
     ``take`` at the kept indices: boolean indexing of (M, 2) rows costs several times
     more when the mask is irregular, as a distance filter's is.
     """
-    keep = np.flatnonzero(dist < max_distance)
+    keep = (dist < max_distance).nonzero()[0]  # flatnonzero of a 1-D mask
     return pairs.take(keep, axis=0), dist.take(keep)
 
 
@@ -604,7 +630,7 @@ class World:
                 if cut >= held.reach + self._skin:
                     first, second = held.first, held.second
                 else:
-                    near = np.flatnonzero(held.dist <= cut)
+                    near = (held.dist <= cut).nonzero()[0]
                     first, second = held.first.take(near), held.second.take(near)
                 return first, second, _distances(pos, first, second)
         found = self._kdtree().query_pairs(reach + self._skin, output_type="ndarray")
@@ -633,8 +659,10 @@ class World:
         if near is None or near[0] < max_distance:
             reach = max(max_distance, query_distance)
             first, second, dist = self._candidates(reach)
-            keep = np.flatnonzero(dist < reach)
-            pairs = np.stack((first.take(keep), second.take(keep)), axis=1)
+            keep = (dist < reach).nonzero()[0]
+            pairs = np.empty((keep.size, 2), dtype=first.dtype)
+            pairs[:, 0] = first.take(keep)  # cheaper than np.stack's generic path
+            pairs[:, 1] = second.take(keep)
             near = self._near = (reach, pairs, dist.take(keep))
         reach, pairs, dist = near
         if max_distance < reach:
@@ -799,12 +827,11 @@ class World:
         self._set_vel[...] = vel
         self._set_omega[...] = omega
         pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
-        self.space.step(h)
+        _space_steps(self.space, h, 1)
         self._pose_pos[...] = pos
         self._pose_angle[...] = heading
         pbatch.set_space_bodies(self.space, _POSE_FIELDS, self._pose_buf)
-        for _ in range(substeps):
-            self.space.step(h)
+        _space_steps(self.space, h, substeps)
         state = self._read_state(n)
         # Contiguous copies: the read buffer is reused, the arrays handed out must not be.
         pos, heading = state[:, _S_POS].copy(), state[:, _S_ANGLE].copy()
@@ -908,7 +935,7 @@ class World:
         # spatial index and arbiters; the exact state is written afterwards, so the space
         # mirrors the world bit for bit.
         self._write_state(pos, self._heading, new_vel, omega)
-        self.space.step(dt)
+        _space_steps(self.space, dt, 1)
         self._write_state(new_pos, new_heading, new_vel, omega)
 
         self._commit(new_pos, new_vel, new_heading, omega.copy())
