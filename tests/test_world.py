@@ -740,3 +740,62 @@ def test_world_step_is_a_frozen_dataclass():
     assert isinstance(result, WorldStep)
     with pytest.raises(AttributeError):
         result.stalled = None
+
+
+# ------------------------------------------------------------ direct chipmunk steps
+def _crowd_run(contact, handler, steps=25):
+    """Positions, velocities and headings of a crowd driven at random, with or without a
+    (pass-through) user collision handler on the robots."""
+    n = 30
+    world = make(jittered_grid(n, 2.2 * R, 3), contact=contact)
+    calls = []
+    if handler:
+        def pre_solve(arbiter, space, data):
+            calls.append(1)
+        world.space.on_collision(world_module.ROBOT_COLLISION_TYPE,
+                                 world_module.ROBOT_COLLISION_TYPE, pre_solve=pre_solve)
+    rng = np.random.default_rng(11)
+    out = []
+    for _ in range(steps):
+        world.step(random_velocities(rng, n, 12 * R / DT), rng.uniform(-1, 1, n))
+        out.append(np.concatenate([world.positions, world.velocities,
+                                   world.headings[:, None]], axis=1))
+    return np.array(out), len(calls)
+
+
+@pytest.mark.parametrize("contact", CONTACT_MODELS)
+def test_direct_steps_equal_space_step_with_a_handler(contact):
+    # A handler sends every step through pymunk's Space.step; without one the world calls
+    # cpSpaceStep directly. Same calls, same state, bit for bit.
+    direct, _ = _crowd_run(contact, handler=False)
+    wrapped, calls = _crowd_run(contact, handler=True)
+    assert calls > 0 or contact == "stall"  # stall never lets pymunk see an overlap
+    np.testing.assert_array_equal(direct, wrapped)
+
+
+def test_space_steps_match_repeated_space_step():
+    def space_with_bodies():
+        space = pymunk.Space()
+        for i in range(4):
+            body = pymunk.Body(1.0, 1.0)
+            body.position = (0.3 * i, 0.05 * i)
+            body.velocity = (1.0 - i, 0.5)
+            space.add(body, pymunk.Circle(body, 0.2))
+        return space
+
+    def state(space):
+        return [(tuple(b.position), tuple(b.velocity), b.angle) for b in space.bodies]
+
+    a, b = space_with_bodies(), space_with_bodies()
+    world_module._space_steps(a, 0.01, 7)
+    for _ in range(7):
+        b.step(0.01)
+    assert state(a) == state(b)
+    assert not a._locked
+    # the fallback, and zero steps
+    a.add_post_step_callback(lambda space, key: None, "key")
+    world_module._space_steps(a, 0.01, 0)
+    world_module._space_steps(a, 0.01, 2)
+    for _ in range(2):
+        b.step(0.01)
+    assert state(a) == state(b)
