@@ -808,7 +808,8 @@ class World:
 
     def _step_slide(self, vel: np.ndarray, omega: np.ndarray) -> WorldStep:
         n = self.n_robots
-        top = float(np.max(np.hypot(vel[:, 0], vel[:, 1])))
+        # np.max without its Python-level dispatch (the same reduction)
+        top = float(np.maximum.reduce(np.hypot(vel[:, 0], vel[:, 1])))
         # The small allowance keeps a robot at exactly a multiple of the travel limit
         # (e.g. at its speed cap) from taking an extra substep through rounding.
         travel = top * self.dt / (_SUBSTEP_TRAVEL * self.radius)
@@ -838,11 +839,14 @@ class World:
         new_vel, new_omega = state[:, _S_VEL].copy(), state[:, _S_OMEGA].copy()
 
         xmin, ymin, xmax, ymax = self.arena
-        lo = np.array([xmin, ymin])
-        hi = np.array([xmax, ymax])
         # Two column reductions settle the usual case (nobody outside) without an (N, 2)
-        # comparison.
-        if (pos.min(axis=0) < lo).any() or (pos.max(axis=0) > hi).any():
+        # comparison (ufunc reductions: pos.min/max without their Python-level dispatch;
+        # a NaN compares False either way).
+        low_x, low_y = np.minimum.reduce(pos, axis=0).tolist()
+        high_x, high_y = np.maximum.reduce(pos, axis=0).tolist()
+        if low_x < xmin or low_y < ymin or high_x > xmax or high_y > ymax:
+            lo = np.array([xmin, ymin])
+            hi = np.array([xmax, ymax])
             escaped = ((pos < lo) | (pos > hi)).any(axis=1)
             r = self.radius
             inner = np.clip(pos, lo + r, hi - r)
