@@ -168,6 +168,18 @@ def _array(name: str, value: object, shape: tuple[int | None, ...]) -> np.ndarra
 
 
 
+def _direct_step_supported() -> bool:
+    """Whether this pymunk has the internals ``_space_steps`` reads (those of pymunk 7's
+    ``Space.step``); another release falls back to ``Space.step`` instead of breaking."""
+    space = pymunk.Space()
+    names = ("_handlers", "_post_step_callbacks", "_add_later", "_remove_later",
+             "_bodies_to_check", "_space", "_locked", "_removed_shapes")
+    return all(hasattr(space, name) for name in names) and hasattr(_cp, "cpSpaceStep")
+
+
+_DIRECT_STEP = _direct_step_supported()
+
+
 def _space_steps(space: pymunk.Space, h: float, count: int) -> None:
     """``count`` calls of ``space.step(h)``.
 
@@ -177,8 +189,9 @@ def _space_steps(space: pymunk.Space, h: float, count: int) -> None:
     the same calls with the same ``h``, so the state is bit for bit that of ``step``.
     Anything else (a user's handler on ``ROBOT_COLLISION_TYPE``, say) takes ``step``.
     """
-    if (space._handlers or space._post_step_callbacks or space._add_later
-            or space._remove_later or space._bodies_to_check or space.threaded):
+    if (not _DIRECT_STEP or space._handlers or space._post_step_callbacks
+            or space._add_later or space._remove_later or space._bodies_to_check
+            or space.threaded):
         for _ in range(count):
             space.step(h)
         return

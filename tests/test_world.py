@@ -799,3 +799,22 @@ def test_space_steps_match_repeated_space_step():
     for _ in range(2):
         b.step(0.01)
     assert state(a) == state(b)
+
+
+def test_space_steps_fall_back_when_pymunk_internals_differ(monkeypatch):
+    """Another pymunk release without the internals read by the direct path takes
+    ``Space.step``: the same trajectory."""
+    assert world_module._DIRECT_STEP  # this pymunk has them
+    reference = World(0.2, (-5.0, -5.0, 5.0, 5.0), contact="slide")
+    fallback = World(0.2, (-5.0, -5.0, 5.0, 5.0), contact="slide")
+    start = np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.1]])
+    vel = np.array([[1.0, 0.0], [-1.0, 0.0], [-0.5, 0.2]])
+    reference.reset(start)
+    fallback.reset(start)
+    for _ in range(10):
+        reference.step(vel, np.zeros(3))
+    monkeypatch.setattr(world_module, "_DIRECT_STEP", False)
+    for _ in range(10):
+        fallback.step(vel, np.zeros(3))
+    np.testing.assert_array_equal(reference.positions, fallback.positions)
+    np.testing.assert_array_equal(reference.velocities, fallback.velocities)
