@@ -137,3 +137,25 @@ def test_targets_and_ratios_are_reported_not_enforced():
               "machine": {"cpu": "x", "usable_cores": 2, "load_average_start": None}}
     table = speed.render_tables(report)
     assert "| sim_groups | 10,000 |" in table and "| mpe2_simple_spread | 100 |" in table
+
+
+def test_contact_cost_reports_each_window_and_restores_pymunk(capsys):
+    import pymunk
+
+    from swarm_envs import world as world_module
+
+    path = SCRIPT.with_name("contact_cost.py")
+    spec = importlib.util.spec_from_file_location("swarm_contact_cost", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    step, direct = pymunk.Space.step, world_module._DIRECT_STEP
+    assert module.main(["--n-robots", "40", "--n-groups", "2", "--windows", "0,4",
+                        "--steps", "3"]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| 0")
+            or line.startswith("| 4")]
+    assert len(rows) == 2
+    share = float(rows[0].split("|")[4].strip().rstrip("%"))
+    assert 0 < share <= 100
+    assert pymunk.Space.step is step and world_module._DIRECT_STEP is direct
+    with pytest.raises(SystemExit):
+        module.main(["--windows", "5,1"])
