@@ -12,7 +12,7 @@ Defaults follow the paper's simulated setup: differential-drive P2DX-like robots
 get the scenario's default gains, tuned with the same effort (DESIGN.md section 3).
 
     python examples/reproduce_paper.py --out results/paper           # the fair comparison
-    python examples/reproduce_paper.py --quick --out results/quick   # about a minute
+    python examples/reproduce_paper.py --quick --out results/quick   # about 6 s
     python examples/reproduce_paper.py --sensitivity --out results/paper
     python examples/reproduce_paper.py --contact slide --out results/slide
     python examples/reproduce_paper.py --robot-model holonomic --contact slide --out ...
@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--max-cycles", type=int, default=3000,
                         help="iteration cap; a run that hits it is censored")
     parser.add_argument("--quick", action="store_true",
-                        help="sizes 20,100, 2 seeds, no sensitivity: about a minute")
+                        help="sizes 20,100, 2 seeds, no sensitivity: seconds")
     parser.add_argument("--sensitivity", action="store_true",
                         help="sweep the baseline's repulsion cap at 100 robots / 2 groups")
     parser.add_argument("--ratios", default="0.5,1,1.25,1.5,2,3,4,5,6",
