@@ -110,7 +110,8 @@ def _baselines(control: str) -> list[tuple[str, type]]:
 
 
 def _mean(records: list[dict[str, Any]], key: str) -> float:
-    values = [float(r[key]) for r in records if key in r]
+    # undefined metrics are None in env infos and NaN in sim summaries
+    values = [float(r[key]) for r in records if r.get(key) is not None]
     values = [v for v in values if not math.isnan(v)]
     return float(np.mean(values)) if values else math.nan
 

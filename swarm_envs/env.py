@@ -28,6 +28,7 @@ from pettingzoo.utils.wrappers import BaseWrapper, OrderEnforcingWrapper
 from scipy.spatial import cKDTree
 
 from swarm_envs import rewards as rw
+from swarm_envs.metrics import undefined_as_none
 from swarm_envs.observations import ObservationBuilder
 from swarm_envs.scenarios import SCENARIOS, Scenario, make_scenario
 from swarm_envs.sim import SwarmSim
@@ -207,7 +208,9 @@ class SwarmEnv(pettingzoo.ParallelEnv):
     ``infos[agent]["reward_terms"]`` holds the agent's unweighted terms,
     ``infos[agent]["metrics"]`` the step's congestion metrics (``metrics.STEP_KEYS``; one
     dict shared by all agents), and at the end of the episode
-    ``infos[agent]["episode_metrics"]`` the episode's ``SwarmSim.summary()`` (shared).
+    ``infos[agent]["episode_metrics"]`` the episode's ``SwarmSim.summary()`` (shared), with
+    undefined values (NaN there, e.g. ``throughput`` with fewer than two arrivals) as
+    ``None``.
 
     Starting State
     --------------
@@ -637,7 +640,7 @@ class SwarmEnv(pettingzoo.ParallelEnv):
             self.agents = []
         return ArrayStep(robot_obs, group_obs, robot_reward, group_reward, robot_terms,
                          group_terms, out.metrics, terminated, truncated,
-                         sim.summary() if ended else None)
+                         undefined_as_none(sim.summary()) if ended else None)
 
     def _group_overlap_areas(self) -> np.ndarray:
         """``rewards.group_overlap_areas(sim.ellipses)``, from the pair areas the step's

@@ -32,6 +32,7 @@ __all__ = [
     "SUMMARY_KEYS",
     "MetricsTracker",
     "checkpoint_passed",
+    "undefined_as_none",
 ]
 
 #: Keys of the dict returned by :meth:`MetricsTracker.update` (all values are floats).
@@ -198,6 +199,18 @@ def checkpoint_passed(
         raise ValueError("direction must contain unit vectors (norm 1)")
     along = np.einsum("ij,ij->i", pos - org, dirs)
     return along >= dist
+
+
+def undefined_as_none(summary: dict[str, Any]) -> dict[str, Any]:
+    """A copy of an episode summary with its undefined (NaN) values as ``None``.
+
+    The environments hand summaries out in infos this way: ``None == None`` where
+    ``nan != nan``, so that the infos of identically seeded runs compare equal (as
+    PettingZoo's seed test requires), and they serialise as strict JSON.
+    ``SwarmSim.summary()`` itself keeps NaN, for arithmetic.
+    """
+    return {k: None if isinstance(v, float) and math.isnan(v) else v
+            for k, v in summary.items()}
 
 
 def _new_keys(keys: NDArray[np.int64], previous: NDArray[np.int64]) -> NDArray[np.int64]:

@@ -23,7 +23,7 @@ once), and in ``infos[i]`` for each of its slots:
 - ``"TimeLimit.truncated"``: True when the world ended by ``max_cycles`` and not by
   termination (SB3 then bootstraps from the terminal observation);
 - ``"episode_metrics"``: the episode's ``SwarmSim.summary()`` (one dict per world,
-  shared by its slots);
+  shared by its slots; undefined values as ``None``, ``metrics.undefined_as_none``);
 - ``"episode_seed"``: the seed of the finished episode, so that
   ``parallel_env(...).reset(seed=infos[i]["episode_seed"])`` replays it.
 

@@ -379,6 +379,27 @@ def test_aec_checks_each_action_at_once() -> None:
     assert aec.unwrapped.sim.t == 1
 
 
+def test_undefined_episode_metrics_are_none_and_compare_equal() -> None:
+    """A censored episode's undefined metrics are None in infos (NaN in the sim's
+    summary), so that two identically seeded runs give equal infos."""
+    import math
+
+    def run() -> tuple[dict, SwarmEnv]:
+        e = parallel_env("headon", n_robots=6, max_cycles=3)
+        e.reset(seed=4)
+        while e.agents:
+            _, _, _, _, infos = e.step({a: np.zeros(2, np.float32) for a in e.agents})
+        return infos, e
+
+    first, e = run()
+    second, _ = run()
+    ep = first["robot_0"]["episode_metrics"]
+    assert ep["throughput"] is None and ep["mean_arrival_time"] is None
+    assert math.isnan(e.sim.summary()["throughput"])
+    assert not any(isinstance(v, float) and math.isnan(v) for v in ep.values())
+    assert first == second
+
+
 def test_step_before_reset_and_after_the_end() -> None:
     e = parallel_env("headon", n_robots=4, max_cycles=2)
     with pytest.raises(RuntimeError, match="reset"):
