@@ -20,6 +20,7 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, is_dataclass
+from numbers import Real
 
 import numpy as np
 
@@ -31,9 +32,20 @@ _EPS = 1e-9
 def _check_positive(obj: object, names: tuple[str, ...], allow_zero: tuple[str, ...] = ()) -> None:
     for name in names:
         value = getattr(obj, name)
+        # a bool is an int, and a string would fail inside numpy without naming the field
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, Real):
+            raise TypeError(f"{type(obj).__name__}.{name} must be a real number, got "
+                            f"{type(value).__name__} {value!r}")
         if not np.isfinite(value) or value < 0 or (value == 0 and name not in allow_zero):
             raise ValueError(f"{type(obj).__name__}.{name} must be a positive finite number, "
                              f"got {value!r}")
+
+
+def _check_flag(obj: object, name: str) -> None:
+    value = getattr(obj, name)
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{type(obj).__name__}.{name} must be True or False, got "
+                        f"{type(value).__name__} {value!r}")
 
 
 def _check_repulsion(obj: object) -> None:
@@ -83,6 +95,7 @@ class HierarchicalGains:
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k1", "k2", "wall_ratio"), allow_zero=("k2",))
+        _check_flag(self, "relative_damping")
         _check_repulsion(self)
         if self.gamma is not None:
             _check_positive(self, ("gamma",))
@@ -137,6 +150,7 @@ class GroupGains:
     def __post_init__(self) -> None:
         _check_positive(self, ("k3", "k4", "k_goal", "goal_saturation", "r_goal", "speed_ratio",
                                "max_accel"), allow_zero=("k3", "k4", "r_goal"))
+        _check_flag(self, "avoidance")
 
 
 def replace_gains(gains, **changes):

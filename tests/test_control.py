@@ -661,6 +661,24 @@ def test_invalid_gain_values_are_value_errors_naming_the_field(field, value):
         resolve_gains(HierarchicalGains(), {field: value})
 
 
+@pytest.mark.parametrize("cls,field,value", [
+    (HierarchicalGains, "k1", "12"), (HierarchicalGains, "k2", None),
+    (HierarchicalGains, "k1", True), (HierarchicalGains, "relative_damping", "no"),
+    (HierarchicalGains, "relative_damping", 1), (GroupGains, "avoidance", "yes"),
+    (GroupGains, "k3", [2.0]), (RepulsionGains, "cap", "16"), (FlatGains, "k_goal", "4"),
+])
+def test_gains_of_the_wrong_type_are_type_errors_naming_the_field(cls, field, value):
+    """A string, a list, None or a bool where a number belongs (or a non-bool flag) is a
+    TypeError that names the field, not a numpy error or a silently truthy flag."""
+    with pytest.raises(TypeError, match=field):
+        cls(**{field: value})
+
+
+def test_numpy_scalars_and_ints_are_accepted_as_gains():
+    assert HierarchicalGains(k1=np.float64(12.0), k2=2).k1 == 12.0
+    assert GroupGains(k3=np.int64(2), avoidance=np.bool_(False)).k3 == 2
+
+
 def test_zero_is_allowed_where_documented():
     """k2, k3, k4, r_goal and k_r may be 0 (switching a term off)."""
     assert HierarchicalGains(k2=0.0).k2 == 0.0
