@@ -32,6 +32,7 @@ __all__ = [
     "coverage_constant",
     "inside",
     "intersect",
+    "local_from_columns",
     "intersect_batched",
     "overlap_area_batched",
     "potential",
@@ -446,6 +447,24 @@ def inside(points: ArrayLike, ellipses: ArrayLike) -> BoolArray:
     x, y, _, _ = _local_of(points, e)
     # rho < 1 is the same test as phi < 0 without the square roots.
     return np.square(x / e[..., 3]) + np.square(y / e[..., 4]) < 1.0
+
+
+def local_from_columns(px: ArrayLike, py: ArrayLike, cx: ArrayLike, cy: ArrayLike,
+                       c: ArrayLike, s: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Local-frame coordinates ``psi(q) = R(theta)^T (q - mu)`` (``to_local``) of points
+    with coordinates ``px, py`` against frames given as columns ``cx, cy`` (centre) and
+    ``c, s`` (cos and sin of theta), all broadcast against each other: two new arrays,
+    computed in place (the column tables of the metrics and observations reuse their trig
+    across steps, and this avoids the (..., 2) stacks of ``to_local``)."""
+    dx = np.subtract(px, cx)
+    dy = np.subtract(py, cy)
+    x = c * dx
+    y = c * dy
+    dy *= s
+    dx *= s
+    x += dy
+    y -= dx
+    return x, y
 
 
 def squared_pair_distances(points: FloatArray, i: NDArray[np.intp],

@@ -79,7 +79,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
-from swarm_envs.geometry import squared_pair_distances
+from swarm_envs.geometry import local_from_columns, squared_pair_distances
 
 if TYPE_CHECKING:
     from swarm_envs.sim import SwarmSim
@@ -291,16 +291,9 @@ def _radial_distance_parts(px: np.ndarray, py: np.ndarray, cols: tuple[np.ndarra
     the lengths as ``sqrt(x^2 + y^2)`` rather than ``hypot`` (ten times dearer here; the
     coordinates are metres, far from overflow): equal to geometry's up to rounding."""
     cx, cy, c, s, a, b = cols
-    dx = px - cx
-    dy = py - cy
-    x = c * dx
-    y = c * dy
-    dy *= s
-    dx *= s
-    x += dy
-    y -= dx
+    x, y = local_from_columns(px, py, cx, cy, c, s)
     r = x * x
-    r += np.square(y, out=dx)
+    r += y * y
     np.sqrt(r, out=r)
     x /= a
     y /= b
@@ -308,7 +301,7 @@ def _radial_distance_parts(px: np.ndarray, py: np.ndarray, cols: tuple[np.ndarra
     rho += np.square(y, out=y)
     np.sqrt(rho, out=rho)
     with np.errstate(divide="ignore", invalid="ignore"):
-        border = np.divide(r, rho, out=dy)
+        border = np.divide(r, rho, out=y)
     if not rho.all():
         # at the centre the ray is undefined; geometry returns -min(s, t) there
         centre = rho == 0.0

@@ -86,14 +86,7 @@ def _inside_columns(points: np.ndarray, cols: np.ndarray) -> np.ndarray:
     ``(x, y) = R(theta)^T (q - mu)``: no square roots or ``hypot`` (ten times dearer
     than a product here); only a point within rounding of the border can differ."""
     cx, cy, c, s, a, b = cols
-    dx = points[:, 0] - cx
-    dy = points[:, 1] - cy
-    x = c * dx
-    y = c * dy
-    dy *= s
-    dx *= s
-    x += dy
-    y -= dx
+    x, y = geometry.local_from_columns(points[:, 0], points[:, 1], cx, cy, c, s)
     x /= a
     y /= b
     x *= x

@@ -870,3 +870,14 @@ def test_squared_pair_distances_match_row_norms():
     assert d2.shape == (200,) and not np.shares_memory(d2, points)
     empty = np.empty(0, dtype=np.intp)
     assert geometry.squared_pair_distances(points, empty, empty).shape == (0,)
+
+
+def test_local_from_columns_matches_to_local():
+    rng = np.random.default_rng(6)
+    points = rng.normal(size=(30, 2)) * 5
+    ell = rng.normal(size=(4, 5))
+    x, y = geometry.local_from_columns(points[:, :1], points[:, 1:], ell[:, 0], ell[:, 1],
+                                       np.cos(ell[:, 2]), np.sin(ell[:, 2]))
+    ref = geometry.to_local(points[:, None, :], ell[None, :, :2], ell[None, :, 2])
+    assert x.shape == y.shape == (30, 4)
+    np.testing.assert_allclose(np.stack([x, y], axis=-1), ref, rtol=1e-13, atol=1e-13)
