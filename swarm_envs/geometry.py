@@ -1359,7 +1359,10 @@ def _overlap_pair(a: list[float], b: list[float], n_samples: int) -> float:
     sample inside: its whole area); see ``_apart``.
     """
     dx, dy = a[0] - b[0], a[1] - b[1]
-    if math.sqrt(dx * dx + dy * dy) > (max(a[3], a[4]) + max(b[3], b[4])) * (1.0 + 1e-9):
+    reach = (max(a[3], a[4]) + max(b[3], b[4])) * (1.0 + 1e-9)
+    # bounding_circles_overlap's test; a NaN anywhere counts as apart there (np.maximum
+    # propagates it where Python's max may not), and so here
+    if not math.sqrt(dx * dx + dy * dy) <= reach or math.isnan(a[3] + a[4] + b[3] + b[4]):
         return 0.0
     sampled, other = (b, a) if b[3] * b[4] < a[3] * a[4] else (a, b)
     # _affine_in_frame_of in floats

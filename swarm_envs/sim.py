@@ -65,21 +65,21 @@ def _support(ellipses: np.ndarray, directions: np.ndarray) -> np.ndarray:
     return np.hypot(ellipses[:, 3] * along, ellipses[:, 4] * across)
 
 
-def _ellipse_columns(ellipses: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """(6, N) columns ``x, y, cos theta, sin theta, s, t`` of the ellipses (G, 5) picked
-    by ``index`` (N,): the trig once per ellipse, then one gather into contiguous rows
-    (column arrays keep the elementwise work below on contiguous memory)."""
-    table = np.empty((6, len(ellipses)))
+def _fill_ellipse_columns(table: np.ndarray, ellipses: np.ndarray) -> None:
+    """Write the (6, G) columns ``x, y, cos theta, sin theta, s, t`` of the ellipses
+    (G, 5) into ``table``: the trig once per ellipse, gathered per robot afterwards
+    (column arrays keep the elementwise work of ``_inside_columns`` on contiguous
+    memory)."""
     table[0:2] = ellipses[:, 0:2].T
     np.cos(ellipses[:, 2], out=table[2])
     np.sin(ellipses[:, 2], out=table[3])
     table[4:6] = ellipses[:, 3:5].T
-    return table.take(index, axis=1)
 
 
 def _inside_columns(points: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """(N,) whether each point (N, 2) lies strictly inside its ellipse, given as
-    ``_ellipse_columns`` (6, N): ``geometry.radial_distance(points, ellipses) < 0``.
+    """(N,) whether each point (N, 2) lies strictly inside its ellipse, given as the
+    (6, N) columns of ``_fill_ellipse_columns`` gathered per point:
+    ``geometry.radial_distance(points, ellipses) < 0``.
 
     ``phi = r (1 - 1/rho) < 0`` exactly when ``rho < 1`` (and at the centre, where
     ``phi = -min(s, t)``), so the test is ``(x/s)^2 + (y/t)^2 < 1`` in the local frame
@@ -158,9 +158,7 @@ class SwarmSim:
         self._command = getattr(self.model, "_command", self.model.command)
         self._last_overlap: tuple[np.ndarray, ...] | None = None
         self._pairs_cache: tuple | None = None
-        # per-robot columns of the goal regions (see at_goal), gathered once per episode
-        self._goal_rows_of: np.ndarray | None = None
-        self._goal_rows_src: np.ndarray | None = None
+        # columns of the own ellipses and the goal regions (see _inside_table)
         self._inside_src: np.ndarray | None = None
         self.t = 0
 
@@ -221,7 +219,6 @@ class SwarmSim:
         self._checkpoint_origin = centres[self.group_of]
         self._checkpoint_direction = unit[self.group_of]
         self._checkpoint_distance = self.checkpoint_distance[self.group_of]
-        self._goal_rows_of = None
         self._inside_src = None
         self._pairs_cache = None
         self.tracker.reset()
@@ -349,31 +346,14 @@ class SwarmSim:
     # ---------------------------------------------------------------- metrics
     def _overlap_area(self) -> float:
         """Sum of the pairwise intersection areas of the groups' ellipses now; the
-        ellipses, pairs and areas are kept as ``_last_overlap`` for the groups' rewards."""
+        ellipses, pairs and areas are kept as ``_last_overlap`` for the groups' rewards.
+        (``overlap_area_batched`` itself skips pairs whose bounding circles are apart.)"""
         e = self.ellipses
-        self._last_overlap = (e, *self._no_pairs)
-        g = self.n_groups
-        if g < 2:
+        if self.n_groups < 2:
+            self._last_overlap = (e, *self._no_pairs)
             return 0.0
-        if g == 2:
-            (x0, y0, _, s0, t0), (x1, y1, _, s1, t1) = e.tolist()
-            # NaN semi-axes, where max and np.maximum differ, take the array path
-            if not math.isnan(s0 + t0 + s1 + t1):
-                # one pair: geometry.bounding_circles_overlap's test in Python floats
-                # (the same operations in the same order, so the same outcome)
-                dx, dy = x0 - x1, y0 - y1
-                reach = max(s0, t0) + max(s1, t1)
-                if not math.sqrt(dx * dx + dy * dy) <= reach * (1.0 + 1e-9):
-                    return 0.0
-                area = geometry.overlap_area_batched(e[0:1], e[1:2])
-                self._last_overlap = (e, self._pair_i, self._pair_k, area)
-                return float(area[0])
-        a, b = e[self._pair_i], e[self._pair_k]
-        close = geometry.bounding_circles_overlap(a, b)
-        if not close.any():
-            return 0.0
-        area = geometry.overlap_area_batched(a[close], b[close])
-        self._last_overlap = (e, self._pair_i[close], self._pair_k[close], area)
+        area = geometry.overlap_area_batched(e[self._pair_i], e[self._pair_k])
+        self._last_overlap = (e, self._pair_i, self._pair_k, area)
         return float(area.sum())
 
     def _measure(self, result, pairs: np.ndarray) -> dict[str, float]:
@@ -399,25 +379,25 @@ class SwarmSim:
             w.velocities, passed, at_goal, n_inside, _sorted_pair_keys(contacts, self.n_robots),
             result.stalled, self._overlap_area(), clearance)
 
+    def _inside_table(self) -> np.ndarray:
+        """(6, 2G) columns of the groups' ellipses (first G, filled by the caller) and
+        of their goal regions (last G: fixed for the episode, so their trig is done once
+        per ``goal_regions`` array)."""
+        regions = self.goal_regions
+        if self._inside_src is not regions:
+            g = self.n_groups
+            self._inside_cols = np.empty((6, 2 * g))
+            _fill_ellipse_columns(self._inside_cols[:, g:], regions)
+            self._inside_index = np.stack([self.group_of, self.group_of + g])
+            self._inside_src = regions
+        return self._inside_cols
+
     def _inside_own_and_goal(self, pos: np.ndarray) -> np.ndarray:
         """(2, N): row 0 whether each robot is inside its own group's ellipse, row 1
         whether it is inside its goal region (``at_goal``): both tests in one pass over
-        the columns of a (6, 2G) table of the ellipses and the regions (the regions' trig
-        once per episode), gathered by a (2, N) index."""
-        regions = self.goal_regions
-        g = self.n_groups
-        if self._inside_src is not regions:
-            table = np.empty((6, 2 * g))
-            table[:, g:] = _ellipse_columns(regions, np.arange(g))
-            self._inside_table = table
-            self._inside_index = np.stack([self.group_of, self.group_of + g])
-            self._inside_src = regions
-        table = self._inside_table
-        e = self.ellipses
-        table[0:2, :g] = e[:, 0:2].T
-        np.cos(e[:, 2], out=table[2, :g])
-        np.sin(e[:, 2], out=table[3, :g])
-        table[4:6, :g] = e[:, 3:5].T
+        the columns of ``_inside_table``, gathered by a (2, N) index."""
+        table = self._inside_table()
+        _fill_ellipse_columns(table[:, :self.n_groups], self.ellipses)
         return _inside_columns(pos, table.take(self._inside_index, axis=1))
 
     def _min_gap(self, pos: np.ndarray, *pair_lists: np.ndarray) -> float:
@@ -434,12 +414,8 @@ class SwarmSim:
 
     def at_goal(self) -> np.ndarray:
         """(N,) True for robots inside their group's goal region."""
-        regions = self.goal_regions
-        if self._goal_rows_of is None or self._goal_rows_src is not regions:
-            # the regions are fixed for the episode: gather their columns once
-            self._goal_rows_of = _ellipse_columns(regions, self.group_of)
-            self._goal_rows_src = regions
-        return _inside_columns(self.world.positions, self._goal_rows_of)
+        table = self._inside_table()
+        return _inside_columns(self.world.positions, table.take(self._inside_index[1], axis=1))
 
     def summary(self) -> dict:
         """Episode metrics so far (see ``metrics.MetricsTracker.summary``)."""

@@ -881,3 +881,15 @@ def test_local_from_columns_matches_to_local():
     ref = geometry.to_local(points[:, None, :], ell[None, :, :2], ell[None, :, 2])
     assert x.shape == y.shape == (30, 4)
     np.testing.assert_allclose(np.stack([x, y], axis=-1), ref, rtol=1e-13, atol=1e-13)
+
+
+def test_overlap_area_of_a_nan_ellipse_is_zero_on_both_paths():
+    """One pair (float path) and a batch (array path) agree: a NaN counts as apart."""
+    a = np.array([[0.0, 0.0, 0.0, 1.0, np.nan]])
+    b = np.array([[0.5, 0.0, 0.0, 1.0, 1.0]])
+    # Python's max(1.0, nan) is 1.0: the float path must not let it hide the NaN
+    assert geometry.overlap_area_batched(a, b)[0] == 0.0
+    batch = geometry.overlap_area_batched(np.repeat(a, 11, 0), np.repeat(b, 11, 0))
+    np.testing.assert_array_equal(batch, 0.0)
+    a[0, 3:] = [np.nan, 1.0]
+    assert geometry.overlap_area_batched(a, b)[0] == 0.0

@@ -546,7 +546,7 @@ def test_measure_matches_the_reference_implementation(name, kw):
 
 
 def test_inside_test_matches_the_radial_distance():
-    from swarm_envs.sim import _ellipse_columns, _inside_columns
+    from swarm_envs.sim import _fill_ellipse_columns, _inside_columns
 
     rng = np.random.default_rng(1)
     ellipses = np.column_stack([rng.uniform(-5, 5, (7, 2)), rng.uniform(-4, 4, 7),
@@ -557,7 +557,9 @@ def test_inside_test_matches_the_radial_distance():
     points[7:14] = ellipses[:7, :2] + rng.uniform(-1e-300, 1e-300, (7, 2))
     group[:14] = np.tile(np.arange(7), 2)
     want = geometry.radial_distance(points, ellipses[group]) < 0
-    got = _inside_columns(points, _ellipse_columns(ellipses, group))
+    table = np.empty((6, 7))
+    _fill_ellipse_columns(table, ellipses)
+    got = _inside_columns(points, table.take(group, axis=1))
     np.testing.assert_array_equal(got, want)
     assert got[:14].all()
 
@@ -600,7 +602,7 @@ def test_neighbor_pairs_are_searched_once_per_state_and_handed_out_fresh():
 
 
 def test_fused_inside_tests_match_the_separate_ones():
-    from swarm_envs.sim import _ellipse_columns, _inside_columns
+    from swarm_envs.sim import _fill_ellipse_columns, _inside_columns
 
     for name, kw in (("headon", {"n_robots": 30}), ("scale", {"n_robots": 80, "n_groups": 8})):
         sim = make(name, seed=4, **kw)
@@ -609,7 +611,9 @@ def test_fused_inside_tests_match_the_separate_ones():
             sim.step(group_actions=rng.uniform(-3, 3, (sim.n_groups, 2)))
             pos = sim.positions
             both = sim._inside_own_and_goal(pos)
-            own = _inside_columns(pos, _ellipse_columns(sim.ellipses, sim.group_of))
+            table = np.empty((6, sim.n_groups))
+            _fill_ellipse_columns(table, sim.ellipses)
+            own = _inside_columns(pos, table.take(sim.group_of, axis=1))
             np.testing.assert_array_equal(both[0], own)
             np.testing.assert_array_equal(both[1], sim.at_goal())
         # the goal regions change identity at reset: the table follows
@@ -619,8 +623,10 @@ def test_fused_inside_tests_match_the_separate_ones():
                                       sim.at_goal())
 
 
-def test_two_group_overlap_matches_the_batched_test():
-    """The float pre-test of two groups gives geometry's outcome, near tangency too."""
+def test_overlap_area_sums_the_pairs_whose_bounding_circles_meet():
+    """The overlap metric is the sum of geometry's areas over the group pairs whose
+    bounding circles meet, near their tangency too, and keeps the pairs' areas for the
+    groups' rewards."""
     sim = make("headon", n_robots=10)
     rng = np.random.default_rng(3)
     for _ in range(300):
@@ -637,8 +643,10 @@ def test_two_group_overlap_matches_the_batched_test():
         want = float(geometry.overlap_area_batched(e[:1], e[1:])[0]) if close else 0.0
         assert sim._overlap_area() == want
         last = sim._last_overlap
-        assert last[0] is e and len(last[1]) == len(last[3]) == int(close)
-    # a NaN semi-axis (where Python's max and np.maximum differ) takes the array path
+        assert last[0] is e and float(last[3].sum()) == want
+    # a NaN semi-axis counts as apart, as in bounding_circles_overlap
     e = np.array([[0.0, 0.0, 0.0, 1.0, np.nan], [0.5, 0.0, 0.0, 1.0, 1.0]])
     sim.ellipses = e
     assert sim._overlap_area() == 0.0 and not geometry.bounding_circles_overlap(e[0], e[1])
+
+
