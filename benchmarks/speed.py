@@ -15,9 +15,10 @@ Faces (``--faces``), each measured at every size N (``--sizes``):
   with a random (num_envs, 2) array (observations and rewards as arrays).
 
 Peers (``--peers``, when installed; at the sizes N <= ``--peer-max-n``): mpe2's
-``simple_spread_v3`` (PettingZoo parallel API, N agents and N landmarks, continuous
-actions) and VMAS's ``navigation`` (``--vmas-envs`` batched worlds on the CPU, its default
-density of 4 agents in 2 m x 2 m kept by spawning in a square of side ``max(2, sqrt N)``).
+``simple_spread`` (``simple_spread_v4`` from mpe2 1.2, ``_v3`` before; PettingZoo parallel
+API, N agents and N landmarks, continuous actions, full observations) and VMAS's
+``navigation`` (``--vmas-envs`` batched worlds on the CPU, its default density of 4 agents
+in 2 m x 2 m kept by spawning in a square of side ``max(2, sqrt N)``).
 
 Method. Every (face, N) runs in a fresh subprocess, so that its peak resident memory
 (``resource.getrusage(RUSAGE_SELF).ru_maxrss``, read in the child at its end) is its own.
@@ -76,7 +77,7 @@ FACE_TITLES = {
     "vec_robots": "SB3 VecEnv, robots (SwarmVecEnv.step)",
 }
 PEER_TITLES = {
-    "mpe2_simple_spread": "mpe2 simple_spread_v3 (parallel, continuous)",
+    "mpe2_simple_spread": "mpe2 simple_spread (v4, or v3 before mpe2 1.2; parallel, continuous)",
     "vmas_navigation": "VMAS navigation (CPU, batched)",
 }
 PEER_MODULES = {"mpe2_simple_spread": "mpe2", "vmas_navigation": "vmas"}
@@ -238,10 +239,13 @@ def _case_peer(peer: str, n: int, spec: dict[str, Any]) -> _Case:
     rng = np.random.default_rng(spec["seed"])
     case = _Case()
     if peer == "mpe2_simple_spread":
-        from mpe2 import simple_spread_v3
+        import mpe2
 
-        env = simple_spread_v3.parallel_env(N=n, max_cycles=MAX_CYCLES,
-                                            continuous_actions=True)
+        # mpe2 1.2 renamed simple_spread_v3 to v4 (same task, optional k-nearest
+        # observations, off by default); take the newest the installed release has.
+        version = "simple_spread_v4" if hasattr(mpe2, "simple_spread_v4") else "simple_spread_v3"
+        env = getattr(mpe2, version).parallel_env(N=n, max_cycles=MAX_CYCLES,
+                                                   continuous_actions=True)
         agents = list(env.possible_agents)
         dim = int(env.action_space(agents[0]).shape[0])
         nxt = _cycle(rng.uniform(0.0, 1.0, (ACTION_POOL, n, dim)).astype(np.float32))
@@ -254,7 +258,7 @@ def _case_peer(peer: str, n: int, spec: dict[str, Any]) -> _Case:
             return not env.agents
 
         case.reset, case.step, case.agents_per_step = reset, step, n
-        case.info = {"envs": 1, "landmarks": n, "continuous_actions": True,
+        case.info = {"env": version, "envs": 1, "landmarks": n, "continuous_actions": True,
                      "obs_dim": int(env.observation_space(agents[0]).shape[0])}
         return case
 
