@@ -1,8 +1,9 @@
 """Where a ``sim_groups`` step goes as the episode crowds: pymunk's share.
 
 Runs the ``sim_groups`` case of ``benchmarks/speed.py`` (the ``scale`` scenario, slide
-contacts, holonomic robots, random group actions) and reports, per window of steps, the
-step time, the time inside pymunk's ``Space.step`` and the robot pairs in contact::
+contacts, holonomic robots, random group actions drawn afresh each step) and reports, per
+window of steps, the step time, the time inside pymunk's ``Space.step`` and the robot pairs
+in contact::
 
     python benchmarks/contact_cost.py --n-robots 1000 --windows 0,200,400,600,800,1000
 """
@@ -58,19 +59,19 @@ def _run(args: argparse.Namespace, starts: list[int], inside: list[float]) -> No
                    robot_model="holonomic", max_cycles=10**7)
     sim.reset(args.seed)
     rng = np.random.default_rng(args.seed)
-    actions = rng.uniform(-1.0, 1.0, (64, sim.n_groups, 2)) * sim.group_gains.max_accel
+    scale, shape = sim.group_gains.max_accel, (sim.n_groups, 2)
     print(f"scale, {args.n_robots} robots in {args.n_groups} groups, random group actions")
     print("| steps | step ms | pymunk ms | pymunk share | pairs in contact |")
     print("|---|---:|---:|---:|---:|")
     t_step = 0
     for start in starts:
         while t_step < start:
-            sim.step(group_actions=actions[t_step % 64])
+            sim.step(group_actions=rng.uniform(-1.0, 1.0, shape) * scale)
             t_step += 1
         inside[0] = 0.0
         t0 = time.perf_counter()
         for _ in range(args.steps):
-            sim.step(group_actions=actions[t_step % 64])
+            sim.step(group_actions=rng.uniform(-1.0, 1.0, shape) * scale)
             t_step += 1
         total = time.perf_counter() - t0
         contacts = len(sim.last_world_step.contact_pairs)

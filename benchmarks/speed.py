@@ -28,10 +28,16 @@ reports the medians. The windows follow each other along one episode (steps ``wa
 to ``warmup + repeats * steps``), the same steps at every N. A peer's window is cut to
 fewer steps (at least 5) when it would last longer than ``--peer-max-window-s`` (2 s), so
 that the slow peers finish (``--max-window-s`` does the same for swarm_envs, off by
-default); the steps actually timed are in the JSON. Random actions come from a pool of 8
-batches drawn before timing; building the action dict from a batch is timed (a policy's
-output is a batch). Episodes do not end during timing (``max_cycles`` = 10**7); were one
-to end, the reset is timed out of the window and counted. Throughput is agent-steps per
+default); the steps actually timed are in the JSON. Random actions are drawn afresh every
+step, i.i.d. uniform over the action box, as a random policy acts; the draw is timed
+(numpy's uniform of an (N, 2) batch: about 3 us at N = 12 and 100, 11 us at 1,000, 86
+us at 10,000), and so
+is building the action dict from the batch (a policy's output is a batch). A short cycled
+pool of batches is not random: its nonzero mean drives every agent steadily one way, so
+later windows timed a crowd pinned to the walls. Crowded steps cost more (mostly pymunk's
+contact solver, see ``benchmarks/contact_cost.py``). Episodes do not end during timing
+(``max_cycles`` = 10**7); were one to end, the reset is timed out of the window and
+counted. Throughput is agent-steps per
 second: robots (all worlds' robots for the VecEnv) times steps per second; for
 ``sim_groups`` it counts the robots too (robot-steps), not the G group agents.
 
@@ -88,7 +94,6 @@ QUICK_SIZES: tuple[int, ...] = (12, 100, 1000)
 HEADON_MAX_N = 100
 #: Never reached during a run: no episode ends by truncation while timing.
 MAX_CYCLES = 10**7
-ACTION_POOL = 8
 MIN_WINDOW_STEPS = 5
 RATIO_N = 100
 
@@ -127,13 +132,17 @@ class _Case:
     auto_resets: Callable[[], int] = staticmethod(lambda: 0)
 
 
-def _cycle(pool: Sequence[Any]) -> Callable[[], Any]:
-    state = {"i": 0}
+def _uniform(rng: Any, shape: tuple[int, ...], scale: float = 1.0, low: float = -1.0,
+             dtype: Any = None) -> Callable[[], Any]:
+    """A fresh i.i.d. batch, ``scale * U(low, 1)`` of ``shape`` (cast to ``dtype``), per
+    call."""
+    draw = rng.uniform
 
     def nxt() -> Any:
-        item = pool[state["i"] % len(pool)]
-        state["i"] += 1
-        return item
+        batch = draw(low, 1.0, shape)
+        if scale != 1.0:
+            batch *= scale
+        return batch if dtype is None else batch.astype(dtype)
     return nxt
 
 
@@ -151,7 +160,7 @@ def _case_face(face: str, n: int, spec: dict[str, Any]) -> _Case:
         sim = SwarmSim(name, robot_controller="hierarchical", group_controller="avoidance",
                        **kwargs)
         scale = sim.group_gains.max_accel
-        nxt = _cycle(rng.uniform(-1.0, 1.0, (ACTION_POOL, sim.n_groups, 2)) * scale)
+        nxt = _uniform(rng, (sim.n_groups, 2), scale)
 
         def step() -> bool:
             out = sim.step(group_actions=nxt())
@@ -166,7 +175,7 @@ def _case_face(face: str, n: int, spec: dict[str, Any]) -> _Case:
     if face == "array_robots":
         env = parallel_env(name, control="robots", **kwargs)
         sim = env.sim
-        nxt = _cycle(rng.uniform(-1.0, 1.0, (ACTION_POOL, n, 2)) * env.robot_action_scale)
+        nxt = _uniform(rng, (n, 2), env.robot_action_scale)
 
         def reset(seed: int) -> None:
             sim.reset(seed)
@@ -184,7 +193,7 @@ def _case_face(face: str, n: int, spec: dict[str, Any]) -> _Case:
     if face == "dict_robots":
         env = parallel_env(name, control="robots", **kwargs)
         agents = list(env.possible_agents)
-        nxt = _cycle(rng.uniform(-1.0, 1.0, (ACTION_POOL, n, 2)).astype(np.float32))
+        nxt = _uniform(rng, (n, 2), dtype=np.float32)
 
         def reset(seed: int) -> None:
             env.reset(seed=seed)
@@ -203,8 +212,7 @@ def _case_face(face: str, n: int, spec: dict[str, Any]) -> _Case:
 
         worlds = spec["vec_worlds"]
         venv = SwarmVecEnv(name, "robots", n_worlds=worlds, seed=spec["seed"], **kwargs)
-        nxt = _cycle(rng.uniform(-1.0, 1.0, (ACTION_POOL, venv.num_envs, 2))
-                     .astype(np.float32))
+        nxt = _uniform(rng, (venv.num_envs, 2), dtype=np.float32)
         ends = {"n": 0}
 
         def reset(seed: int) -> None:
@@ -248,7 +256,7 @@ def _case_peer(peer: str, n: int, spec: dict[str, Any]) -> _Case:
                                                    continuous_actions=True)
         agents = list(env.possible_agents)
         dim = int(env.action_space(agents[0]).shape[0])
-        nxt = _cycle(rng.uniform(0.0, 1.0, (ACTION_POOL, n, dim)).astype(np.float32))
+        nxt = _uniform(rng, (n, dim), low=0.0, dtype=np.float32)
 
         def reset(seed: int) -> None:
             env.reset(seed=seed)
@@ -276,9 +284,9 @@ def _case_peer(peer: str, n: int, spec: dict[str, Any]) -> _Case:
                             continuous_actions=True, seed=spec["seed"], n_agents=n,
                             world_spawning_x=side, world_spawning_y=side)
         gen = torch.Generator().manual_seed(spec["seed"])
-        pool = [list((torch.rand(n, envs, 2, generator=gen) * 2.0 - 1.0).unbind(0))
-                for _ in range(ACTION_POOL)]
-        nxt = _cycle(pool)
+
+        def nxt() -> list:
+            return list((torch.rand(n, envs, 2, generator=gen) * 2.0 - 1.0).unbind(0))
         done_steps = {"n": 0}
 
         def reset(seed: int) -> None:

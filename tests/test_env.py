@@ -400,6 +400,38 @@ def test_undefined_episode_metrics_are_none_and_compare_equal() -> None:
     assert first == second
 
 
+def test_step_leaves_the_garbage_collector_as_it_found_it() -> None:
+    """step pauses Python's cyclic collector while it builds the per-agent dicts (a
+    collection there walks the whole process); it resumes it afterwards, and never
+    starts one the caller had stopped. A cycle through the dicts is still collected."""
+    import gc
+    import weakref
+
+    class Holder:
+        pass
+
+    e = parallel_env("headon", n_robots=6, max_cycles=5)
+    e.reset(seed=0)
+    acts = {a: np.zeros(2, np.float32) for a in e.agents}
+    assert gc.isenabled()
+    e.step(acts)
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        e.step(acts)
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
+    _, _, _, _, infos = e.step(acts)
+    holder = Holder()
+    holder.infos = infos
+    infos["robot_0"]["holder"] = holder
+    ref = weakref.ref(holder)
+    del infos, holder
+    gc.collect()
+    assert ref() is None
+
+
 def test_step_before_reset_and_after_the_end() -> None:
     e = parallel_env("headon", n_robots=4, max_cycles=2)
     with pytest.raises(RuntimeError, match="reset"):
