@@ -114,7 +114,7 @@ def _gc_paused() -> Iterator[None]:
     which set off about 28 young-generation collections per step while they are built;
     each promotes the dicts built so far (alive), and the promoted ones soon set off full
     collections that walk every tracked object of the process, pymunk's bodies and
-    shapes included: 15.6 of 55 ms per step, measured. Paused, the count of new
+    shapes included: 15.6 of 55 to 59 ms per step, measured. Paused, the count of new
     containers is paid back when the previous step's dicts are freed, so collections
     hardly ever start (nothing is lost: cycles left are collected at the next one).
     """
@@ -536,7 +536,9 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         """Apply every live agent's action for one step of ``dt``.
 
         The whole dict is validated first; a bad action raises (naming the agent) and
-        leaves the environment as it was.
+        leaves the environment as it was. Python's cyclic garbage collector is paused
+        while the returned dicts are built (and resumed, if it was running; see
+        ``_gc_paused``).
         """
         if not self._has_reset:
             raise RuntimeError("reset() must be called before step()")
