@@ -24,8 +24,9 @@ Method. Every (face, N) runs in a fresh subprocess, so that its peak resident me
 (``resource.getrusage(RUSAGE_SELF).ru_maxrss``, read in the child at its end) is its own.
 The child builds the env, times ``--reset-repeats`` resets (the median is reported),
 warms up for ``--warmup`` steps, then times ``--repeats`` windows of ``--steps`` steps and
-reports the medians. The windows follow each other along one episode (steps ``warmup``
-to ``warmup + repeats * steps``), the same steps at every N. A peer's window is cut to
+reports the medians (the tables show the fastest and slowest window beside them). The
+windows follow each other along one episode (steps ``warmup`` to ``warmup + repeats *
+steps``), the same steps at every N. A peer's window is cut to
 fewer steps (at least 5) when it would last longer than ``--peer-max-window-s`` (2 s), so
 that the slow peers finish (``--max-window-s`` does the same for swarm_envs, off by
 default); the steps actually timed are in the JSON. Random actions are drawn afresh every
@@ -550,6 +551,12 @@ def _fmt_rate(x: float | None) -> str:
     return "—" if x is None else f"{x:,.0f}"
 
 
+def _fmt_windows(r: dict) -> str:
+    """The median step time and, in brackets, the fastest and slowest window's."""
+    w = r.get("step_ms_windows") or [r["step_ms"]]
+    return f"{_fmt_ms(r['step_ms'])} [{_fmt_ms(min(w))}, {_fmt_ms(max(w))}]"
+
+
 def _fmt_ms(x: float) -> str:
     return f"{x:.3g}" if x < 100 else f"{x:,.0f}"
 
@@ -617,8 +624,8 @@ def render_tables(report: dict[str, Any]) -> str:
         f"{report['machine']['cpu']}, {report['machine']['usable_cores']} cores, "
         f"load average at start {_fmt_load(report['machine']['load_average_start'])}.",
         "",
-        "| face | N | scenario | robot-steps/s (median) | step ms | reset s | peak RSS MB "
-        "| target |",
+        "| face | N | scenario | robot-steps/s (median) | step ms [windows' min, max] "
+        "| reset s | peak RSS MB | target |",
         "|---|---:|---|---:|---:|---:|---:|---|",
     ]
     for r in (r for r in records if r["kind"] == "face"):
@@ -629,18 +636,19 @@ def render_tables(report: dict[str, Any]) -> str:
         if r["name"] == "vec_robots" and r.get("worlds", 1) > 1:
             scen += f", {r['worlds']} worlds"
         lines.append(f"| {r['name']} | {r['n']:,} | {scen} | {_fmt_rate(r['robot_steps_per_s'])} "
-                     f"| {_fmt_ms(r['step_ms'])} | {_fmt_s(r['reset_s'])} "
+                     f"| {_fmt_windows(r)} | {_fmt_s(r['reset_s'])} "
                      f"| {r['peak_rss_mb']:.0f} | {face_targets(r, records)} |")
     peers = [r for r in records if r["kind"] == "peer"]
     if peers or report.get("peers_skipped"):
-        lines += ["", "| peer | N | worlds | agent-steps/s (median) | step ms | reset s "
-                      "| peak RSS MB |", "|---|---:|---:|---:|---:|---:|---:|"]
+        lines += ["", "| peer | N | worlds | agent-steps/s (median) "
+                      "| step ms [windows' min, max] | reset s | peak RSS MB |",
+                  "|---|---:|---:|---:|---:|---:|---:|"]
         for r in peers:
             if "error" in r:
                 lines.append(f"| {r['name']} | {r['n']:,} | | error: {r['error']} | | | |")
                 continue
             lines.append(f"| {r['name']} | {r['n']:,} | {r['envs']} "
-                         f"| {_fmt_rate(r['agent_steps_per_s'])} | {_fmt_ms(r['step_ms'])} "
+                         f"| {_fmt_rate(r['agent_steps_per_s'])} | {_fmt_windows(r)} "
                          f"| {_fmt_s(r['reset_s'])} | {r['peak_rss_mb']:.0f} |")
         for name, why in report.get("peers_skipped", {}).items():
             lines.append(f"| {name} | | | skipped: {why} | | | |")

@@ -137,6 +137,10 @@ def test_targets_and_ratios_are_reported_not_enforced():
               "machine": {"cpu": "x", "usable_cores": 2, "load_average_start": None}}
     table = speed.render_tables(report)
     assert "| sim_groups | 10,000 |" in table and "| mpe2_simple_spread | 100 |" in table
+    # the median with the spread of the windows beside it (the record's own if it has none)
+    assert "| 1 [1, 1] |" in table
+    records[0]["step_ms_windows"] = [1.2, 0.9, 1.0, 3.5, 1.1]
+    assert "| 1 [0.9, 3.5] |" in speed.render_tables(report)
 
 
 def test_contact_cost_reports_each_window_and_restores_pymunk(capsys):
