@@ -117,6 +117,8 @@ def _gc_paused() -> Iterator[None]:
     shapes included: 15.6 of 55 to 59 ms per step, measured. Paused, the count of new
     containers is paid back when the previous step's dicts are freed, so collections
     hardly ever start (nothing is lost: cycles left are collected at the next one).
+    Another thread that stops the collector meanwhile finds it running again afterwards
+    (the collector's switch is process-wide).
     """
     if not gc.isenabled():
         yield
