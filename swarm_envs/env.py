@@ -33,7 +33,7 @@ from swarm_envs import rewards as rw
 from swarm_envs.metrics import undefined_as_none
 from swarm_envs.observations import ObservationBuilder
 from swarm_envs.scenarios import SCENARIOS, Scenario, make_scenario
-from swarm_envs.sim import SwarmSim
+from swarm_envs.sim import SwarmSim, _check_action
 
 __all__ = [
     "CONTROL_MODES",
@@ -104,6 +104,16 @@ def _action_error(agent: str, value: object, shape: tuple[int, ...]) -> np.ndarr
         raise ValueError(f"action for agent {agent!r} must have shape {shape}, "
                          f"got {arr.shape}")
     return arr
+
+
+def _clipped(name: str, value: object, shape: tuple[int, int]) -> np.ndarray:
+    """``value`` as a new float64 array of ``shape``, clipped to [-1, 1]: a TypeError for
+    anything but real numbers (bool included), a ValueError for a wrong shape or a
+    non-finite entry, each naming ``name``."""
+    arr = _check_action(name, value, shape)
+    # np.clip for finite values, without its Python-level dispatch
+    np.minimum(arr, 1.0, out=arr)
+    return np.maximum(arr, -1.0, out=arr)
 
 
 @contextlib.contextmanager
@@ -548,7 +558,7 @@ class SwarmEnv(pettingzoo.ParallelEnv):
             raise RuntimeError("the episode has ended (every agent is done); call reset()")
         robot_a, group_a = self._parse_actions(actions)
         names = self.agents  # the step's agents (an episode's end empties self.agents)
-        out = self._step_arrays(robot_a, group_a, True)
+        out = self._step_arrays(robot_a, group_a)
         with _gc_paused():
             return self._step_dicts(out, names)
 
@@ -589,9 +599,13 @@ class SwarmEnv(pettingzoo.ParallelEnv):
 
         Parameters
         ----------
-        robot_actions : (N, 2) env actions of every robot, in agent order, finite and in
-            [-1, 1]; given exactly when robots are agents.
+        robot_actions : (N, 2) env actions of every robot, in agent order; given exactly
+            when robots are agents.
         group_actions : (G, 2) (or (G, 5) with shape control) env actions of every group.
+
+        Actions are validated as in :meth:`step` (real numbers, finite, the right shape; a
+        bad array raises, naming the argument and row, and changes nothing) and clipped
+        to [-1, 1].
 
         Returns
         -------
@@ -605,13 +619,18 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         if (robot_actions is None) == self._robots_act or \
                 (group_actions is None) == self._groups_act:
             raise ValueError(f"control={self.control!r} needs actions for exactly its agents")
-        return self._step_arrays(robot_actions, group_actions, False)
+        if robot_actions is not None:
+            robot_actions = _clipped("robot_actions", robot_actions, (self.n_robots, 2))
+        if group_actions is not None:
+            group_actions = _clipped("group_actions", group_actions,
+                                     (self.n_groups, self._group_action_dim))
+        return self._step_arrays(robot_actions, group_actions)
 
-    def _step_arrays(self, robot_actions: np.ndarray | None, group_actions: np.ndarray | None,
-                     checked: bool) -> ArrayStep:
-        """``step_arrays`` after its checks of the env's state; ``checked`` says that the
-        actions are the env's own validated float64 arrays (``_stack``'s output), so that
-        the simulation's validation is skipped."""
+    def _step_arrays(self, robot_actions: np.ndarray | None, group_actions: np.ndarray | None
+                     ) -> ArrayStep:
+        """``step_arrays`` after its checks: the actions are validated float64 arrays,
+        clipped to [-1, 1] (``_stack``'s or ``_clipped``'s output, or the VecEnv's), so the
+        simulation's own validation is skipped."""
         sim = self.sim
         robot_u = None if robot_actions is None else robot_actions * self.robot_action_scale
         group_u = None
@@ -621,8 +640,7 @@ class SwarmEnv(pettingzoo.ParallelEnv):
             if self.shape_control:
                 sim.ellipses = self._shaped_ellipses(group_actions[:, 2:])
         try:
-            out = (sim._step(robot_u, group_u) if checked
-                   else sim.step(robot_actions=robot_u, group_actions=group_u))
+            out = sim._step(robot_u, group_u)
         except Exception:
             sim.ellipses = old_ellipses
             raise

@@ -303,10 +303,10 @@ class SwarmVecEnv(VecEnv):
             rows = slice(w * A, (w + 1) * A)
             # the actions were validated and clipped by step_async: the env's checked path
             if robots:
-                out = env._step_arrays(actions[rows], None, True)
+                out = env._step_arrays(actions[rows], None)
                 obs, reward = out.robot_obs, out.robot_rewards
             else:
-                out = env._step_arrays(None, actions[rows], True)
+                out = env._step_arrays(None, actions[rows])
                 obs, reward = out.group_obs, out.group_rewards
             truncated, summary = out.truncated, out.summary
             rewards[rows] = reward

@@ -308,13 +308,15 @@ def test_bad_action_names_the_agent_and_changes_nothing(agent, value, error, mes
 
 @pytest.mark.parametrize(("robot", "group", "error", "message"), [
     (np.array([[0.0, 0.0], [np.nan, 0.0], [0.0, 0.0], [0.0, 0.0]]), np.zeros((2, 2)),
-     ValueError, "row 1"),
-    (np.zeros((4, 2)), np.array([[0.0, np.inf], [0.0, 0.0]]), ValueError, "row 0"),
-    (np.zeros((4, 3)), np.zeros((2, 2)), ValueError, "shape"),
+     ValueError, "robot_actions has a non-finite value at row 1"),
+    (np.zeros((4, 2)), np.array([[0.0, np.inf], [0.0, 0.0]]), ValueError,
+     "group_actions has a non-finite value at row 0"),
+    (np.zeros((4, 3)), np.zeros((2, 2)), ValueError, "robot_actions must have shape"),
+    (np.zeros((4, 2), dtype=bool), np.zeros((2, 2)), TypeError, "robot_actions"),
+    (np.zeros((4, 2)), [["a", "b"], ["c", "d"]], TypeError, "group_actions"),
 ])
 def test_step_arrays_keeps_validating_and_changes_nothing(robot, group, error, message) -> None:
-    """The array path hands its input to the validated simulation step (only the dict
-    path, whose actions the env checked itself, skips that check)."""
+    """The array path checks its input as the dict path does, naming the argument."""
     e = parallel_env("headon", "both", n_robots=4)
     e.reset(seed=0)
     e.step_arrays(np.full((4, 2), 0.5), np.full((2, 2), 0.5))
@@ -322,6 +324,52 @@ def test_step_arrays_keeps_validating_and_changes_nothing(robot, group, error, m
     with pytest.raises(error, match=message):
         e.step_arrays(robot, group)
     _assert_same(before, _snapshot(e))
+
+
+def test_step_arrays_rejects_a_non_finite_shape_action_before_changing_the_ellipses() -> None:
+    """With shape control the last three columns reshape the ellipses: a NaN there is an
+    error too (it used to reach the ellipses, since only the first two were checked)."""
+    e = parallel_env("headon", "groups", n_robots=6, shape_control=True)
+    e.reset(seed=0)
+    before = _snapshot(e)
+    bad = np.zeros((2, 5))
+    bad[1, 3] = np.nan
+    with pytest.raises(ValueError, match="group_actions has a non-finite value at row 1"):
+        e.step_arrays(None, bad)
+    _assert_same(before, _snapshot(e))
+
+
+@pytest.mark.parametrize("control", CONTROLS)
+def test_step_arrays_clips_and_converts_like_the_dict_step(control: str) -> None:
+    """Out-of-range actions are clipped to [-1, 1] on both paths (and lists and ints are
+    taken on the array path as well): the same actions give the same step."""
+    rng = np.random.default_rng(3)
+    a = parallel_env("crossing", control, n_robots=8, n_groups=4)
+    b = parallel_env("crossing", control, n_robots=8, n_groups=4)
+    a.reset(seed=5)
+    b.reset(seed=5)
+    for _ in range(6):
+        robot = rng.uniform(-3.0, 3.0, (8, 2)) if a._robots_act else None
+        group = rng.uniform(-3.0, 3.0, (4, 2)) if a._groups_act else None
+        acts = {}
+        if robot is not None:
+            acts.update(zip(a.robot_agents, robot.astype(np.float32), strict=True))
+        if group is not None:
+            acts.update(zip(a.group_agents, group.astype(np.float32), strict=True))
+        obs, rewards, *_ = a.step(acts)
+        out = b.step_arrays(None if robot is None else robot.astype(np.float32).tolist(),
+                            None if group is None else group.astype(np.float32))
+        if robot is not None:
+            np.testing.assert_array_equal(np.stack([obs[n] for n in a.robot_agents]),
+                                          out.robot_obs)
+            assert [rewards[n] for n in a.robot_agents] == out.robot_rewards.tolist()
+        if group is not None:
+            np.testing.assert_array_equal(np.stack([obs[n] for n in a.group_agents]),
+                                          out.group_obs)
+    np.testing.assert_array_equal(a.sim.positions, b.sim.positions)
+    # integers are real numbers too
+    b.step_arrays(np.zeros((8, 2), dtype=int) if b._robots_act else None,
+                  np.ones((4, 2), dtype=int) if b._groups_act else None)
 
 
 @pytest.mark.parametrize(("change", "message"), [
