@@ -33,7 +33,7 @@ from swarm_envs import rewards as rw
 from swarm_envs.metrics import undefined_as_none
 from swarm_envs.observations import ObservationBuilder
 from swarm_envs.scenarios import SCENARIOS, Scenario, make_scenario
-from swarm_envs.sim import SwarmSim, _check_action
+from swarm_envs.sim import SwarmSim, _check_action, check_seed
 
 __all__ = [
     "CONTROL_MODES",
@@ -434,10 +434,8 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         there never was one).
         """
         if seed is not None:
-            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
-            self._seed_rng = np.random.default_rng(int(seed))
-            episode_seed = int(seed)
+            episode_seed = check_seed(seed)
+            self._seed_rng = np.random.default_rng(episode_seed)
         else:
             if self._seed_rng is None:
                 self._seed_rng = np.random.default_rng()

@@ -43,6 +43,15 @@ class SimStep:
     truncated: bool
 
 
+def check_seed(seed: object) -> int:
+    """``seed`` as an int: a ValueError naming it unless it is a non-negative integer
+    (Python's or numpy's; a bool is not a seed)."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) \
+            or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+    return int(seed)
+
+
 def _check_action(name: str, value: object, shape: tuple[int, int]) -> np.ndarray:
     arr = np.asarray(value)
     if arr.shape != shape:
@@ -184,9 +193,12 @@ class SwarmSim:
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | None = None) -> None:
-        """Place the robots, compute the groups' abstractions, clear the metrics."""
+        """Place the robots, compute the groups' abstractions, clear the metrics.
+
+        ``seed`` is a non-negative integer (or None for fresh entropy); anything else is a
+        ValueError naming it, and the simulation is left as it was."""
         sc = self.scenario
-        rng = np.random.default_rng(seed)
+        rng = np.random.default_rng(None if seed is None else check_seed(seed))
         positions = place_robots(sc, rng)
         travel = sc.goals - sc.starts
         headings = np.arctan2(travel[:, 1], travel[:, 0])[self.group_of]

@@ -68,6 +68,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 from swarm_envs.env import SwarmEnv
+from swarm_envs.sim import check_seed
 
 __all__ = ["VECTOR_CONTROLS", "SwarmVecEnv", "episode_seed"]
 
@@ -95,13 +96,6 @@ def episode_seed(base: int, k: int) -> int:
         return int(base)
     hi, lo = np.random.SeedSequence([int(base), int(k)]).generate_state(2, np.uint32)
     return ((int(hi) << 32) | int(lo)) & _SEED_BOUND
-
-
-def _check_seed(seed: object) -> int:
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) \
-            or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
-    return int(seed)
 
 
 class SwarmVecEnv(VecEnv):
@@ -146,7 +140,7 @@ class SwarmVecEnv(VecEnv):
                 n_worlds, (int, np.integer)) or n_worlds < 1:
             raise ValueError(f"n_worlds must be an integer >= 1, got {n_worlds!r}")
         if seed is not None:
-            seed = _check_seed(seed)
+            seed = check_seed(seed)
         self.envs: list[SwarmEnv] = [SwarmEnv(scenario, control, **env_kwargs)
                                            for _ in range(int(n_worlds))]
         self.n_worlds = int(n_worlds)
@@ -207,7 +201,7 @@ class SwarmVecEnv(VecEnv):
             # numpy's global generator, as SB3's VecEnv.seed: set_random_seed governs it
             seed = int(np.random.randint(0, np.iinfo(np.uint32).max,  # noqa: NPY002
                                          dtype=np.uint32))
-        seed = _check_seed(seed)
+        seed = check_seed(seed)
         self._seeds = [seed + self.world_of(i) for i in range(self.num_envs)]
         return list(self._seeds)
 
@@ -237,7 +231,7 @@ class SwarmVecEnv(VecEnv):
         for w in range(self.n_worlds):
             pending = self._seeds[w * A]
             if pending is not None:
-                self._base_seeds[w] = _check_seed(pending)
+                self._base_seeds[w] = check_seed(pending)
                 self._episode_index[w] = 0
                 seed = self._base_seeds[w]
             else:

@@ -285,6 +285,19 @@ def test_same_seed_same_trajectory(contact):
     assert not np.allclose(a.positions, c.positions)
 
 
+@pytest.mark.parametrize("seed", [-3, 1.5, True, "a", np.bool_(False)])
+def test_a_bad_seed_names_it_and_changes_nothing(seed):
+    sim = make(seed=2, n_robots=6)
+    sim.step()
+    before = sim.positions.copy(), sim.ellipses.copy(), sim.t
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        sim.reset(seed)
+    assert np.array_equal(sim.positions, before[0]) and np.array_equal(sim.ellipses, before[1])
+    assert sim.t == before[2]
+    sim.reset(np.int64(2))  # numpy integers are seeds
+    assert np.array_equal(sim.positions, make(seed=2, n_robots=6).positions)
+
+
 # ------------------------------------------------------------- every scenario, end to end
 def _finite_summary(s):
     for key in ("paper_time", "makespan", "collisions", "intergroup_collisions", "steps",
