@@ -986,7 +986,11 @@ def _execute_ray(tasks: Sequence[EpisodeTask], address: str | None
         if address is None:  # a local instance, quiet
             ray.init(include_dashboard=False, log_to_driver=False)
         else:  # a cluster ("auto", "host:port" or a "ray://host:port" client)
-            ray.init(address=address)
+            try:
+                ray.init(address=address)
+            except ConnectionError as exc:
+                raise LeaderboardError(f"cannot reach the Ray cluster at {address!r} "
+                                       f"(--ray-address): {exc}") from exc
         started = True
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_episode)
@@ -1586,7 +1590,11 @@ def run(suite: str | Suite = "quick", track: str = "robots",
         notes.append(f"{store.path} already holds all {len(tasks)} episodes of this plan; "
                      "showing them (choose another --out, or delete it, to run again)")
         resume = True
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise LeaderboardError(f"cannot create the output directory {str(out_dir)!r} "
+                               f"(--out): {exc.strerror or exc}") from exc
 
     for note in notes:
         print(f"note: {note}", file=log)

@@ -270,6 +270,31 @@ def test_bad_arguments_fail_before_any_work(tmp_path, capsys, monkeypatch, argv,
     assert not (out / "records.jsonl").exists()
 
 
+def test_an_output_directory_that_cannot_be_made_is_a_clear_error(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    assert lb.main(CLI_FAST + ["--out", str(blocker / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot create the output directory" in err and "--out" in err
+
+
+def test_an_unreachable_ray_cluster_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    ray = pytest.importorskip("ray")
+
+    def refuse(*args, **kwargs):
+        raise ConnectionError("Failed to connect to Ray cluster at 10.0.0.1:1")
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", refuse)
+    status = lb.main(CLI_FAST + ["--workers", "1", "--out", str(tmp_path), "--backend", "ray",
+                                 "--ray-address", "10.0.0.1:1"])
+    assert status == 2
+    err = capsys.readouterr().err
+    assert "cannot reach the Ray cluster at '10.0.0.1:1'" in err
+    records = tmp_path / "records.jsonl"
+    assert not records.exists() or records.stat().st_size == 0  # no episode ran
+
+
 def test_existing_records_need_resume(tmp_path, capsys):
     (tmp_path / "records.jsonl").write_text('{"x": 1}\n')
     assert lb.main(CLI_FAST + ["--out", str(tmp_path)]) == 2
