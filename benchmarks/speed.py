@@ -11,6 +11,8 @@ Faces (``--faces``), each measured at every size N (``--sizes``):
   (N, 91) float32 observation array each step.
 - ``dict_robots``: the PettingZoo face: ``parallel_env(control="robots").step`` with a
   random action dict (observation, reward, termination and info dicts every step).
+- ``aec_robots`` (only when named in ``--faces``): PettingZoo's AEC face, ``env()``: one
+  cycle of ``last()`` and ``step(action)`` for every agent in turn is one step.
 - ``vec_robots``: the stable-baselines3 face: ``SwarmVecEnv(control="robots")`` stepped
   with a random (num_envs, 2) array (observations and rewards as arrays).
 
@@ -74,6 +76,8 @@ from importlib import metadata
 from typing import Any
 
 FACES: tuple[str, ...] = ("sim_groups", "array_robots", "dict_robots", "vec_robots")
+#: Faces timed only when asked for (``--faces``).
+EXTRA_FACES: tuple[str, ...] = ("aec_robots",)
 PEERS: tuple[str, ...] = ("mpe2_simple_spread", "vmas_navigation")
 ROBOT_FACES: tuple[str, ...] = ("array_robots", "dict_robots", "vec_robots")
 
@@ -82,6 +86,7 @@ FACE_TITLES = {
     "array_robots": "array, robots as agents (sim.step + robot_observations)",
     "dict_robots": "PettingZoo dict, robots (parallel_env.step)",
     "vec_robots": "SB3 VecEnv, robots (SwarmVecEnv.step)",
+    "aec_robots": "PettingZoo AEC, robots (env(): last() and step() per agent)",
 }
 PEER_TITLES = {
     "mpe2_simple_spread": "mpe2 simple_spread (v4, or v3 before mpe2 1.2; parallel, continuous)",
@@ -201,6 +206,27 @@ def _case_face(face: str, n: int, spec: dict[str, Any]) -> _Case:
 
         def step() -> bool:
             env.step(dict(zip(agents, nxt(), strict=True)))
+            return not env.agents
+
+        case.reset, case.step, case.agents_per_step = reset, step, n
+        case.info["obs_dim"] = int(env.observation_space("robot_0").shape[0])
+        return case
+
+    if face == "aec_robots":
+        from swarm_envs import env as aec_env
+
+        env = aec_env(name, control="robots", **kwargs)
+        nxt = _uniform(rng, (n, 2), dtype=np.float32)
+
+        def reset(seed: int) -> None:
+            env.reset(seed=seed)
+
+        def step() -> bool:
+            # one cycle: every agent observes (last) and acts in turn
+            batch = nxt()
+            for k in range(n):
+                _, _, termination, truncation, _ = env.last()
+                env.step(None if termination or truncation else batch[k])
             return not env.agents
 
         case.reset, case.step, case.agents_per_step = reset, step, n
@@ -450,10 +476,10 @@ def _int_list(text: str) -> list[int]:
 
 def _face_list(text: str) -> list[str]:
     values = [v.strip() for v in text.split(",") if v.strip()]
-    unknown = [v for v in values if v not in FACES]
+    unknown = [v for v in values if v not in FACES + EXTRA_FACES]
     if unknown or not values:
         raise argparse.ArgumentTypeError(f"unknown face(s) {unknown or text!r}; valid: "
-                                         f"{', '.join(FACES)}")
+                                         f"{', '.join(FACES + EXTRA_FACES)}")
     return values
 
 
@@ -467,7 +493,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="robot counts N, comma-separated (default 12,48,100,1000,10000; "
                         "--quick: 12,100,1000)")
     p.add_argument("--faces", type=_face_list, default=list(FACES),
-                   help=f"faces to time (default {','.join(FACES)})")
+                   help=f"faces to time (default {','.join(FACES)}; also "
+                   f"{','.join(EXTRA_FACES)})")
     p.add_argument("--peers", action="store_true",
                    help="also time mpe2 simple_spread and VMAS navigation when installed")
     p.add_argument("--quick", action="store_true",

@@ -462,14 +462,18 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         if agent not in self._possible_set:
             raise ValueError(f"unknown agent {agent!r}; this env's agents are "
                              f"{self._agent_summary()}")
-        if agent not in self.agents:
+        # every agent is live until the episode ends for all of them at once (a set test,
+        # not a scan of the list: the AEC face checks every agent's action)
+        if not self.agents:
             raise ValueError(f"agent {agent!r} is not live (the episode has ended; call "
                              f"reset())")
         arr = _action_error(agent, action, self._action_shape[self._agent_kind[agent]])
         arr = arr.astype(np.float64)
         if not np.isfinite(arr).all():
             raise ValueError(f"action for agent {agent!r} is not finite: {arr.tolist()}")
-        return np.clip(arr, -1.0, 1.0)
+        # np.clip for finite values, without its Python-level dispatch
+        np.minimum(arr, 1.0, out=arr)
+        return np.maximum(arr, -1.0, out=arr)
 
     def _stack(self, names: list[str], actions: Mapping[str, object], shape: tuple[int, ...]
                ) -> np.ndarray:

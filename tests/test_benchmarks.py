@@ -72,12 +72,17 @@ def test_quick_json_has_every_face_and_size(tmp_path):
 
 def test_faces_and_sizes_options_select_the_runs(tmp_path):
     out = tmp_path / "one.json"
-    proc = _run("--sizes", "12", "--faces", "dict_robots,sim_groups", "--steps", "3",
-                "--repeats", "2", "--warmup", "1", "--reset-repeats", "1", "--json", str(out))
+    proc = _run("--sizes", "12", "--faces", "dict_robots,sim_groups,aec_robots", "--steps",
+                "3", "--repeats", "2", "--warmup", "1", "--reset-repeats", "1", "--json",
+                str(out))
     assert proc.returncode == 0, proc.stderr
     report = json.loads(out.read_text())
-    assert [(r["name"], r["n"]) for r in report["results"]] == [("dict_robots", 12),
-                                                                ("sim_groups", 12)]
+    assert [(r["name"], r["n"]) for r in report["results"]] == [
+        ("dict_robots", 12), ("sim_groups", 12), ("aec_robots", 12)]
+    # the AEC face (timed only when named) counts a cycle of every agent's turn as a step
+    aec = report["results"][2]
+    assert "error" not in aec and aec["agents_per_step"] == 12
+    assert _positive(aec["robot_steps_per_s"])
     assert all(r["steps_per_window"] <= 3 for r in report["results"])
     assert report["peers_skipped"] == {} and report["ratios"] == []
 
