@@ -33,7 +33,7 @@ from swarm_envs import rewards as rw
 from swarm_envs.metrics import undefined_as_none
 from swarm_envs.observations import ObservationBuilder
 from swarm_envs.scenarios import SCENARIOS, Scenario, make_scenario
-from swarm_envs.sim import SwarmSim, _check_action, check_seed
+from swarm_envs.sim import SwarmSim, action_array, check_seed
 
 __all__ = [
     "CONTROL_MODES",
@@ -110,7 +110,7 @@ def _clipped(name: str, value: object, shape: tuple[int, int]) -> np.ndarray:
     """``value`` as a new float64 array of ``shape``, clipped to [-1, 1]: a TypeError for
     anything but real numbers (bool included), a ValueError for a wrong shape or a
     non-finite entry, each naming ``name``."""
-    arr = _check_action(name, value, shape)
+    arr = action_array(name, value, shape)
     # np.clip for finite values, without its Python-level dispatch
     np.minimum(arr, 1.0, out=arr)
     return np.maximum(arr, -1.0, out=arr)

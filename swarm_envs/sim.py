@@ -52,7 +52,10 @@ def check_seed(seed: object) -> int:
     return int(seed)
 
 
-def _check_action(name: str, value: object, shape: tuple[int, int]) -> np.ndarray:
+def action_array(name: str, value: object, shape: tuple[int, int]) -> np.ndarray:
+    """``value`` as a new float64 array of ``shape``: a ValueError for another shape or a
+    non-finite entry (naming ``name`` and the row), a TypeError for anything but real
+    numbers (bool included)."""
     arr = np.asarray(value)
     if arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
@@ -327,15 +330,15 @@ class SwarmSim:
         if not hasattr(self, "ellipses"):
             raise RuntimeError("SwarmSim.step called before reset()")
         if robot_actions is not None:
-            robot_actions = _check_action("robot_actions", robot_actions, (self.n_robots, 2))
+            robot_actions = action_array("robot_actions", robot_actions, (self.n_robots, 2))
         if group_actions is not None:
-            group_actions = _check_action("group_actions", group_actions, (self.n_groups, 2))
+            group_actions = action_array("group_actions", group_actions, (self.n_groups, 2))
         return self._step(robot_actions, group_actions)
 
     def _step(self, robot_actions: np.ndarray | None, group_actions: np.ndarray | None
               ) -> SimStep:
         """``step`` on actions already valid: float64 arrays of the right shapes, finite
-        (``_check_action``'s output, or the env's own validated arrays)."""
+        (``action_array``'s output, or the env's own validated arrays)."""
         # both levels act on the same observed state, as an external policy does
         pairs = self._neighbor_pairs()
         u_groups = self.scripted_group_actions() if group_actions is None else group_actions
