@@ -34,13 +34,12 @@ that the slow peers finish (``--max-window-s`` does the same for swarm_envs, off
 default); the steps actually timed are in the JSON. Random actions are drawn afresh every
 step, i.i.d. uniform over the action box, as a random policy acts; the draw is timed
 (numpy's uniform of an (N, 2) batch: about 3 us at N = 12 and 100, 11 us at 1,000, 86
-us at 10,000), and so
-is building the action dict from the batch (a policy's output is a batch). A short cycled
-pool of batches is not random: its nonzero mean drives every agent steadily one way, so
-later windows timed a crowd pinned to the walls. Crowded steps cost more (mostly pymunk's
-contact solver, see ``benchmarks/contact_cost.py``). Episodes do not end during timing
-(``max_cycles`` = 10**7); were one to end, the reset is timed out of the window and
-counted. Throughput is agent-steps per
+us at 10,000), and so is building the action dict from the batch (a policy's output is a
+batch). A short cycled pool of batches is not random: its nonzero mean drives every agent
+steadily one way, so later windows timed a crowd pinned to the walls. Crowded steps cost
+more (mostly pymunk's contact solver, see ``benchmarks/contact_cost.py``). Episodes do
+not end during timing (``max_cycles`` = 10**7); were one to end, the reset is timed out
+of the window and counted. Throughput is agent-steps per
 second: robots (all worlds' robots for the VecEnv) times steps per second; for
 ``sim_groups`` it counts the robots too (robot-steps), not the G group agents.
 

@@ -106,14 +106,18 @@ def _action_error(agent: str, value: object, shape: tuple[int, ...]) -> np.ndarr
     return arr
 
 
+def clip_unit_box(arr: np.ndarray) -> np.ndarray:
+    """``arr`` (finite float64 actions) clipped to [-1, 1] in place, and returned: the
+    action box of every face. ``np.clip`` without its Python-level dispatch."""
+    np.minimum(arr, 1.0, out=arr)
+    return np.maximum(arr, -1.0, out=arr)
+
+
 def _clipped(name: str, value: object, shape: tuple[int, int]) -> np.ndarray:
     """``value`` as a new float64 array of ``shape``, clipped to [-1, 1]: a TypeError for
     anything but real numbers (bool included), a ValueError for a wrong shape or a
     non-finite entry, each naming ``name``."""
-    arr = action_array(name, value, shape)
-    # np.clip for finite values, without its Python-level dispatch
-    np.minimum(arr, 1.0, out=arr)
-    return np.maximum(arr, -1.0, out=arr)
+    return clip_unit_box(action_array(name, value, shape))
 
 
 @contextlib.contextmanager
@@ -471,9 +475,7 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         arr = arr.astype(np.float64)
         if not np.isfinite(arr).all():
             raise ValueError(f"action for agent {agent!r} is not finite: {arr.tolist()}")
-        # np.clip for finite values, without its Python-level dispatch
-        np.minimum(arr, 1.0, out=arr)
-        return np.maximum(arr, -1.0, out=arr)
+        return clip_unit_box(arr)
 
     def _stack(self, names: list[str], actions: Mapping[str, object], shape: tuple[int, ...]
                ) -> np.ndarray:
@@ -500,9 +502,7 @@ class SwarmEnv(pettingzoo.ParallelEnv):
             row = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
             raise ValueError(f"action for agent {names[row]!r} is not finite: "
                              f"{arr[row].tolist()}")
-        # np.clip for finite values, without its Python-level dispatch
-        np.minimum(arr, 1.0, out=arr)
-        return np.maximum(arr, -1.0, out=arr)
+        return clip_unit_box(arr)
 
     def _parse_actions(self, actions: Mapping[str, object]
                        ) -> tuple[np.ndarray | None, np.ndarray | None]:

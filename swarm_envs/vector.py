@@ -67,7 +67,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
-from swarm_envs.env import SwarmEnv
+from swarm_envs.env import SwarmEnv, clip_unit_box
 from swarm_envs.sim import check_seed
 
 __all__ = ["VECTOR_CONTROLS", "SwarmVecEnv", "episode_seed"]
@@ -267,9 +267,7 @@ class SwarmVecEnv(VecEnv):
             w, k = divmod(i, self.agents_per_world)
             raise ValueError(f"action of slot {i} (world {w}, {self.agent_names[k]}) is not "
                              f"finite: {arr[i].tolist()}")
-        # np.clip for finite values, without its Python-level dispatch
-        np.minimum(arr, 1.0, out=arr)
-        self._actions = np.maximum(arr, -1.0, out=arr)
+        self._actions = clip_unit_box(arr)
 
     def step_wait(self) -> VecEnvStepReturn:
         """Step every world once with the stored actions; auto-reset the worlds that end.
