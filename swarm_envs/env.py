@@ -15,6 +15,7 @@ info dicts are built from pre-sliced rows of (N, D) / (G, D) arrays.
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import gc
 from collections.abc import Iterator, Mapping
@@ -142,6 +143,14 @@ def _gc_paused() -> Iterator[None]:
         yield
     finally:
         gc.enable()
+
+
+def _space_per_agent(agents: list[str], kind_of: Mapping[str, str],
+                     templates: Mapping[str, spaces.Box]) -> dict[str, spaces.Box]:
+    """One space per agent, a shallow copy of its kind's template: each agent's space
+    seeds and samples on its own generator (the bounds arrays are shared and never
+    written), at a few microseconds per agent where building a ``Box`` takes some 150."""
+    return {agent: copy.copy(templates[kind_of[agent]]) for agent in agents}
 
 
 def _term_dicts(names: tuple[str, ...], rows: list[list[float]]) -> list[dict[str, float]]:
@@ -381,12 +390,16 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         self.group_action_scale = float(sim.group_gains.max_accel)
         self._group_action_dim = 5 if self.shape_control else 2
         self._action_shape = {"robot": (2,), "group": (self._group_action_dim,)}
-        self._obs_spaces: dict[str, spaces.Box] = {}
-        self._act_spaces: dict[str, spaces.Box] = {}
-        self._space_bounds = {
-            "robot": (self.observer.robot_low, self.observer.robot_high),
-            "group": (self.observer.group_low, self.observer.group_high),
-        }
+        bounds = {"robot": (self.observer.robot_low, self.observer.robot_high),
+                  "group": (self.observer.group_low, self.observer.group_high)}
+        self.observation_spaces: dict[str, spaces.Box] = _space_per_agent(
+            self.possible_agents, self._agent_kind,
+            {kind: spaces.Box(low, high, dtype=np.float32) for kind, (low, high)
+             in bounds.items()})
+        self.action_spaces: dict[str, spaces.Box] = _space_per_agent(
+            self.possible_agents, self._agent_kind,
+            {kind: spaces.Box(-1.0, 1.0, shape, dtype=np.float32) for kind, shape
+             in self._action_shape.items()})
         # the holonomic and kinematic models steer the body centres themselves
         self._points_are_positions = sim.scenario.robot_model != "unicycle"
         self._slow_speed = sim.tracker.slow_fraction * sim.tracker.max_speed
@@ -397,28 +410,21 @@ class SwarmEnv(pettingzoo.ParallelEnv):
 
     # ------------------------------------------------------------------- spaces
     def observation_space(self, agent: str) -> spaces.Box:
-        """The agent's observation space (the same object on every call)."""
-        space = self._obs_spaces.get(agent)
-        if space is None:
-            low, high = self._space_bounds[self._kind(agent)]
-            space = spaces.Box(low, high, dtype=np.float32)
-            self._obs_spaces[agent] = space
-        return space
+        """The agent's observation space: ``observation_spaces[agent]``."""
+        try:
+            return self.observation_spaces[agent]
+        except KeyError:
+            raise KeyError(self._unknown_agent(agent)) from None
 
     def action_space(self, agent: str) -> spaces.Box:
-        """The agent's action space (the same object on every call)."""
-        space = self._act_spaces.get(agent)
-        if space is None:
-            shape = self._action_shape[self._kind(agent)]
-            space = spaces.Box(-1.0, 1.0, shape, dtype=np.float32)
-            self._act_spaces[agent] = space
-        return space
+        """The agent's action space: ``action_spaces[agent]``."""
+        try:
+            return self.action_spaces[agent]
+        except KeyError:
+            raise KeyError(self._unknown_agent(agent)) from None
 
-    def _kind(self, agent: str) -> str:
-        if agent not in self._possible_set:
-            raise KeyError(f"unknown agent {agent!r}; this env's agents are "
-                           f"{self._agent_summary()}")
-        return self._agent_kind[agent]
+    def _unknown_agent(self, agent: object) -> str:
+        return f"unknown agent {agent!r}; this env's agents are {self._agent_summary()}"
 
     def _agent_summary(self) -> str:
         parts = []
@@ -431,7 +437,9 @@ class SwarmEnv(pettingzoo.ParallelEnv):
     # -------------------------------------------------------------------- reset
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
-        """Start an episode; ``options`` is accepted and ignored.
+        """Start an episode; ``options`` is accepted and ignored. The infos hold each
+        agent's ``reward_terms`` (zeros) and the start state's ``metrics``, the keys of
+        the step infos.
 
         ``seed`` gives the same start as ``SwarmSim.reset(seed)``; without one, the
         episode's seed is drawn from the generator of the last seed (fresh entropy if
@@ -456,7 +464,14 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         self.agents = list(self.possible_agents)
         self._has_reset = True
         obs = self._observations(sim.last_at_goal if self._groups_act else None)
-        infos: dict[str, dict[str, Any]] = {agent: {} for agent in self.agents}
+        # the step infos' keys with the start state's values (libraries that build their
+        # info spec from the reset keep every step's infos)
+        metrics = sim.last_metrics
+        infos: dict[str, dict[str, Any]] = {}
+        for names, terms in ((self.robot_agents if self._robots_act else [], rw.ROBOT_TERMS),
+                             (self.group_agents if self._groups_act else [], rw.GROUP_TERMS)):
+            zeros = dict.fromkeys(terms, 0.0)
+            infos.update({a: {"reward_terms": dict(zeros), "metrics": metrics} for a in names})
         return obs, infos
 
     # --------------------------------------------------------------------- step
@@ -813,6 +828,14 @@ class SwarmEnv(pettingzoo.ParallelEnv):
             self._renderer.close()
             self._renderer = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        # A copy or pickle carries the whole episode state (``World`` pickles its pymunk
+        # space); the renderer holds a pygame surface or window, so a copy draws with a
+        # renderer of its own, made at its first ``render()``.
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
     def __repr__(self) -> str:
         return (f"SwarmEnv({self.scenario.name!r}, control={self.control!r}, "
                 f"n_robots={self.n_robots}, n_groups={self.n_groups})")
@@ -852,7 +875,14 @@ def env(scenario: str | Scenario = "headon", control: str = "robots",
 
 def register_environments() -> list[str]:
     """Register every scenario as ``swarm_envs/<scenario>-v0`` in PettingZoo's parallel
-    and AEC registries (skipping ids already there); returns the ids."""
+    and AEC registries (skipping ids already there); returns the ids.
+
+    PettingZoo has a registry from 1.27 on; with an older release (which some training
+    libraries pin) nothing is registered and the ids list is empty: build the envs with
+    ``swarm_envs.parallel_env`` / ``swarm_envs.env`` instead of ``pettingzoo.make``."""
+    if not all(hasattr(pettingzoo, name)
+               for name in ("register", "parallel_registry", "aec_registry")):
+        return []
     ids = []
     for name in SCENARIOS:
         env_id = f"swarm_envs/{name}-v0"

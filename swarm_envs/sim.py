@@ -240,6 +240,33 @@ class SwarmSim:
         self.last_world_step = None
         self.last_at_goal = self.at_goal()
         self.t = 0
+        self.last_metrics = self._start_metrics()
+
+    def _start_metrics(self) -> dict[str, float]:
+        """The step metrics (``metrics.STEP_KEYS``) of the state just after a reset, as
+        the first step would report them for a state it found: nothing has begun,
+        arrived, moved or been blocked yet, and robots at rest count as slow."""
+        pos = self.world.positions
+        n = self.n_robots
+        own, at_goal = self._inside_own_and_goal(pos)
+        rel = (pos - self._checkpoint_origin) * self._checkpoint_direction
+        passed = rel[:, 0] + rel[:, 1] >= self._checkpoint_distance
+        contacts = self.world.neighbor_pairs(2 * self.radius + self.world.contact_tolerance)
+        n_at_goal = int(np.count_nonzero(at_goal))
+        return {
+            "passed_fraction": int(np.count_nonzero(passed)) / n,
+            "at_goal_fraction": n_at_goal / n,
+            "cohesion": int(np.count_nonzero(own)) / n,
+            "contacts_begun": 0.0,
+            "intergroup_contacts_begun": 0.0,
+            "contacts": float(len(contacts)),
+            "min_clearance": self._min_gap(pos, self._neighbor_pairs(), contacts),
+            "overlap_area": self._overlap_area(),
+            "stall_fraction": (n - n_at_goal) / n,
+            "blocked_fraction": 0.0,
+            "mean_accel": 0.0,
+            "arrivals": 0.0,
+        }
 
     # ------------------------------------------------------------------- step
     def scripted_group_actions(self, controller: str | None = None,

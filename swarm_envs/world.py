@@ -547,19 +547,35 @@ class World:
             shapes.append(circle)
         space.add(*bodies, *shapes)
 
+        self.space = space
+        self.bodies = tuple(bodies)
+        self._static_body = static
+        self._make_buffers()
+        n = len(bodies)
+        self._pos = _readonly(pos)
+        self._vel = _readonly(np.zeros((n, 2)))
+        self._heading = _readonly(heading)
+        self._omega = _readonly(np.zeros(n))
+        self._tree: cKDTree | None = None
+        self._near: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._list: _NeighbourList | None = None
+
+    def _make_buffers(self) -> None:
+        """The ``pymunk.batch`` buffers of the current space: one to read the state, and
+        set-buffers wrapping numpy arrays (zero copy), whose robot rows are written in
+        place each step; the static row keeps the static body's own state, so writing it
+        back is a no-op."""
         buf = pbatch.Buffer()
-        pbatch.get_space_bodies(space, _F.BODY_ID | _STATE_FIELDS, buf)
+        pbatch.get_space_bodies(self.space, _F.BODY_ID | _STATE_FIELDS, buf)
         ids = np.frombuffer(buf.int_buf(), dtype=np.uintp)
-        expected = np.array([b.id for b in bodies] + [static.id], dtype=np.uintp)
+        expected = np.array([b.id for b in self.bodies] + [self._static_body.id],
+                            dtype=np.uintp)
         # The whole batch I/O relies on this order; fail loudly if pymunk ever changes it.
         if ids.shape != expected.shape or not np.array_equal(ids, expected):
             raise RuntimeError("pymunk.batch does not list the robot bodies in index order "
                                "followed by the static body")
         rows = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 6)
-
-        # Set-buffers wrap numpy arrays (zero copy): the static row keeps the static body's
-        # own state, so writing it back is a no-op.
-        n = len(bodies)
+        n = len(self.bodies)
         pose_rows = np.empty((len(rows), 3))
         pose_rows[:, _P_POS] = rows[:, _S_POS]
         pose_rows[:, _P_ANGLE] = rows[:, _S_ANGLE]
@@ -568,24 +584,28 @@ class World:
         state_rows = rows.copy()
         state_buf = pbatch.Buffer()
         state_buf.set_float_buf(state_rows)
-
-        self.space = space
-        self.bodies = tuple(bodies)
-        self._static_body = static
         self._get_buf = buf
         self._pose_buf, self._state_buf = pose_buf, state_buf
-        # Views of the robots' rows of the set-buffers, written in place each step.
         robots = state_rows[:n]
         self._set_pos, self._set_angle = robots[:, _S_POS], robots[:, _S_ANGLE]
         self._set_vel, self._set_omega = robots[:, _S_VEL], robots[:, _S_OMEGA]
         self._pose_pos, self._pose_angle = pose_rows[:n, _P_POS], pose_rows[:n, _P_ANGLE]
-        self._pos = _readonly(pos)
-        self._vel = _readonly(np.zeros((n, 2)))
-        self._heading = _readonly(heading)
-        self._omega = _readonly(np.zeros(n))
-        self._tree: cKDTree | None = None
-        self._near: tuple[float, np.ndarray, np.ndarray] | None = None
-        self._list: _NeighbourList | None = None
+
+    # The batch buffers are C data (cffi) that cannot be pickled; they are views of the
+    # space, rebuilt from it. The space itself pickles whole, its cached contact impulses
+    # and time step included (pymunk >= 7), so a copy steps exactly like the original.
+    _BUFFERS = ("_get_buf", "_pose_buf", "_state_buf", "_set_pos", "_set_angle", "_set_vel",
+                "_set_omega", "_pose_pos", "_pose_angle")
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        for name in self._BUFFERS:
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._make_buffers()
 
     # ------------------------------------------------------------------ geometry
     def _static_clearances(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -186,6 +186,8 @@ def test_seeding_matches_the_sim_and_continues() -> None:
 
 
 # --------------------------------------------------------------------------- registry
+@pytest.mark.skipif(not hasattr(pettingzoo, "parallel_registry"),
+                    reason="PettingZoo < 1.27 has no registry")
 def test_registration_and_make() -> None:
     for name in SCENARIOS:
         assert f"swarm_envs/{name}-v0" in pettingzoo.parallel_registry
