@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from numbers import Real
+from numbers import Integral, Real
 
 import numpy as np
 import pymunk
@@ -343,7 +343,8 @@ class _NeighbourList:
 
 # ----------------------------------------------------------------------------- world
 class World:
-    """N circular robots in a walled arena with static convex obstacles.
+    """N circular robots in a walled arena with static convex obstacles, in one or more
+    independent copies (worlds) stepped together.
 
     Parameters
     ----------
@@ -361,14 +362,22 @@ class World:
     friction : float
         Coulomb friction of robots, walls and obstacles (pymunk multiplies the two shapes'
         values), >= 0. The default 0 lets touching robots slide freely.
+    n_worlds : int
+        B, the number of independent copies of the arena (>= 1); each holds the same
+        number of robots (see *Worlds* below).
+    max_speed : float or None
+        The fastest speed any commanded velocity will have (m/s). Slide mode then takes
+        the same number of substeps every step, the one this speed needs; without it the
+        count follows the fastest commanded velocity of each step (of every world).
 
     Attributes
     ----------
     space : pymunk.Space
-        The pymunk mirror of the world; valid in both modes. Rebuilt by :meth:`reset`.
+        The pymunk mirror of the worlds; valid in both modes. Built by the first
+        :meth:`reset` (and again when the number of robots changes).
     bodies : tuple of pymunk.Body
         The robots' bodies in robot index order.
-    radius, arena, obstacles, contact, dt, friction
+    radius, arena, obstacles, contact, dt, friction, n_worlds, max_speed
         The validated parameters (``obstacles`` as read-only counter-clockwise arrays).
     wall_thickness : float
         ``4 * radius``: thickness of the wall segments behind the arena's border.
@@ -376,6 +385,8 @@ class World:
         ``1e-2 * radius``: robots whose gap is below it are in contact.
     overlap_tolerance : float
         ``1e-3 * radius``: how deep start positions may overlap in :meth:`reset`.
+    offsets : (B, 2) array
+        Where world ``w``'s arena lies in the pymunk space (see *Worlds*).
 
     Notes
     -----
@@ -383,6 +394,18 @@ class World:
     iterations, ``collision_slop = 1e-3 * radius``): the same inputs give bitwise the same
     trajectory, also across processes. Robot bodies have mass 1 and an infinite moment,
     so contacts never spin them; their angular velocity is the commanded one.
+
+    Worlds. Robot ``w * n + i`` is robot ``i`` of world ``w`` (``n`` robots per world).
+    All worlds live in one pymunk space, each arena (with its walls and obstacles)
+    translated by ``offsets[w]``: the arenas are tiled on a grid with a gap of the arena's
+    diagonal plus two wall thicknesses between neighbours, so walls never touch, every
+    robot of another world is farther than any two robots of one world can be, and each
+    neighbour query is capped at that distance (:attr:`reach_limit`): no pair, contact or
+    neighbour ever crosses worlds. Positions, velocities and every other array are in
+    each world's own frame (the arena's coordinates); only pymunk sees the offsets, so a
+    world's robots move as in a world of their own up to rounding (offsets cost a few
+    ulp of their magnitude where pymunk integrates) and to the order of pymunk's contact
+    solver, which visits the contacts of all worlds in one pass.
 
     Neighbour pairs (:meth:`neighbor_pairs`, the contact pairs, stall mode's candidates
     while a step's moves fit in the skin) come from one neighbour list: a KD-tree query
@@ -395,7 +418,8 @@ class World:
 
     def __init__(self, radius: float, arena: Sequence[float],
                  obstacles: Sequence[np.ndarray] = (), contact: str = "slide",
-                 dt: float = 0.05, friction: float = 0.0) -> None:
+                 dt: float = 0.05, friction: float = 0.0, *, n_worlds: int = 1,
+                 max_speed: float | None = None) -> None:
         self.radius = _positive("radius", radius)
         self.arena = _arena(arena, self.radius)
         self.obstacles = _obstacles(obstacles)
@@ -409,9 +433,22 @@ class World:
         self.friction = _real("friction", friction)
         if self.friction < 0:
             raise ValueError(f"friction must be >= 0, got {self.friction!r}")
+        if isinstance(n_worlds, (bool, np.bool_)) or not isinstance(n_worlds, Integral) \
+                or n_worlds < 1:
+            raise ValueError(f"n_worlds must be an integer >= 1, got {n_worlds!r}")
+        self.n_worlds = int(n_worlds)
+        self.max_speed = None if max_speed is None else _positive("max_speed", max_speed)
         self.contact_tolerance = 1e-2 * self.radius
         self.overlap_tolerance = 1e-3 * self.radius
         self.wall_thickness = 4.0 * self.radius
+        xmin, ymin, xmax, ymax = self.arena
+        diagonal = math.hypot(xmax - xmin, ymax - ymin)
+        gap = diagonal + 2.0 * self.wall_thickness
+        #: No query reaches further: two robots of one world are closer than the arena's
+        #: diagonal, robots of two worlds farther than the gap between their arenas.
+        self.reach_limit = gap
+        self.offsets = _readonly(_tile_offsets(self.n_worlds, xmax - xmin + gap,
+                                               ymax - ymin + gap))
         self._reset_done = False
         # The largest neighbour radius asked for between the last two steps: the query
         # after a step runs at it (if beyond the contact reach), so that the next
@@ -420,74 +457,123 @@ class World:
         self._asked_since_step = False
         self._skin = _SKIN_RADII * self.radius
         # Rounding allowance of the list's displacement test: distances computed at
-        # coordinates of magnitude x are off by a few ulp(x), far below this.
-        scale = max(abs(v) for v in self.arena) + self.radius
+        # coordinates of magnitude x are off by a few ulp(x), far below this (the
+        # KD-tree sees the tiled coordinates).
+        scale = (max(abs(v) for v in self.arena) + self.radius
+                 + float(np.abs(self.offsets).max(initial=0.0)))
         self._skin_margin = 1e-9 * self._skin + 1e-12 * scale
         self._list_builds = 0
+        self._per_world = 0
         self._install(np.empty((0, 2)), np.empty(0))
 
     # ------------------------------------------------------------------ state
     @property
     def n_robots(self) -> int:
-        """Number of robots (0 before the first :meth:`reset`)."""
+        """Number of robots of all worlds (0 before the first :meth:`reset`)."""
         return int(self._pos.shape[0])
 
     @property
+    def robots_per_world(self) -> int:
+        """Robots in each world (0 before the first :meth:`reset`)."""
+        return self._per_world
+
+    @property
     def positions(self) -> np.ndarray:
-        """(N, 2) robot centres; a read-only array that later steps do not modify."""
+        """(B n, 2) robot centres, each in its world's frame; a read-only array that later
+        steps do not modify."""
         return self._pos
 
     @property
     def velocities(self) -> np.ndarray:
-        """(N, 2) robot velocities after the last step (read-only, never modified)."""
+        """(B n, 2) robot velocities after the last step (read-only, never modified)."""
         return self._vel
 
     @property
     def headings(self) -> np.ndarray:
-        """(N,) robot headings in radians, unwrapped (read-only, never modified)."""
+        """(B n,) robot headings in radians, unwrapped (read-only, never modified)."""
         return self._heading
 
     @property
     def angular_velocities(self) -> np.ndarray:
-        """(N,) robot angular velocities (read-only, never modified)."""
+        """(B n,) robot angular velocities (read-only, never modified)."""
         return self._omega
 
     # ------------------------------------------------------------------ reset
-    def reset(self, positions: np.ndarray, headings: np.ndarray | None = None) -> None:
-        """Rebuild the space with robots at ``positions``, at rest.
+    def reset(self, positions: np.ndarray, headings: np.ndarray | None = None,
+              worlds: Sequence[int] | np.ndarray | None = None) -> None:
+        """Place robots at ``positions``, at rest.
 
         Parameters
         ----------
-        positions : (N, 2) array
-            Robot centres, N >= 1; each robot must lie inside the arena and clear of the
-            obstacles and of the other robots (up to :attr:`overlap_tolerance`).
-        headings : (N,) array, optional
+        positions : (B n, 2) array, or (k n, 2) with ``worlds``
+            Robot centres in the world frame, ``n >= 1`` per world, world by world; each
+            robot must lie inside the arena and clear of the obstacles and of the other
+            robots of its world (up to :attr:`overlap_tolerance`).
+        headings : array of one heading per robot, optional
             Initial headings (rad); zeros by default.
+        worlds : sequence of k distinct world indices, optional
+            Reset only these worlds (their robots in this order): every other world's
+            state, pymunk bodies included, is left bit for bit as it was. Needs a first
+            reset of all worlds; the number of robots per world cannot change.
 
         Raises
         ------
         ValueError
-            For a wrong shape, a non-finite value, or a robot outside the arena or
-            overlapping an obstacle or another robot (naming the lowest such index).
-            The world is unchanged.
+            For a wrong shape, a non-finite value, a bad world index, or a robot outside
+            the arena or overlapping an obstacle or another robot (naming the lowest such
+            index). The world is unchanged.
         TypeError
             For non-numeric input.
         """
         pos = _array("positions", positions, (None, 2))
+        chosen = None if worlds is None else self._world_indices(worlds)
+        count = self.n_worlds if chosen is None else len(chosen)
         if pos.shape[0] == 0:
             raise ValueError("positions must hold at least one robot")
+        if pos.shape[0] % count:
+            raise ValueError(f"positions must hold the same number of robots for each of "
+                             f"the {count} world(s) reset, got {pos.shape[0]} rows")
+        per_world = pos.shape[0] // count
+        if chosen is not None and per_world != self._per_world:
+            raise ValueError(f"positions must hold {self._per_world} robots per world "
+                             f"(the worlds' size), got {per_world}")
         heading = (np.zeros(pos.shape[0]) if headings is None
                    else _array("headings", headings, (pos.shape[0],)))
-        self._check_placement(pos)
-        self._install(pos.copy(), heading.copy())
+        offsets = np.repeat(self.offsets if chosen is None else self.offsets[chosen],
+                            per_world, axis=0)
+        self._check_placement(pos, offsets)
+        if chosen is None:
+            # a fresh space: the same start gives the same trajectory whatever ran before
+            # (pymunk's contact order follows its shapes' ids and insertion history)
+            self._install(pos.copy(), heading.copy())
+        else:
+            self._reset_worlds(chosen, pos, heading)
         self._reset_done = True
 
-    def _check_placement(self, pos: np.ndarray) -> None:
+    def _world_indices(self, worlds: object) -> np.ndarray:
+        if not self._reset_done:
+            raise ValueError("worlds: the first reset places every world")
+        idx = np.asarray(worlds)
+        if idx.ndim != 1 or (idx.size and idx.dtype.kind not in "iu"):
+            raise ValueError(f"worlds must be a sequence of world indices, got {worlds!r}")
+        idx = idx.astype(np.intp)
+        if idx.size == 0:
+            raise ValueError("worlds must name at least one world")
+        bad = (idx < 0) | (idx >= self.n_worlds)
+        if bad.any():
+            raise ValueError(f"worlds: index {int(idx[bad][0])} is not a world "
+                             f"(n_worlds={self.n_worlds})")
+        if len(np.unique(idx)) != len(idx):
+            raise ValueError("worlds must not repeat a world")
+        return idx
+
+    def _check_placement(self, pos: np.ndarray, offsets: np.ndarray) -> None:
         r, tol = self.radius, self.overlap_tolerance
         wall, obstacle = self._static_clearances(pos)
         out = wall < r - tol
         into = (obstacle < r - tol) if obstacle.size else np.zeros((len(pos), 0), bool)
-        pairs = cKDTree(pos).query_pairs(2 * r - tol, output_type="ndarray")
+        # the tiled coordinates keep robots of different worlds apart
+        pairs = cKDTree(pos + offsets).query_pairs(2 * r - tol, output_type="ndarray")
         if len(pairs):
             d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
             pairs = pairs[d < 2 * r - tol]
@@ -509,7 +595,8 @@ class World:
                          f"{np.linalg.norm(pos[i] - pos[k]):.6g} < 2 * radius = {2 * r})")
 
     def _install(self, pos: np.ndarray, heading: np.ndarray) -> None:
-        """Build the pymunk space for a validated state and make it current."""
+        """Build the pymunk space for a validated state of all worlds and make it
+        current."""
         r = self.radius
         space = pymunk.Space(threaded=False)
         space.gravity = (0.0, 0.0)
@@ -524,18 +611,27 @@ class World:
         static = space.static_body
         w = 0.5 * self.wall_thickness
         xmin, ymin, xmax, ymax = self.arena
-        corners = [(xmin - w, ymin - w), (xmax + w, ymin - w),
-                   (xmax + w, ymax + w), (xmin - w, ymax + w)]
-        shapes: list[pymunk.Shape] = [pymunk.Segment(static, corners[j], corners[(j + 1) % 4], w)
-                                      for j in range(4)]
-        shapes += [pymunk.Poly(static, [tuple(v) for v in poly]) for poly in self.obstacles]
+        corners = np.array([(xmin - w, ymin - w), (xmax + w, ymin - w),
+                            (xmax + w, ymax + w), (xmin - w, ymax + w)])
+        shapes: list[pymunk.Shape] = []
+        for ox, oy in self.offsets.tolist():
+            tiled = (corners + (ox, oy)).tolist()
+            shapes += [pymunk.Segment(static, tiled[j], tiled[(j + 1) % 4], w)
+                       for j in range(4)]
+            shapes += [pymunk.Poly(static, (poly + (ox, oy)).tolist())
+                       for poly in self.obstacles]
         for shape in shapes:
             shape.friction = self.friction
             shape.elasticity = 0.0
             shape.collision_type = STATIC_COLLISION_TYPE
 
-        bodies = []
-        for (x, y), h in zip(pos.tolist(), heading.tolist(), strict=True):
+        n = len(pos)
+        self._per_world = n // self.n_worlds
+        self._row_offsets = (None if not self.offsets.any() else
+                             _readonly(np.repeat(self.offsets, self._per_world, axis=0)))
+        tiled_pos = self._tiled(pos)
+        bodies, circles = [], []
+        for (x, y), h in zip(tiled_pos.tolist(), heading.tolist(), strict=True):
             body = pymunk.Body(1.0, math.inf)
             body.position = (x, y)
             body.angle = h
@@ -544,28 +640,59 @@ class World:
             circle.elasticity = 0.0
             circle.collision_type = ROBOT_COLLISION_TYPE
             bodies.append(body)
-            shapes.append(circle)
-        space.add(*bodies, *shapes)
+            circles.append(circle)
+        space.add(*bodies, *shapes, *circles)
 
         self.space = space
         self.bodies = tuple(bodies)
+        self._circles = tuple(circles)
         self._static_body = static
         self._make_buffers()
-        n = len(bodies)
-        self._pos = _readonly(pos)
-        self._vel = _readonly(np.zeros((n, 2)))
-        self._heading = _readonly(heading)
-        self._omega = _readonly(np.zeros(n))
-        self._tree: cKDTree | None = None
-        self._near: tuple[float, np.ndarray, np.ndarray] | None = None
-        self._list: _NeighbourList | None = None
+        self._commit(pos, np.zeros((n, 2)), heading, np.zeros(n))
+        self._list = None
+
+    def _reset_worlds(self, worlds: np.ndarray, pos: np.ndarray, heading: np.ndarray
+                      ) -> None:
+        """Rewrite the robots of ``worlds`` (validated rows, world by world), at rest, in
+        the existing space: the others' rows are read from pymunk and written back as
+        they are, and the reset robots' shapes are taken out of the space and put back,
+        which drops their cached contacts (pymunk keeps a contact's impulses for a few
+        steps after it ends, and would warm-start the new episode with them)."""
+        n = self._per_world
+        rows = (worlds[:, None] * n + np.arange(n)).ravel()
+        self._get_buf.clear()
+        pbatch.get_space_bodies(self.space, _STATE_FIELDS, self._get_buf)
+        raw = np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(-1, 6)
+        state = self._state_rows
+        state[...] = raw
+        tiled = pos if self._row_offsets is None else pos + self._row_offsets[rows]
+        state[rows, _S_POS] = tiled
+        state[rows, _S_ANGLE] = heading
+        state[rows, _S_VEL] = 0.0
+        state[rows, _S_OMEGA] = 0.0
+        pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
+        circles = [self._circles[i] for i in rows.tolist()]
+        self.space.remove(*circles)
+        self.space.add(*circles)
+        new = [np.array(a) for a in (self._pos, self._vel, self._heading, self._omega)]
+        new[0][rows] = pos
+        new[1][rows] = 0.0
+        new[2][rows] = heading
+        new[3][rows] = 0.0
+        self._commit(*new)
 
     def _make_buffers(self) -> None:
         """The ``pymunk.batch`` buffers of the current space: one to read the state, and
         set-buffers wrapping numpy arrays (zero copy), whose robot rows are written in
         place each step; the static row keeps the static body's own state, so writing it
-        back is a no-op."""
-        buf = pbatch.Buffer()
+        back is a no-op. The buffer objects are made once and reused for every space:
+        each new read buffer that pymunk fills keeps its memory for good (49 KB per
+        1,000 bodies, measured with pymunk 7.4)."""
+        if not hasattr(self, "_get_buf"):
+            self._get_buf = pbatch.Buffer()
+            self._pose_buf, self._state_buf = pbatch.Buffer(), pbatch.Buffer()
+        buf = self._get_buf
+        buf.clear()
         pbatch.get_space_bodies(self.space, _F.BODY_ID | _STATE_FIELDS, buf)
         ids = np.frombuffer(buf.int_buf(), dtype=np.uintp)
         expected = np.array([b.id for b in self.bodies] + [self._static_body.id],
@@ -579,13 +706,10 @@ class World:
         pose_rows = np.empty((len(rows), 3))
         pose_rows[:, _P_POS] = rows[:, _S_POS]
         pose_rows[:, _P_ANGLE] = rows[:, _S_ANGLE]
-        pose_buf = pbatch.Buffer()
-        pose_buf.set_float_buf(pose_rows)
+        self._pose_buf.set_float_buf(pose_rows)
         state_rows = rows.copy()
-        state_buf = pbatch.Buffer()
-        state_buf.set_float_buf(state_rows)
-        self._get_buf = buf
-        self._pose_buf, self._state_buf = pose_buf, state_buf
+        self._state_buf.set_float_buf(state_rows)
+        self._state_rows = state_rows
         robots = state_rows[:n]
         self._set_pos, self._set_angle = robots[:, _S_POS], robots[:, _S_ANGLE]
         self._set_vel, self._set_omega = robots[:, _S_VEL], robots[:, _S_OMEGA]
@@ -594,8 +718,8 @@ class World:
     # The batch buffers are C data (cffi) that cannot be pickled; they are views of the
     # space, rebuilt from it. The space itself pickles whole, its cached contact impulses
     # and time step included (pymunk >= 7), so a copy steps exactly like the original.
-    _BUFFERS = ("_get_buf", "_pose_buf", "_state_buf", "_set_pos", "_set_angle", "_set_vel",
-                "_set_omega", "_pose_pos", "_pose_angle")
+    _BUFFERS = ("_get_buf", "_pose_buf", "_state_buf", "_state_rows", "_set_pos",
+                "_set_angle", "_set_vel", "_set_omega", "_pose_pos", "_pose_angle")
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -608,6 +732,10 @@ class World:
         self._make_buffers()
 
     # ------------------------------------------------------------------ geometry
+    def _tiled(self, points: np.ndarray) -> np.ndarray:
+        """Per-robot points (B n, 2) in the space's tiled coordinates."""
+        return points if self._row_offsets is None else points + self._row_offsets
+
     def _static_clearances(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distances of ``points`` to the arena walls (N,) and obstacles (N, J).
 
@@ -636,7 +764,7 @@ class World:
 
     def _kdtree(self) -> cKDTree:
         if self._tree is None:
-            self._tree = cKDTree(self._pos)
+            self._tree = cKDTree(self._tiled(self._pos))
         return self._tree
 
     def _candidates(self, reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -650,7 +778,8 @@ class World:
         + 2 m`` at the anchor (triangle inequality): the list holds it, and only the list's
         pairs within ``reach + 2 m`` at the anchor need their distance recomputed. The list
         is rebuilt when a robot has moved further, when a larger ``reach`` is asked for,
-        and after a reset.
+        and after a reset. Queries stop at :attr:`reach_limit`, beyond which only robots
+        of other worlds lie.
         """
         pos = self._pos
         held = self._list
@@ -666,7 +795,8 @@ class World:
                     near = (held.dist <= cut).nonzero()[0]
                     first, second = held.first.take(near), held.second.take(near)
                 return first, second, _distances(pos, first, second)
-        found = self._kdtree().query_pairs(reach + self._skin, output_type="ndarray")
+        found = self._kdtree().query_pairs(min(reach + self._skin, self.reach_limit),
+                                           output_type="ndarray")
         pairs = _sort_unique_pairs(found, self.n_robots)
         # Contiguous columns: the gathers of every later step run faster.
         first, second = pairs[:, 0].copy(), pairs[:, 1].copy()
@@ -710,49 +840,67 @@ class World:
 
     # ------------------------------------------------------------------ queries
     def neighbor_pairs(self, max_distance: float) -> np.ndarray:
-        """Robot pairs whose centre distance is below ``max_distance``.
+        """Robot pairs of one world whose centre distance is below ``max_distance``.
 
         Parameters
         ----------
         max_distance : float
             Centre-distance threshold (m), > 0 (strict: pairs at exactly this distance
-            are left out).
+            are left out; beyond the arena's diagonal every pair of a world is in).
 
         Returns
         -------
         (M, 2) intp array
             Rows ``(i, k)`` with ``i < k``, sorted lexicographically (deterministic).
         """
-        max_distance = _positive("max_distance", max_distance)
+        max_distance = min(_positive("max_distance", max_distance), self.reach_limit)
         if self._asked_since_step:
             self._wanted_radius = max(self._wanted_radius, max_distance)
         else:
             self._wanted_radius, self._asked_since_step = max_distance, True
-        if self.n_robots < 2:
+        if self._per_world < 2:
             return np.empty((0, 2), dtype=np.intp)
         return self._pairs_below(max_distance, self._wanted_radius)[0]
 
-    def clearances(self) -> np.ndarray:
-        """(N,) gap from each robot to its nearest other robot (``inf`` if alone).
+    def nearest(self, k: int, max_distance: float = math.inf) -> np.ndarray:
+        """(B n, k) indices of each robot's k nearest other robots of its world closer
+        than ``max_distance`` (centre to centre), nearest first; ``B n`` where there are
+        fewer. One KD-tree query for all robots."""
+        n = self.n_robots
+        bound = min(float(max_distance), self.reach_limit)
+        _, idx = self._kdtree().query(self._tiled(self._pos), k=k + 1,
+                                      distance_upper_bound=bound)
+        idx = idx.reshape(n, k + 1)
+        rows = np.arange(n)
+        if np.array_equal(idx[:, 0], rows):
+            return idx[:, 1:]
+        # a stable sort moves the robot itself to the back, keeping distance order (two
+        # coincident robots may list each other first)
+        keep = np.argsort(idx == rows[:, None], axis=1, kind="stable")[:, :k]
+        return np.take_along_axis(idx, keep, axis=1)
 
-        The gap is the centre distance minus ``2 * radius``; negative means overlap.
-        """
-        if self.n_robots < 2:
+    def clearances(self) -> np.ndarray:
+        """(B n,) gap from each robot to its nearest other robot of its world (``inf``
+        if alone). The gap is the centre distance minus ``2 * radius``; negative means
+        overlap."""
+        if self._per_world < 2:
             return np.full(self.n_robots, np.inf)
-        d, _ = self._kdtree().query(self._pos, k=2)
+        d, _ = self._kdtree().query(self._tiled(self._pos), k=2,
+                                    distance_upper_bound=self.reach_limit)
         return d[:, 1] - 2 * self.radius
 
     def min_clearance(self) -> float:
-        """Smallest gap between any two robots (``inf`` with fewer than two robots)."""
+        """Smallest gap between any two robots of a world (``inf`` with fewer than two
+        robots per world)."""
         gaps = self.clearances()
         return float(gaps.min()) if gaps.size else math.inf
 
     def static_clearances(self) -> np.ndarray:
-        """(N,) gap from each robot to the nearest wall or obstacle (negative: overlap)."""
+        """(B n,) gap from each robot to the nearest wall or obstacle (negative: overlap)."""
         return self._static_clearance(self._pos) - self.radius
 
     def inside_arena(self, margin: float = 0.0) -> np.ndarray:
-        """(N,) True where a robot's disc lies inside the arena, allowing ``margin``.
+        """(B n,) True where a robot's disc lies inside the arena, allowing ``margin``.
 
         Parameters
         ----------
@@ -765,15 +913,20 @@ class World:
         return self._static_clearances(self._pos)[0] >= self.radius - margin
 
     # ------------------------------------------------------------------ step
-    def step(self, vel_cmd: np.ndarray, omega_cmd: np.ndarray) -> WorldStep:
-        """Apply commanded velocities for one step of ``dt``.
+    def step(self, vel_cmd: np.ndarray, omega_cmd: np.ndarray, *, check: bool = True
+             ) -> WorldStep:
+        """Apply commanded velocities for one step of ``dt`` in every world.
 
         Parameters
         ----------
-        vel_cmd : (N, 2) array
+        vel_cmd : (B n, 2) array
             Commanded world-frame linear velocities of the robot centres.
-        omega_cmd : (N,) array
+        omega_cmd : (B n,) array
             Commanded angular velocities.
+        check : bool
+            Validate the commands (shape, dtype, finiteness); ``False`` is for callers
+            that hand in float64 arrays of the right shapes they built themselves (the
+            simulation), and leaves them unread after the call.
 
         Returns
         -------
@@ -792,18 +945,19 @@ class World:
         -----
         Slide mode: the commands are written to the bodies (``pymunk.batch``) and pymunk
         steps ``dt`` in ``n`` equal substeps of ``h = dt / n``,
-        ``n = ceil(max |vel_cmd| dt / (r / 16))`` clipped to ``[1, 64]``, after one contact
-        pass of length ``h`` that leaves the poses unchanged and lets the solver remove
-        the commanded motion into current contacts (pymunk moves bodies before solving
-        contacts, so without it a robot commanded into a neighbour every step would sit
-        about ``|v| h`` deep in it). Contacts may change the velocities within the step;
-        the state read back (``pymunk.batch``) is pymunk's. A free robot moves
-        ``vel_cmd * dt`` (bit for bit when ``n = 1``, i.e. below ``r / (16 dt)``). A
-        robot pushed into a contact stays within pymunk's slop (``1e-3 r``); an impact at
-        speed ``v`` overlaps by up to about ``2 v h`` (``r / 8``) until the next substeps
-        push the bodies apart. As a safety net, a robot whose centre has left the arena
-        rectangle (only possible far above ``64 r / (16 dt)``) is put back inside with its
-        outward velocity removed.
+        ``n = ceil(v dt / (r / 16))`` clipped to ``[1, 64]`` with ``v`` the world's
+        ``max_speed`` (or, without one, the largest ``|vel_cmd|`` of the step), after one
+        contact pass of length ``h`` that leaves the poses unchanged and lets the solver
+        remove the commanded motion into current contacts (pymunk moves bodies before
+        solving contacts, so without it a robot commanded into a neighbour every step
+        would sit about ``|v| h`` deep in it). Contacts may change the velocities within
+        the step; the state read back (``pymunk.batch``) is pymunk's. A free robot moves
+        ``vel_cmd * dt`` (bit for bit when ``n = 1`` in a lone world). A robot pushed
+        into a contact stays within pymunk's slop (``1e-3 r``); an impact at speed ``v``
+        overlaps by up to about ``2 v h`` (``r / 8``) until the next substeps push the
+        bodies apart. As a safety net, a robot whose centre has left the arena rectangle
+        (only possible far above ``64 r / (16 dt)``) is put back inside with its outward
+        velocity removed.
 
         Stall mode: with ``P = pos + vel_cmd dt``, robots whose proposed disc overlaps a
         wall or an obstacle stall; then, in rounds over ``X = where(moving, P, pos)``,
@@ -814,13 +968,17 @@ class World:
         until no pair overlaps; after 50 rounds every moving robot still in an overlap
         stalls, until none is. A pair already closer than ``2 r`` (within the reset
         tolerance) only conflicts if it gets closer. Stalled robots keep their position
-        and get zero velocity; every heading integrates ``omega_cmd * dt``.
+        and get zero velocity; every heading integrates ``omega_cmd * dt``. Worlds do not
+        share pairs, so each world's rounds are those it would have alone.
         """
         if not self._reset_done:
             raise RuntimeError("World.step called before World.reset")
         n = self.n_robots
-        vel = _array("vel_cmd", vel_cmd, (n, 2))
-        omega = _array("omega_cmd", omega_cmd, (n,))
+        if check:
+            vel = _array("vel_cmd", vel_cmd, (n, 2))
+            omega = _array("omega_cmd", omega_cmd, (n,))
+        else:
+            vel, omega = vel_cmd, omega_cmd
         self._asked_since_step = False
         if self.contact == "slide":
             return self._step_slide(vel, omega)
@@ -833,20 +991,26 @@ class World:
 
     def _write_state(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray,
                      omega: np.ndarray) -> None:
-        self._set_pos[...] = pos
+        self._set_pos[...] = self._tiled(pos)
         self._set_angle[...] = heading
         self._set_vel[...] = vel
         self._set_omega[...] = omega
         pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
 
-    def _step_slide(self, vel: np.ndarray, omega: np.ndarray) -> WorldStep:
-        n = self.n_robots
-        # np.max without its Python-level dispatch (the same reduction)
-        top = float(np.maximum.reduce(np.hypot(vel[:, 0], vel[:, 1])))
+    def _substeps(self, vel: np.ndarray) -> int:
+        if self.max_speed is None:
+            # np.max without its Python-level dispatch (the same reduction)
+            top = float(np.maximum.reduce(np.hypot(vel[:, 0], vel[:, 1])))
+        else:
+            top = self.max_speed
         # The small allowance keeps a robot at exactly a multiple of the travel limit
         # (e.g. at its speed cap) from taking an extra substep through rounding.
         travel = top * self.dt / (_SUBSTEP_TRAVEL * self.radius)
-        substeps = int(min(_MAX_SUBSTEPS, max(1, math.ceil(travel * (1.0 - 1e-9)))))
+        return int(min(_MAX_SUBSTEPS, max(1, math.ceil(travel * (1.0 - 1e-9)))))
+
+    def _step_slide(self, vel: np.ndarray, omega: np.ndarray) -> WorldStep:
+        n = self.n_robots
+        substeps = self._substeps(vel)
         h = self.dt / substeps
         # Contact pass: start the bodies one substep behind their poses, so that pymunk's
         # position update brings them back onto them; it then finds the contacts at the
@@ -854,21 +1018,24 @@ class World:
         # neighbour). The exact poses are then restored, removing rounding.
         # (vel * -h + pos is bit for bit pos - vel * h, computed in the set-buffer itself.)
         pos, heading = self._pos, self._heading
+        tiled = self._tiled(pos)
         np.multiply(vel, -h, out=self._set_pos)
-        self._set_pos += pos
+        self._set_pos += tiled
         np.multiply(omega, -h, out=self._set_angle)
         self._set_angle += heading
         self._set_vel[...] = vel
         self._set_omega[...] = omega
         pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
         _space_steps(self.space, h, 1)
-        self._pose_pos[...] = pos
+        self._pose_pos[...] = tiled
         self._pose_angle[...] = heading
         pbatch.set_space_bodies(self.space, _POSE_FIELDS, self._pose_buf)
         _space_steps(self.space, h, substeps)
         state = self._read_state(n)
         # Contiguous copies: the read buffer is reused, the arrays handed out must not be.
         pos, heading = state[:, _S_POS].copy(), state[:, _S_ANGLE].copy()
+        if self._row_offsets is not None:
+            pos -= self._row_offsets
         new_vel, new_omega = state[:, _S_VEL].copy(), state[:, _S_OMEGA].copy()
 
         xmin, ymin, xmax, ymax = self.arena
@@ -923,7 +1090,8 @@ class World:
             bound = (2.0 * r + 2.0 * travel) * (1.0 + 1e-9) + self._skin_margin
             cand, d_now = self._pairs_below(bound, self._wanted_radius)
         else:
-            points = np.vstack([pos, proposed[movers]])
+            tiled = self._tiled(pos)
+            points = np.vstack([tiled, tiled[movers] + (proposed[movers] - pos[movers])])
             owner = np.concatenate([np.arange(n), movers])
             found = cKDTree(points).query_pairs(2 * r, output_type="ndarray")
             a, b = owner[found[:, 0]], owner[found[:, 1]]
@@ -970,7 +1138,7 @@ class World:
 
         # Stepping pymunk from the old poses with the effective velocities refreshes its
         # spatial index and arbiters; the exact state is written afterwards, so the space
-        # mirrors the world bit for bit.
+        # mirrors the world (up to the offsets' rounding).
         self._write_state(pos, self._heading, new_vel, omega)
         _space_steps(self.space, dt, 1)
         self._write_state(new_pos, new_heading, new_vel, omega)
@@ -993,3 +1161,11 @@ class World:
         self._omega = _readonly(omega)
         self._tree = None
         self._near = None
+
+
+def _tile_offsets(n_worlds: int, pitch_x: float, pitch_y: float) -> np.ndarray:
+    """(B, 2) offsets of B arenas on a grid of ``ceil(sqrt(B))`` columns: world 0 at the
+    arena's own place (a lone world is not moved at all)."""
+    cols = math.ceil(math.sqrt(n_worlds))
+    w = np.arange(n_worlds)
+    return np.stack([(w % cols) * pitch_x, (w // cols) * pitch_y], axis=1).astype(float)

@@ -818,3 +818,238 @@ def test_space_steps_fall_back_when_pymunk_internals_differ(monkeypatch):
         fallback.step(vel, np.zeros(3))
     np.testing.assert_array_equal(reference.positions, fallback.positions)
     np.testing.assert_array_equal(reference.velocities, fallback.velocities)
+
+
+# ----------------------------------------------------------------------------- worlds
+def _lone_and_batched(contact, starts, commands, **kw):
+    """The same starts and commands in lone worlds and in the worlds of one batch."""
+    n_worlds, n = len(starts), len(starts[0])
+    lone = [make(start, contact, **kw) for start in starts]
+    batch = World(R, ARENA, contact=contact, dt=DT, n_worlds=n_worlds, **kw)
+    batch.reset(np.concatenate(starts))
+    lone_pairs, batch_pairs = [], []
+    for cmd in commands:
+        outs = [world.step(c, np.zeros(n)) for world, c in zip(lone, cmd, strict=True)]
+        out = batch.step(np.concatenate(cmd), np.zeros(n * n_worlds))
+        lone_pairs.append(sum(len(o.contact_pairs) for o in outs))
+        batch_pairs.append(len(out.contact_pairs))
+        # no contact pair ever joins robots of two worlds
+        assert np.array_equal(out.contact_pairs[:, 0] // n, out.contact_pairs[:, 1] // n)
+    return lone, batch, lone_pairs, batch_pairs
+
+
+def _crowds(n_worlds=3, steps=60, seed=0):
+    """16 robots per world pushed into a jam at the arena's centre."""
+    rng = np.random.default_rng(seed)
+    starts = [jittered_grid(16, 2.05 * R, seed + w) for w in range(n_worlds)]
+    inward = [-0.8 * s / np.maximum(np.linalg.norm(s, axis=1, keepdims=True), 1e-9)
+              for s in starts]
+    return starts, [[v + random_velocities(rng, 16, 0.3) for v in inward]
+                    for _ in range(steps)]
+
+
+def _pairs_colliding(n_worlds=3, steps=60, seed=0):
+    """Robots in pairs driven into each other head-on, the pairs far apart: every contact
+    involves two robots only."""
+    rng = np.random.default_rng(seed)
+    starts, commands = [], []
+    for _ in range(n_worlds):
+        centres = np.array([[x, y] for x in (-3.0, 0.0, 3.0) for y in (-3.0, 0.0, 3.0)])
+        centres += rng.uniform(-0.3, 0.3, centres.shape)
+        starts.append(np.concatenate([centres - [2.5 * R, 0.0], centres + [2.5 * R, 0.0]]))
+    base = np.concatenate([np.tile([0.6, 0.0], (9, 1)), np.tile([-0.6, 0.0], (9, 1))])
+    commands = [[base + random_velocities(rng, 18, 0.1) for _ in range(n_worlds)]
+                for _ in range(steps)]
+    return starts, commands
+
+
+@pytest.mark.parametrize("contact", CONTACT_MODELS)
+def test_worlds_of_a_batch_move_as_lone_worlds(contact):
+    # pairwise contacts: the same in a batch as alone (pymunk's solver order cannot
+    # matter for a contact that shares no body with another)
+    starts, commands = _pairs_colliding()
+    lone, batch, lone_pairs, batch_pairs = _lone_and_batched(contact, starts, commands,
+                                                             max_speed=1.0)
+    assert max(batch_pairs) >= 9  # the pairs did collide
+    assert lone_pairs == batch_pairs
+    pos = batch.positions.reshape(3, 18, 2)
+    for w, world in enumerate(lone):
+        if contact == "stall" or w == 0:
+            # stall moves are numpy's own; world 0 lies where a lone world does
+            assert np.array_equal(pos[w], world.positions)
+        else:
+            np.testing.assert_allclose(pos[w], world.positions, rtol=0, atol=1e-12)
+
+
+def test_jammed_worlds_stay_apart_and_stall_ones_move_as_lone_worlds():
+    # in a jam pymunk's sequential contact solver depends on the order in which it visits
+    # the contacts, which in one space depends on every world's shapes: slide worlds then
+    # move as a lone world does up to the solver's tolerance, stall worlds exactly
+    starts, commands = _crowds()
+    for contact in CONTACT_MODELS:
+        lone, batch, lone_pairs, batch_pairs = _lone_and_batched(contact, starts, commands,
+                                                                 max_speed=1.2)
+        assert min(batch_pairs[10:]) > 30  # jammed
+        pos = batch.positions.reshape(3, 16, 2)
+        for w, world in enumerate(lone):
+            if contact == "stall":
+                assert np.array_equal(pos[w], world.positions)
+            assert np.abs(pos[w] - world.positions).max() < 0.1
+            assert (batch.inside_arena()).all()
+
+
+def test_a_world_of_frozen_robots_stays_frozen_while_others_crowd():
+    world = World(R, ARENA, dt=DT, n_worlds=2)
+    start = jittered_grid(16, 2.05 * R, 3)
+    world.reset(np.concatenate([start, start]))
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        vel = np.zeros((32, 2))
+        vel[16:] = -start / np.linalg.norm(start, axis=1, keepdims=True) + \
+            random_velocities(rng, 16, 0.5)
+        world.step(vel, np.zeros(32))
+    assert np.array_equal(world.positions[:16], start)
+    assert np.array_equal(world.velocities[:16], np.zeros((16, 2)))
+    assert not np.array_equal(world.positions[16:], start)
+
+
+def test_queries_never_cross_worlds():
+    world = World(R, ARENA, dt=DT, n_worlds=4)
+    start = jittered_grid(9, 1.0, 2)
+    world.reset(np.concatenate([start] * 4))
+    for radius in (1.5, 50.0, 1e6, np.inf):
+        if np.isinf(radius):
+            continue
+        pairs = world.neighbor_pairs(radius)
+        assert np.array_equal(pairs // 9, np.repeat((pairs // 9)[:, :1], 2, axis=1))
+        # every pair of one world once the radius covers the arena
+        if radius > 20:
+            assert len(pairs) == 4 * 9 * 8 // 2
+    near = world.nearest(12)
+    world_of = np.arange(36) // 9
+    real = near < 36
+    assert real.sum(axis=1).tolist() == [8] * 36
+    assert np.array_equal(world_of[near[real]], np.repeat(world_of, 8))
+    np.testing.assert_allclose(world.clearances(), np.tile(pdist_min(start), 4))
+
+
+def pdist_min(pos):
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    return d.min(axis=1) - 2 * R
+
+
+def test_arenas_are_tiled_apart():
+    world = World(R, ARENA, obstacles=[BOX], dt=DT, n_worlds=5)
+    assert world.offsets.shape == (5, 2) and world.offsets[0].tolist() == [0.0, 0.0]
+    width = ARENA[2] - ARENA[0]
+    centres = world.offsets
+    d = np.linalg.norm(centres[:, None] - centres[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    # neighbouring arenas are a diagonal and two walls apart
+    assert d.min() == pytest.approx(width + world.reach_limit)
+    world.reset(np.concatenate([[[1.5, 1.5]], [[-1.5, -1.5]]] * 5))
+    statics = [s for s in world.space.shapes if s.body is world.space.static_body]
+    assert len(statics) == 5 * (4 + 1)
+    boxes = sorted((s.bb.left, s.bb.bottom) for s in statics if isinstance(s, pymunk.Poly))
+    assert boxes == sorted((ox - 0.5, oy - 0.5) for ox, oy in centres.tolist())
+
+
+@pytest.mark.parametrize("contact", CONTACT_MODELS)
+def test_resetting_some_worlds_leaves_the_others_bit_identical(contact):
+    world = World(R, ARENA, contact=contact, dt=DT, n_worlds=3, max_speed=1.0)
+    starts = [jittered_grid(16, 2.05 * R, s) for s in range(3)]
+    world.reset(np.concatenate(starts))
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        world.step(random_velocities(rng, 48, 1.0), np.zeros(48))
+    before = [a.copy() for a in (world.positions, world.velocities, world.headings,
+                                 world.angular_velocities)]
+    bodies = [(tuple(b.position), tuple(b.velocity), b.angle) for b in world.bodies]
+    fresh = jittered_grid(16, 2.05 * R, 9)
+    world.reset(fresh, np.full(16, 0.5), worlds=[1])
+    rows = np.r_[0:16, 32:48]
+    for a, b in zip(before, (world.positions, world.velocities, world.headings,
+                             world.angular_velocities), strict=True):
+        assert np.array_equal(a[rows], b[rows])
+    after = [(tuple(b.position), tuple(b.velocity), b.angle) for b in world.bodies]
+    assert [after[i] for i in rows] == [bodies[i] for i in rows]
+    assert np.array_equal(world.positions[16:32], fresh)
+    assert np.array_equal(world.velocities[16:32], np.zeros((16, 2)))
+    assert np.array_equal(world.headings[16:32], np.full(16, 0.5))
+    np.testing.assert_allclose([tuple(b.position) for b in world.bodies[16:32]],
+                               fresh + world.offsets[1], rtol=0, atol=1e-12)
+
+
+def test_a_reset_world_starts_with_no_contact_history():
+    # two robots pushed into each other: pymunk caches their contact impulse; after the
+    # world is reset to a start where they touch again, the first steps must be those of
+    # a fresh world (no warm start from the old episode)
+    touching = np.array([[0.0, 0.0], [2 * R + 1e-4, 0.0]])
+    push = np.array([[0.5, 0.0], [-0.5, 0.0]])
+    batch = World(R, ARENA, dt=DT, n_worlds=2, max_speed=1.0)
+    batch.reset(np.concatenate([touching, touching]))
+    for _ in range(5):
+        batch.step(np.concatenate([push, push]), np.zeros(4))
+    batch.reset(touching, worlds=[1])
+    lone = make(touching, max_speed=1.0)
+    for _ in range(5):
+        batch.step(np.concatenate([push, push]), np.zeros(4))
+        lone.step(push, np.zeros(2))
+    np.testing.assert_allclose(batch.positions[2:], lone.positions, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(batch.velocities[2:], lone.velocities, rtol=0, atol=1e-12)
+
+
+def test_bad_world_reset_is_rejected_and_changes_nothing():
+    world = World(R, ARENA, dt=DT, n_worlds=2)
+    with pytest.raises(ValueError, match="first reset places every world"):
+        world.reset(np.zeros((1, 2)), worlds=[0])
+    start = np.array([[0.0, 0.0], [1.0, 0.0]])
+    world.reset(np.concatenate([start, start]))
+    state = (world.positions, world.velocities, world.space)
+    cases = [
+        (dict(positions=start, worlds=[2]), "index 2 is not a world"),
+        (dict(positions=start, worlds=[-1]), "index -1 is not a world"),
+        (dict(positions=np.concatenate([start, start]), worlds=[1, 1]), "must not repeat"),
+        (dict(positions=start[:1], worlds=[0]), "2 robots per world"),
+        (dict(positions=np.zeros((3, 2)), worlds=None), "same number of robots"),
+        (dict(positions=np.array([[0.0, 0.0], [0.1, 0.0]]), worlds=[1]),
+         "robot 0 .* overlaps robot 1"),
+        (dict(positions=start, worlds=[]), "at least one world"),
+        (dict(positions=start, worlds=[0.5]), "world indices"),
+    ]
+    for kwargs, match in cases:
+        with pytest.raises(ValueError, match=match):
+            world.reset(**kwargs)
+    assert (world.positions, world.velocities, world.space) == state
+
+
+def test_max_speed_fixes_the_substeps():
+    fixed = make([[0.0, 0.0], [3.0, 0.0]], max_speed=1.0)
+    free = make([[0.0, 0.0], [3.0, 0.0]])
+    slow = np.array([[0.1, 0.0], [0.0, 0.1]])
+    assert fixed.step(slow, np.zeros(2)).substeps == 4  # ceil(1 * 0.05 / (0.2 / 16))
+    assert free.step(slow, np.zeros(2)).substeps == 1
+    np.testing.assert_allclose(fixed.positions, free.positions, rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match="max_speed"):
+        World(R, ARENA, max_speed=0.0)
+    with pytest.raises(ValueError, match="n_worlds"):
+        World(R, ARENA, n_worlds=0)
+
+
+def _rss_kb() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+
+
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs /proc")
+def test_resets_do_not_leak_memory():
+    world = World(R, (-30.0, -30.0, 30.0, 30.0), dt=DT)
+    start = jittered_grid(1000, 1.0, 0)
+    for _ in range(20):
+        world.reset(start)
+    before = _rss_kb()
+    for _ in range(200):
+        world.reset(start)
+    # a new pymunk.batch read buffer per reset kept 49 KB per 1,000 bodies for good
+    assert _rss_kb() - before < 3000
