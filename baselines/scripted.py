@@ -180,6 +180,15 @@ def _stacked_robot_scenes(neighbors: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return positions.reshape(n * (k + 1), 2), pairs
 
 
+def _flat_rows(obs: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
+    """Observations (..., D) as rows (M, D), and the leading shape to restore: the
+    controllers read each row on its own, so a batch of worlds is a batch of rows."""
+    arr = np.asarray(obs)
+    if arr.ndim < 2:
+        return arr, (len(arr),) if arr.ndim else ()
+    return arr.reshape(-1, arr.shape[-1]), arr.shape[:-1]
+
+
 class _ScriptedPolicy:
     """Base of the scripted policies: the observation face and the simulation face.
 
@@ -440,34 +449,37 @@ class _ScriptedPolicy:
 
         Parameters
         ----------
-        obs : (N, D) robot observations.
+        obs : (N, D) robot observations, or a batch (B, N, D) (the batched face's).
 
         Returns
         -------
-        (N, 2) float64 actions in [-1, 1]: the controller's command (``robot_commands``,
-        eq. (4) or the flat one) divided by the env's robot action scale, its norm
-        clipped at 1, so that the env's scaling and the robot model's norm cap give the
-        command the simulation's scripted robot level gives.
+        (N, 2) (or (B, N, 2)) float64 actions in [-1, 1]: the controller's command
+        (``robot_commands``, eq. (4) or the flat one) divided by the env's robot action
+        scale, its norm clipped at 1, so that the env's scaling and the robot model's
+        norm cap give the command the simulation's scripted robot level gives.
         """
-        return self._to_actions(self.robot_commands(obs), self.robot_action_scale)
+        rows, lead = _flat_rows(obs)
+        u = self.robot_commands(rows)
+        return self._to_actions(u, self.robot_action_scale).reshape(*lead, 2)
 
     def act_groups(self, obs: np.ndarray) -> np.ndarray:
         """Env actions of groups from their observations alone.
 
         Parameters
         ----------
-        obs : (G, D) group observations.
+        obs : (G, D) group observations, or a batch (B, G, D) (the batched face's).
 
         Returns
         -------
-        (G, 2) float64 actions in [-1, 1] (or (G, 5) with zero shape actions when bound
-        with ``shape_control``): eq. (7)'s acceleration divided by the env's group action
-        scale, its norm clipped at 1.
+        (G, 2) (or (B, G, 2)) float64 actions in [-1, 1] (with zero shape actions, d = 5,
+        when bound with ``shape_control``): eq. (7)'s acceleration divided by the env's
+        group action scale, its norm clipped at 1.
         """
-        a = self._to_actions(self.group_commands(obs), self.group_action_scale)
+        rows, lead = _flat_rows(obs)
+        a = self._to_actions(self.group_commands(rows), self.group_action_scale)
         if self.group_action_dim > 2:
             a = np.concatenate([a, np.zeros((len(a), self.group_action_dim - 2))], axis=1)
-        return a
+        return a.reshape(*lead, self.group_action_dim)
 
     def __call__(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The leaderboard's policy protocol: an action for every agent.

@@ -193,13 +193,6 @@ def _clip_norm(v: np.ndarray, cap: float) -> np.ndarray:
     return v * np.minimum(1.0, cap / np.maximum(norm, _EPS))[..., None]
 
 
-def _scatter_add(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
-    out = np.empty((n, 2))
-    out[:, 0] = np.bincount(index, weights=values[:, 0], minlength=n)
-    out[:, 1] = np.bincount(index, weights=values[:, 1], minlength=n)
-    return out
-
-
 def local_repulsion(
     positions: np.ndarray, pairs: np.ndarray, radius: float, gains: RepulsionGains
 ) -> np.ndarray:
@@ -341,41 +334,48 @@ def _grouping_terms(
 
 def _within_reach(
     px: np.ndarray, py: np.ndarray, own_group: np.ndarray, r: np.ndarray,
-    ellipses: np.ndarray, table: np.ndarray,
+    ellipses: np.ndarray, table: np.ndarray, per_world: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(robot, other group) pairs that may be within three wall thicknesses of that
-    group's border: a superset, tested exactly by ``_grouping_terms``.
+    """(robot, other group of its world) pairs that may be within three wall thicknesses
+    of that group's border: a superset, tested exactly by ``_grouping_terms``.
 
     phi is at least the centre distance minus the larger semi-axis, so group b is out of
     reach of a robot farther than ``reach_b = max(s_b, t_b) + 3/sqrt(gamma_b)`` from its
     centre. By the triangle inequality a robot of group a at ``r`` from a's centre is that
     far when ``r <= |mu_a - mu_b| - reach_b``; this prunes whole groups (by their farthest
-    robot) and then robots, before the distance test of the rest.
+    robot) and then robots, before the distance test of the rest. Groups ``w per_world``
+    to ``(w + 1) per_world - 1`` form world w; only groups of one world are paired.
     """
-    g = len(ellipses)
+    g = per_world
+    b = len(ellipses) // g
     slack = 1.0 + 1e-6  # for rounding: the bounds must not lose a pair
     reach = (np.maximum(ellipses[:, 3], ellipses[:, 4]) + table[:, _REACH]) * slack
-    farthest = np.zeros(g)
+    farthest = np.zeros(len(ellipses))
     np.maximum.at(farthest, own_group, r)
-    ddx = ellipses[:, None, 0] - ellipses[None, :, 0]
-    ddy = ellipses[:, None, 1] - ellipses[None, :, 1]
-    bound = _norm(ddx, ddy) / slack - reach[None, :]  # (a, b)
-    np.fill_diagonal(bound, np.inf)
-    pair = farthest[:, None] * slack > bound
+    e = ellipses.reshape(b, g, 5)
+    ddx = e[:, :, None, 0] - e[:, None, :, 0]
+    ddy = e[:, :, None, 1] - e[:, None, :, 1]
+    bound = _norm(ddx, ddy) / slack - reach.reshape(b, 1, g)  # (world, a, b)
+    bound[:, np.arange(g), np.arange(g)] = np.inf
+    pair = farthest.reshape(b, g, 1) * slack > bound
     if not pair.any():
         return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp)
-    rows = np.flatnonzero(r * slack > bound.min(axis=1).take(own_group))
-    cols = np.flatnonzero(pair.any(axis=0))
-    # (group, robot) layout: the long axis innermost broadcasts fastest
-    cx = ellipses[cols, 0:1] - px.take(rows)
+    rows = np.flatnonzero(r * slack > bound.min(axis=2).ravel().take(own_group))
+    wanted = pair.any(axis=1)  # (world, b): groups some robot of the world may reach
+    cols = np.flatnonzero(wanted.any(axis=0))  # group slots wanted in some world
+    # (slot, robot) layout: the long axis innermost broadcasts fastest
+    base = (own_group.take(rows) // g) * g
+    groups = base + cols[:, None]
+    cx = ellipses[:, 0].take(groups) - px.take(rows)
     cx *= cx
-    cy = ellipses[cols, 1:2] - py.take(rows)
+    cy = ellipses[:, 1].take(groups) - py.take(rows)
     cy *= cy
     cx += cy
-    cand = cx < (reach[cols] ** 2)[:, None]
-    cand &= own_group.take(rows) != cols[:, None]
+    cand = cx < reach.take(groups) ** 2
+    cand &= own_group.take(rows) != groups
+    cand &= wanted.ravel().take(groups)
     flat = np.flatnonzero(cand)
-    return rows.take(flat % len(rows)), cols.take(flat // len(rows))
+    return rows.take(flat % len(rows)), groups.ravel().take(flat)
 
 
 def grouping_force(
@@ -384,6 +384,7 @@ def grouping_force(
     ellipses: np.ndarray,
     gamma: np.ndarray,
     k1: float,
+    groups_per_world: int | None = None,
 ) -> np.ndarray:
     """The grouping term of eq. (4): ``-k1 sum_j R(theta_j) grad f(psi_j(q_i), a_j)``.
 
@@ -405,9 +406,9 @@ def grouping_force(
     ellipse; each group's term is clipped to norm 1 (before ``k1``) to keep ``k1`` the
     peak force there too.
 
-    Small problems evaluate every (robot, group) pair in one batch; larger ones the own
-    group for every robot and only the (robot, other group) pairs that can be within
-    reach (``_within_reach``).
+    Small problems evaluate every (robot, group of its world) pair in one batch; larger
+    ones the own group for every robot and only the (robot, other group) pairs that can be
+    within reach (``_within_reach``).
 
     Parameters
     ----------
@@ -416,6 +417,9 @@ def grouping_force(
     ellipses : (G, 5) group abstractions.
     gamma : (G,) potential width per group.
     k1 : gain.
+    groups_per_world : the groups form worlds of this many groups (groups ``w m`` to
+        ``w m + m - 1`` are world w's), and a robot feels only the groups of its own
+        world. None: every group is of one world.
 
     Returns
     -------
@@ -430,17 +434,23 @@ def grouping_force(
         return out
     table = _group_table(ellipses, np.asarray(gamma, dtype=float))
     px, py = points[:, 0], points[:, 1]
-    if 1 < g and n * (g - 1) <= _DENSE_MAX:
-        own = (own_group[:, None] == np.arange(g)).ravel()
-        fx, fy, _ = _grouping_terms(np.repeat(px, g), np.repeat(py, g),
-                                    np.tile(table, (n, 1)), own)
-        np.sum(fx.reshape(n, g), axis=1, out=out[:, 0])
-        np.sum(fy.reshape(n, g), axis=1, out=out[:, 1])
+    m = g if groups_per_world is None else int(groups_per_world)
+    if 1 < m and n * (m - 1) <= _DENSE_MAX:
+        if m == g:
+            own = (own_group[:, None] == np.arange(g)).ravel()
+            rows = np.tile(table, (n, 1))
+        else:
+            groups = (own_group // m * m)[:, None] + np.arange(m)
+            own = (own_group[:, None] == groups).ravel()
+            rows = table.take(groups.ravel(), axis=0)
+        fx, fy, _ = _grouping_terms(np.repeat(px, m), np.repeat(py, m), rows, own)
+        np.sum(fx.reshape(n, m), axis=1, out=out[:, 0])
+        np.sum(fy.reshape(n, m), axis=1, out=out[:, 1])
     else:
         fx, fy, r = _grouping_terms(px, py, table.take(own_group, axis=0), own=True)
         out[:, 0], out[:, 1] = fx, fy
-        if g > 1:
-            robots, groups = _within_reach(px, py, own_group, r, ellipses, table)
+        if m > 1:
+            robots, groups = _within_reach(px, py, own_group, r, ellipses, table, m)
             if len(robots):
                 ox, oy, _ = _grouping_terms(px.take(robots), py.take(robots),
                                             table.take(groups, axis=0), own=False)
@@ -524,6 +534,7 @@ def hierarchical_robot_control(
     radius: float,
     gains: HierarchicalGains,
     damping: bool = True,
+    groups_per_world: int | None = None,
 ) -> np.ndarray:
     """Robot control of eq. (4), the hierarchical method's robot level.
 
@@ -532,13 +543,15 @@ def hierarchical_robot_control(
     With ``damping=False`` (the kinematic e-puck model, where ``qdot = u``) the damping
     term is dropped and the own group's velocity is fed forward instead, so that robots
     move with their group (the paper adds the group velocity "for better alignment").
+    ``groups_per_world`` splits the groups into worlds (see ``grouping_force``); the
+    neighbour ``pairs`` must then pair robots of one world only.
 
     Returns
     -------
     (N, 2) commanded acceleration (or velocity for the kinematic model).
     """
     gamma = group_gamma(ellipses, gains)
-    u = grouping_force(points, own_group, ellipses, gamma, gains.k1)
+    u = grouping_force(points, own_group, ellipses, gamma, gains.k1, groups_per_world)
     if damping:
         if gains.relative_damping:
             u -= gains.k2 * (velocities - np.take(group_velocities, own_group, axis=0))
@@ -645,11 +658,14 @@ def _pair_deviation(
 
 
 def deviation_forces(
-    ellipses: np.ndarray, goals: np.ndarray
+    ellipses: np.ndarray, goals: np.ndarray,
+    pairs: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """F_g(m, n) of eq. (5) for every ordered pair of groups, summed over n.
 
-    Only pairs whose bounding circles overlap are intersected (batched). For each pair:
+    ``pairs`` are the groups that may interact, as index arrays ``(i, j)`` with
+    ``i < j`` (e.g. the pairs within each world of a batch); by default every pair. Only
+    pairs whose bounding circles overlap are intersected (batched). For each pair:
 
     - z > 0 crossing points: p is their centroid, the depth ``|phi_m(p)|`` and the force
       ``depth * (mu_m - p) / |mu_m - p|``. (The literal ``g_hat - p_hat`` of eq. (5) is a
@@ -669,22 +685,24 @@ def deviation_forces(
     ellipses = np.asarray(ellipses, dtype=float)
     g = len(ellipses)
     fg = np.zeros((g, 2))
-    if g < 2:
+    i, j = _group_pairs(g) if pairs is None else pairs
+    if len(i) == 0:
         return fg, fg.copy()
-    i, j = _group_pairs(g)
-    if g == 2:
+    if len(i) == 1:
         # one pair (always so with two groups): the bounding-circle test, the
         # intersection (geometry's one-pair solver) and the cases of the force in floats,
         # without the overhead of a batch
-        a, b = ellipses.tolist()
+        m, n = int(i[0]), int(j[0])
+        a, b = ellipses[m].tolist(), ellipses[n].tolist()
         if (math.hypot(a[0] - b[0], a[1] - b[1])
                 > (max(a[3], a[4]) + max(b[3], b[4])) * (1.0 + 1e-9)):
             return fg, fg.copy()
         crossings, coincident = geometry._intersect_pair(a, b)
-        ga, gb = np.asarray(goals, dtype=float).tolist()
-        fa, fb = _pair_deviation(a, b, ga, gb, crossings, coincident)
-        return (np.array([fa, fb]),
-                np.array([[-fa[1], fa[0]], [-fb[1], fb[0]]]))
+        goals = np.asarray(goals, dtype=float)
+        fa, fb = _pair_deviation(a, b, goals[m].tolist(), goals[n].tolist(), crossings,
+                                 coincident)
+        fg[m], fg[n] = fa, fb
+        return fg, np.stack([-fg[:, 1], fg[:, 0]], axis=1)
     else:
         cx, cy = ellipses[:, 0], ellipses[:, 1]
         large = np.maximum(ellipses[:, 3], ellipses[:, 4])
@@ -761,11 +779,14 @@ def group_control(
     velocities: np.ndarray,
     goals: np.ndarray,
     gains: GroupGains,
+    pairs: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Group controller of eq. (7): ``u_m = k3 sum_n D(m, n) - k4 gdot_m + F_goal(g_m)``.
 
     ``D = F_g + R_g`` (eq. (6)); ``R_g`` is dropped within ``r_goal`` of the group's goal.
     With ``gains.avoidance`` False the deviation term is left out (groups go straight).
+    ``pairs`` restricts the sum over n to the pairs that may interact (see
+    ``deviation_forces``; the pairs within each world of a batch).
 
     Returns
     -------
@@ -776,8 +797,8 @@ def group_control(
     u = to_goal * (gains.k_goal * np.minimum(
         1.0, gains.goal_saturation / np.maximum(distance, _EPS)))[:, None]
     u -= gains.k4 * velocities
-    if gains.avoidance and len(ellipses) > 1:
-        fg, rg = deviation_forces(ellipses, goals)
+    if gains.avoidance and len(ellipses) > 1 and (pairs is None or len(pairs[0])):
+        fg, rg = deviation_forces(ellipses, goals, pairs)
         rg *= (distance >= gains.r_goal)[:, None]
         u += gains.k3 * (fg + rg)
     return u
@@ -804,3 +825,36 @@ def integrate_groups(
     new = np.array(ellipses, dtype=float)
     new[:, :2] += new_velocities * dt
     return new, new_velocities
+
+
+#: Rate limits and bounds of the groups' shape control (the paper's future work:
+#: expansion, contraction and rotation of the abstraction): rotation rate (rad/s), strain
+#: rate of each semi-axis (1/s, exponential), each semi-axis's range as a factor of its
+#: value at reset, and the smallest area as a fraction of the area at reset.
+SHAPE_LIMITS: dict[str, float] = {
+    "rotation_rate": 0.5,
+    "strain_rate": 0.25,
+    "min_factor": 0.5,
+    "max_factor": 2.0,
+    "min_area_factor": 0.75,
+}
+
+
+def shape_step(ellipses: np.ndarray, start: np.ndarray, actions: np.ndarray, dt: float,
+               limits: dict[str, float] = SHAPE_LIMITS) -> np.ndarray:
+    """The ellipses (G, 5) after one step of shape control: ``actions`` (G, 3) in
+    [-1, 1] turn each ellipse at up to ``rotation_rate`` rad/s and stretch each semi-axis
+    by up to ``strain_rate`` per second (exponentially), within ``[min_factor,
+    max_factor]`` of its value in ``start`` (the ellipses at reset) and an area of at
+    least ``min_area_factor`` of the start area. Returns a new array; the centre is
+    unchanged."""
+    lim = limits
+    e = np.array(ellipses, dtype=float)
+    e[:, 2] += actions[:, 0] * lim["rotation_rate"] * dt
+    lo, hi = lim["min_factor"] * start[:, 3:5], lim["max_factor"] * start[:, 3:5]
+    axes = e[:, 3:5] * np.exp(actions[:, 1:3] * lim["strain_rate"] * dt)
+    axes = np.clip(axes, lo, hi)
+    floor = lim["min_area_factor"] * start[:, 3] * start[:, 4]
+    grow = np.sqrt(np.maximum(1.0, floor / (axes[:, 0] * axes[:, 1])))
+    e[:, 3:5] = np.clip(axes * grow[:, None], lo, hi)
+    return e

@@ -7,9 +7,10 @@ per-agent action check). ``register_environments()`` registers every scenario as
 ``"aec"``); ``import swarm_envs`` does it, after which
 ``pettingzoo.make("parallel", "swarm_envs/headon-v0", n_robots=20)`` works.
 
-The dict face is kept thin: actions are validated and stacked into one (N, 2) / (G, 2)
-array in a fixed agent order, the simulation steps once, and the observation, reward and
-info dicts are built from pre-sliced rows of (N, D) / (G, D) arrays.
+The dict face is kept thin: it is the batched array face (``swarm_envs.batched``) with
+one world. Actions are validated and stacked into one (N, 2) / (G, 2) array in a fixed
+agent order, the world steps once, and the observation, reward and info dicts are built
+from pre-sliced rows of (N, D) / (G, D) arrays.
 """
 
 from __future__ import annotations
@@ -28,37 +29,22 @@ import pettingzoo
 from gymnasium import spaces
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import BaseWrapper, OrderEnforcingWrapper
-from scipy.spatial import cKDTree
 
 from swarm_envs import rewards as rw
-from swarm_envs.metrics import undefined_as_none
-from swarm_envs.observations import ObservationBuilder
-from swarm_envs.scenarios import SCENARIOS, Scenario, make_scenario
-from swarm_envs.sim import SwarmSim, action_array, check_seed
+from swarm_envs.batched import CONTROL_MODES, BatchedSwarmEnv, clip_unit_box
+from swarm_envs.control import SHAPE_LIMITS
+from swarm_envs.scenarios import SCENARIOS, Scenario
+from swarm_envs.sim import action_array, check_seed
 
 __all__ = [
     "CONTROL_MODES",
     "SHAPE_LIMITS",
     "SwarmEnv",
+    "clip_unit_box",
     "env",
     "parallel_env",
     "register_environments",
 ]
-
-#: The levels an env can expose as agents.
-CONTROL_MODES: tuple[str, ...] = ("robots", "groups", "both")
-
-#: Rate limits and bounds of the optional group shape control (``shape_control=True``):
-#: rotation rate (rad/s), strain rate of each semi-axis (1/s, exponential), each
-#: semi-axis's range as a factor of its value at reset, and the smallest area as a
-#: fraction of the area at reset.
-SHAPE_LIMITS: dict[str, float] = {
-    "rotation_rate": 0.5,
-    "strain_rate": 0.25,
-    "min_factor": 0.5,
-    "max_factor": 2.0,
-    "min_area_factor": 0.75,
-}
 
 _NUMERIC_KINDS = frozenset("fiu")
 #: The action spaces' dtype, the one a well-behaved policy hands in.
@@ -68,14 +54,13 @@ _ACTION_DTYPE = np.dtype(np.float32)
 @dataclasses.dataclass(frozen=True)
 class ArrayStep:
     """What ``SwarmEnv.step_arrays`` returns. Arrays of a kind that is not an agent of the
-    env are None (the robots' rewards and terms are always there: the groups' rewards
-    include their mean)."""
+    env are None."""
 
     robot_obs: np.ndarray | None
     group_obs: np.ndarray | None
-    robot_rewards: np.ndarray
+    robot_rewards: np.ndarray | None
     group_rewards: np.ndarray | None
-    robot_terms: np.ndarray
+    robot_terms: np.ndarray | None
     group_terms: np.ndarray | None
     metrics: dict[str, float]
     terminated: bool
@@ -105,13 +90,6 @@ def _action_error(agent: str, value: object, shape: tuple[int, ...]) -> np.ndarr
         raise ValueError(f"action for agent {agent!r} must have shape {shape}, "
                          f"got {arr.shape}")
     return arr
-
-
-def clip_unit_box(arr: np.ndarray) -> np.ndarray:
-    """``arr`` (finite float64 actions) clipped to [-1, 1] in place, and returned: the
-    action box of every face. ``np.clip`` without its Python-level dispatch."""
-    np.minimum(arr, 1.0, out=arr)
-    return np.maximum(arr, -1.0, out=arr)
 
 
 def _clipped(name: str, value: object, shape: tuple[int, int]) -> np.ndarray:
@@ -266,8 +244,10 @@ class SwarmEnv(pettingzoo.ParallelEnv):
     Each group's robots are drawn from a normal distribution over its start area without
     overlaps (``scenarios.place_robots``), at rest, facing their group's goal; each
     group's ellipse is computed from its robots (Belta & Kumar), so that every robot
-    starts inside by ``r + 0.3`` m. ``reset(seed=s)`` places the robots exactly as
-    ``SwarmSim.reset(s)``; ``reset()`` without a seed continues from the last seed.
+    starts inside by ``sim.ABSTRACTION_MARGIN_RADII`` (2.2) robot radii. ``reset(seed=s)``
+    places the robots exactly as ``SwarmSim.reset(s)``; ``reset()`` without a seed
+    continues the chain of episode seeds from the last seed (``batched.episode_seed``:
+    episode k after ``reset(seed=s)`` uses ``episode_seed(s, k)``).
 
     Episode End
     -----------
@@ -325,53 +305,32 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         flat: Any = None,
         **scenario_kwargs: Any,
     ) -> None:
-        if not isinstance(control, str) or control not in CONTROL_MODES:
-            raise ValueError(f"unknown control {control!r}; valid: {', '.join(CONTROL_MODES)}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; valid: None, "
                              f"{', '.join(self.metadata['render_modes'])}")
-        if not isinstance(shape_control, (bool, np.bool_)):
-            raise ValueError(f"shape_control must be True or False, got {shape_control!r}")
-        if shape_control and control == "robots":
-            raise ValueError("shape_control needs group agents: use control='groups' or "
-                             "'both'")
-        if max_cycles is not None and (isinstance(max_cycles, bool) or not isinstance(
-                max_cycles, (int, np.integer)) or max_cycles < 1):
-            raise ValueError(f"max_cycles must be an integer >= 1, got {max_cycles!r}")
-        if isinstance(scenario, str):
-            if scenario not in SCENARIOS:
-                raise ValueError(f"unknown scenario {scenario!r}; valid: "
-                                 f"{', '.join(SCENARIOS)}")
-            if max_cycles is not None:
-                scenario_kwargs["max_cycles"] = int(max_cycles)
-            scenario = make_scenario(scenario, **scenario_kwargs)
-        elif isinstance(scenario, Scenario):
-            if scenario_kwargs:
-                raise ValueError("scenario keyword arguments need a scenario name, got a "
-                                 f"Scenario and {sorted(scenario_kwargs)}")
-            if max_cycles is not None:
-                scenario = dataclasses.replace(scenario, max_cycles=int(max_cycles))
-        else:
-            raise ValueError(f"scenario must be a scenario name or a Scenario, got "
-                             f"{type(scenario).__name__}")
-
-        self.sim = SwarmSim(scenario, robot_controller=robot_controller,
-                            group_controller=group_controller, hierarchical=hierarchical,
-                            group=group, flat=flat)
-        self.scenario = scenario
+        if isinstance(scenario, str) and scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {scenario!r}; valid: {', '.join(SCENARIOS)}")
+        core = BatchedSwarmEnv(
+            scenario, control, None, max_cycles=max_cycles, n_neighbors=n_neighbors,
+            n_nearby_groups=n_nearby_groups, sensing_radius=sensing_radius,
+            reward_weights=reward_weights, shape_control=shape_control,
+            robot_controller=robot_controller, group_controller=group_controller,
+            hierarchical=hierarchical, group=group, flat=flat, **scenario_kwargs)
+        self._core = core
+        self.sim = core.sim
+        self.scenario = core.scenario
         self.control = control
         self.render_mode = render_mode
-        self.max_cycles = int(scenario.max_cycles)
-        self.shape_control = bool(shape_control)
-        self.reward_weights = rw.resolve_weights(reward_weights)
-        self.metadata = {**type(self).metadata, "name": f"swarm_envs/{scenario.name}-v0"}
-        self.observer = ObservationBuilder(self.sim, n_neighbors, n_nearby_groups,
-                                           sensing_radius)
-        self.robot_layout = self.observer.robot_layout
-        self.group_layout = self.observer.group_layout
+        self.shape_control = core.shape_control
+        self.reward_weights = core.reward_weights
+        self.metadata = {**type(self).metadata, "name": f"swarm_envs/{self.scenario.name}-v0"}
+        self.observer = core.observer
+        self.robot_layout = core.robot_layout
+        self.group_layout = core.group_layout
+        self.robot_action_scale = core.robot_action_scale
+        self.group_action_scale = core.group_action_scale
 
-        sim = self.sim
-        self.n_robots, self.n_groups = sim.n_robots, sim.n_groups
+        self.n_robots, self.n_groups = core.n_robots, core.n_groups
         self.robot_agents: list[str] = [f"robot_{i}" for i in range(self.n_robots)]
         self.group_agents: list[str] = [f"group_{j}" for j in range(self.n_groups)]
         self._robots_act = control in ("robots", "both")
@@ -382,31 +341,27 @@ class SwarmEnv(pettingzoo.ParallelEnv):
                             **dict.fromkeys(self.group_agents, "group")}
         self._possible_set = frozenset(self.possible_agents)
         self.agents: list[str] = []
-
-        # action scaling: acceleration (or velocity for the kinematic model) per unit
-        model = sim.model
-        self.robot_action_scale = float(model.max_speed if model.input_kind == "velocity"
-                                        else model.max_accel)
-        self.group_action_scale = float(sim.group_gains.max_accel)
-        self._group_action_dim = 5 if self.shape_control else 2
+        self._group_action_dim = core.group_action_dim
         self._action_shape = {"robot": (2,), "group": (self._group_action_dim,)}
-        bounds = {"robot": (self.observer.robot_low, self.observer.robot_high),
-                  "group": (self.observer.group_low, self.observer.group_high)}
         self.observation_spaces: dict[str, spaces.Box] = _space_per_agent(
             self.possible_agents, self._agent_kind,
-            {kind: spaces.Box(low, high, dtype=np.float32) for kind, (low, high)
-             in bounds.items()})
+            {"robot": core.observation_spaces["robots"],
+             "group": core.observation_spaces["groups"]})
         self.action_spaces: dict[str, spaces.Box] = _space_per_agent(
             self.possible_agents, self._agent_kind,
-            {kind: spaces.Box(-1.0, 1.0, shape, dtype=np.float32) for kind, shape
-             in self._action_shape.items()})
-        # the holonomic and kinematic models steer the body centres themselves
-        self._points_are_positions = sim.scenario.robot_model != "unicycle"
-        self._slow_speed = sim.tracker.slow_fraction * sim.tracker.max_speed
-        self._seed_rng: np.random.Generator | None = None
+            {"robot": core.action_spaces["robots"], "group": core.action_spaces["groups"]})
         self._renderer: Any = None
         self._has_reset = False
         self.state_space = self._make_state_space()
+
+    @property
+    def max_cycles(self) -> int:
+        """Steps before truncation (an integer >= 1; settable)."""
+        return self._core.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: object) -> None:
+        self._core.max_cycles = value
 
     # ------------------------------------------------------------------- spaces
     def observation_space(self, agent: str) -> spaces.Box:
@@ -442,37 +397,32 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         the step infos.
 
         ``seed`` gives the same start as ``SwarmSim.reset(seed)``; without one, the
-        episode's seed is drawn from the generator of the last seed (fresh entropy if
-        there never was one).
+        episode's seed continues the chain of the last seed (``batched.episode_seed``;
+        fresh entropy if there never was one).
         """
         if seed is not None:
-            episode_seed = check_seed(seed)
-            self._seed_rng = np.random.default_rng(episode_seed)
-        else:
-            if self._seed_rng is None:
-                self._seed_rng = np.random.default_rng()
-            episode_seed = int(self._seed_rng.integers(2**63 - 1))
-        sim = self.sim
-        sim.reset(episode_seed)
-        self._t = 0
-        self._reset_ellipses = sim.ellipses.copy()
-        self._robot_distance = np.linalg.norm(sim.robot_goals - sim.positions, axis=1)
-        self._group_distance = np.linalg.norm(sim.group_goals - sim.ellipses[:, :2], axis=1)
-        self._arrived = np.zeros(self.n_robots, dtype=bool)
-        # the tracker's own (empty) keys, so that the first step can reuse its count
-        self._contact_keys = sim.tracker._prev_keys
+            seed = check_seed(seed)
+        obs, info = self._core.reset(seed)
         self.agents = list(self.possible_agents)
         self._has_reset = True
-        obs = self._observations(sim.last_at_goal if self._groups_act else None)
         # the step infos' keys with the start state's values (libraries that build their
         # info spec from the reset keep every step's infos)
-        metrics = sim.last_metrics
+        metrics = {k: float(v[0]) for k, v in info["metrics"].items()}
         infos: dict[str, dict[str, Any]] = {}
         for names, terms in ((self.robot_agents if self._robots_act else [], rw.ROBOT_TERMS),
                              (self.group_agents if self._groups_act else [], rw.GROUP_TERMS)):
             zeros = dict.fromkeys(terms, 0.0)
             infos.update({a: {"reward_terms": dict(zeros), "metrics": metrics} for a in names})
-        return obs, infos
+        return self._obs_dict(obs), infos
+
+    def _obs_dict(self, obs: Any) -> dict[str, np.ndarray]:
+        per_kind = obs if isinstance(obs, dict) else {self._core.kinds[0]: obs}
+        out: dict[str, np.ndarray] = {}
+        if self._robots_act:
+            out.update(zip(self.robot_agents, per_kind["robots"][0], strict=True))
+        if self._groups_act:
+            out.update(zip(self.group_agents, per_kind["groups"][0], strict=True))
+        return out
 
     # --------------------------------------------------------------------- step
     def check_action(self, agent: str, action: object) -> np.ndarray:
@@ -544,21 +494,6 @@ class SwarmEnv(pettingzoo.ParallelEnv):
                  if self._groups_act else None)
         return robot, group
 
-    def _shaped_ellipses(self, shape_actions: np.ndarray) -> np.ndarray:
-        """The ellipses after one step of shape control (rotation, stretch), rate-limited
-        and bounded (``SHAPE_LIMITS``)."""
-        lim, dt = SHAPE_LIMITS, self.sim.dt
-        e = self.sim.ellipses.copy()
-        e[:, 2] += shape_actions[:, 0] * lim["rotation_rate"] * dt
-        start = self._reset_ellipses[:, 3:5]
-        axes = e[:, 3:5] * np.exp(shape_actions[:, 1:3] * lim["strain_rate"] * dt)
-        axes = np.clip(axes, lim["min_factor"] * start, lim["max_factor"] * start)
-        floor = lim["min_area_factor"] * start[:, 0] * start[:, 1]
-        grow = np.sqrt(np.maximum(1.0, floor / (axes[:, 0] * axes[:, 1])))
-        e[:, 3:5] = np.clip(axes * grow[:, None], lim["min_factor"] * start,
-                            lim["max_factor"] * start)
-        return e
-
     def step(self, actions: Mapping[str, object]) -> tuple[
             dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool],
             dict[str, dict[str, Any]]]:
@@ -569,15 +504,18 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         while the returned dicts are built (and resumed, if it was running; see
         ``_gc_paused``).
         """
+        self._check_live()
+        robot_a, group_a = self._parse_actions(actions)
+        names = self.agents  # the step's agents (an episode's end empties self.agents)
+        out = self._step_checked(robot_a, group_a)
+        with _gc_paused():
+            return self._step_dicts(out, names)
+
+    def _check_live(self) -> None:
         if not self._has_reset:
             raise RuntimeError("reset() must be called before step()")
         if not self.agents:
             raise RuntimeError("the episode has ended (every agent is done); call reset()")
-        robot_a, group_a = self._parse_actions(actions)
-        names = self.agents  # the step's agents (an episode's end empties self.agents)
-        out = self._step_arrays(robot_a, group_a)
-        with _gc_paused():
-            return self._step_dicts(out, names)
 
     def _step_dicts(self, out: ArrayStep, names: list[str]) -> tuple[
             dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool],
@@ -612,7 +550,7 @@ class SwarmEnv(pettingzoo.ParallelEnv):
 
     def step_arrays(self, robot_actions: np.ndarray | None = None,
                     group_actions: np.ndarray | None = None) -> ArrayStep:
-        """One step with arrays: the array path under ``step`` (and the SB3 VecEnv).
+        """One step with arrays: the array path under ``step``.
 
         Parameters
         ----------
@@ -629,10 +567,7 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         ArrayStep with the observations, rewards and reward terms of each kind that acts,
         the step's metrics and, at the end of the episode, its summary.
         """
-        if not self._has_reset:
-            raise RuntimeError("reset() must be called before step()")
-        if not self.agents:
-            raise RuntimeError("the episode has ended (every agent is done); call reset()")
+        self._check_live()
         if (robot_actions is None) == self._robots_act or \
                 (group_actions is None) == self._groups_act:
             raise ValueError(f"control={self.control!r} needs actions for exactly its agents")
@@ -641,86 +576,36 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         if group_actions is not None:
             group_actions = _clipped("group_actions", group_actions,
                                      (self.n_groups, self._group_action_dim))
-        return self._step_arrays(robot_actions, group_actions)
+        return self._step_checked(robot_actions, group_actions)
 
-    def _step_arrays(self, robot_actions: np.ndarray | None, group_actions: np.ndarray | None
-                     ) -> ArrayStep:
-        """``step_arrays`` after its checks: the actions are validated float64 arrays,
-        clipped to [-1, 1] (``_stack``'s or ``_clipped``'s output, or the VecEnv's), so the
-        simulation's own validation is skipped."""
-        sim = self.sim
-        robot_u = None if robot_actions is None else robot_actions * self.robot_action_scale
-        group_u = None
-        old_ellipses = sim.ellipses
+    def _step_checked(self, robot_actions: np.ndarray | None,
+                      group_actions: np.ndarray | None) -> ArrayStep:
+        """One step on actions already validated and clipped (float64 arrays)."""
+        acts = {}
+        if robot_actions is not None:
+            acts["robots"] = robot_actions
         if group_actions is not None:
-            group_u = group_actions[:, :2] * self.group_action_scale
-            if self.shape_control:
-                sim.ellipses = self._shaped_ellipses(group_actions[:, 2:])
-        try:
-            out = sim._step(robot_u, group_u)
-        except Exception:
-            sim.ellipses = old_ellipses
-            raise
-        self._t += 1
-        terminated = bool(out.terminated)
-        truncated = (not terminated) and self._t >= self.max_cycles
-
-        # ---- rewards
-        at_goal = sim.last_at_goal
-        d = sim.robot_goals - sim.positions
-        d *= d
-        distance = np.sqrt(np.add(d[:, 0], d[:, 1], out=d[:, 0]))  # norm(., axis=1)
-        tracker = sim.tracker
-        # The tracker counted this step's contacts and stalls from the same arrays: reuse
-        # them whenever it started from the contacts this env last saw (it always does
-        # unless the sim was stepped behind the env's back).
-        if tracker._keys_before is self._contact_keys:
-            begun = rw._begun_counts(tracker._last_begun, self.n_robots)
-            self._contact_keys = tracker._prev_keys
+            acts["groups"] = group_actions
+        obs, rewards, terminated, truncated, info = self._core.step(acts, check=False)
+        kinds = self._core.kinds
+        if len(kinds) == 1:
+            obs, rewards = {kinds[0]: obs}, {kinds[0]: rewards}
+            terms = {kinds[0]: info["reward_terms"]}
         else:
-            begun, self._contact_keys = rw.begun_contacts_per_robot(
-                self._contact_pairs(), self._contact_keys, self.n_robots)
-        if tracker._last_vel is sim.velocities:
-            slow = tracker._last_slow
-        else:
-            v = sim.velocities
-            slow = (np.hypot(v[:, 0], v[:, 1]) < self._slow_speed) & ~at_goal
-        robot_terms = rw._robot_terms_from_flags(self._robot_distance, distance, begun, slow,
-                                                 np.greater(at_goal, self._arrived))
-        robot_reward = rw.weighted_sum(robot_terms, rw.ROBOT_TERMS, self.reward_weights)
-        self._robot_distance = distance
-        self._arrived |= at_goal
-        group_terms = group_reward = group_obs = robot_obs = None
-        if self._groups_act:
-            # the groups' distances feed only their own progress term
-            g = sim.group_goals - sim.ellipses[:, :2]
-            g *= g
-            g_distance = np.sqrt(np.add(g[:, 0], g[:, 1]))  # norm(., axis=1)
-            group_terms = rw.group_terms(self._group_distance, g_distance,
-                                         self._group_overlap_areas(), sim.dt,
-                                         robot_reward, sim.group_of)
-            group_reward = rw.weighted_sum(group_terms, rw.GROUP_TERMS, self.reward_weights)
-            group_obs = self.observer.groups(sim, at_goal)
-            self._group_distance = g_distance
-        if self._robots_act:
-            # the neighbour query reuses the world's KD-tree when the points are the bodies
-            robot_obs = self.observer.robots(sim)
+            terms = info["reward_terms"]
 
-        ended = terminated or truncated
+        def first(table: dict, kind: str) -> np.ndarray | None:
+            return table[kind][0] if kind in table else None
+
+        ended = bool(info["ended"][0])
         if ended:
             self.agents = []
-        return ArrayStep(robot_obs, group_obs, robot_reward, group_reward, robot_terms,
-                         group_terms, out.metrics, terminated, truncated,
-                         undefined_as_none(sim.summary()) if ended else None)
-
-    def _group_overlap_areas(self) -> np.ndarray:
-        """``rewards.group_overlap_areas(sim.ellipses)``, from the pair areas the step's
-        metrics computed when the ellipses are still those."""
-        sim = self.sim
-        last = sim._last_overlap
-        if last is None or last[0] is not sim.ellipses:
-            return rw.group_overlap_areas(sim.ellipses)
-        return rw._pair_areas_per_group(self.n_groups, last[1], last[2], last[3])
+        return ArrayStep(first(obs, "robots"), first(obs, "groups"),
+                         first(rewards, "robots"), first(rewards, "groups"),
+                         first(terms, "robots"), first(terms, "groups"),
+                         {k: float(v[0]) for k, v in info["metrics"].items()},
+                         bool(terminated[0]), bool(truncated[0]),
+                         info["episode_metrics"][0])
 
     @staticmethod
     def _infos(names: list[str], term_names: tuple[str, ...], terms: np.ndarray,
@@ -742,27 +627,6 @@ class SwarmEnv(pettingzoo.ParallelEnv):
             per_agent = [{"reward_terms": rt, "metrics": metrics, "episode_metrics": summary}
                          for rt in term_dicts]
         return dict(zip(names, per_agent, strict=True))
-
-    def _contact_pairs(self) -> np.ndarray:
-        """Robot pairs in contact after the step, as the world reports them (under
-        ``stall`` these include the pairs in which one robot's move was blocked)."""
-        return self.sim.last_world_step.contact_pairs
-
-    def _observations(self, at_goal: np.ndarray | None, tree: cKDTree | None = None
-                      ) -> dict[str, np.ndarray]:
-        """The observation dict; ``tree`` is a cKDTree on the robots' positions, reused
-        for the neighbour query when the control points are the positions (by default
-        the world's own tree of them)."""
-        obs: dict[str, np.ndarray] = {}
-        if self._robots_act:
-            if tree is not None and not self._points_are_positions:
-                tree = None
-            rows = self.observer.robots(self.sim, tree)
-            obs.update(zip(self.robot_agents, rows, strict=True))
-        if self._groups_act:
-            rows = self.observer.groups(self.sim, at_goal)
-            obs.update(zip(self.group_agents, rows, strict=True))
-        return obs
 
     # ------------------------------------------------------------ array faces
     def robot_observations(self) -> np.ndarray:

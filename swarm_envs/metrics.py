@@ -22,6 +22,7 @@ module depends on numpy alone.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -31,6 +32,7 @@ __all__ = [
     "STEP_KEYS",
     "SUMMARY_KEYS",
     "MetricsTracker",
+    "RobotEvents",
     "checkpoint_passed",
     "undefined_as_none",
 ]
@@ -240,10 +242,27 @@ def _sorted_pair_keys(pairs: NDArray[np.integer], n: int) -> NDArray[np.int64]:
 
 
 # --------------------------------------------------------------------------- tracker
+@dataclass(frozen=True)
+class RobotEvents:
+    """What one :meth:`MetricsTracker.update` found per robot (B n rows), for the reward
+    terms built from the same definitions.
+
+    Attributes
+    ----------
+    contacts_begun : (B n,) float, contacts that began this step involving the robot.
+    slow : (B n,) bool, slower than ``slow_fraction * max_speed`` and not at its goal.
+    arrived : (B n,) bool, at its goal for the first time this episode.
+    at_goal : (B n,) bool, at its goal now.
+    """
+
+    contacts_begun: NDArray[np.float64]
+    slow: NDArray[np.bool_]
+    arrived: NDArray[np.bool_]
+    at_goal: NDArray[np.bool_]
 
 
 class MetricsTracker:
-    """Accumulate congestion metrics over one episode.
+    """Accumulate congestion metrics over the episodes of one or more worlds.
 
     Call :meth:`reset` at the start of an episode (the constructor already does), then
     :meth:`update` once after every simulation step, and :meth:`summary` whenever the
@@ -251,11 +270,11 @@ class MetricsTracker:
 
     Parameters
     ----------
-    group_of : array_like of int, shape (N,)
-        Group index of every robot, in ``[0, n_groups)``. Every group must have at least
-        one robot.
+    group_of : array_like of int, shape (n,)
+        Group index of every robot of one world, in ``[0, n_groups)``. Every group must
+        have at least one robot.
     n_groups : int
-        Number of groups (>= 1).
+        Number of groups per world (>= 1).
     dt : float
         Simulation time step (s), > 0. Converts iterations to seconds.
     max_speed : float
@@ -267,6 +286,12 @@ class MetricsTracker:
     slow_fraction : float, default 0.1
         Fraction of ``max_speed`` below which a robot counts as stalled, in ``[0, 1]``
         (the design's "below 10 % of top speed").
+    n_worlds : int or None
+        None (default): one world; :meth:`update` returns floats and :meth:`summary` one
+        dict. An integer B >= 1: B worlds of ``n`` robots each (robot ``w n + i`` is
+        robot ``i`` of world ``w``), with an episode each; every per-robot argument
+        then has B n rows, per-world ones (B,) entries, :meth:`update` returns (B,)
+        arrays and :meth:`summary` a list of dicts (or one world's dict).
 
     Raises
     ------
@@ -279,7 +304,8 @@ class MetricsTracker:
     are not collisions between robots). A pair counts as a *begun* contact at an update
     where it is in contact and was not at the previous update, mirroring pymunk's
     ``begin`` callback; a pair already touching at the first update therefore counts
-    once, since nothing is in contact before the episode starts.
+    once, since nothing is in contact before the episode starts. Every reduction is per
+    world (sums over a world's rows), so worlds never count each other.
     """
 
     def __init__(
@@ -290,6 +316,7 @@ class MetricsTracker:
         max_speed: float,
         radius: float,
         slow_fraction: float = 0.1,
+        n_worlds: int | None = None,
     ) -> None:
         if isinstance(n_groups, (bool, np.bool_)) or not isinstance(n_groups, (int, np.integer)):
             raise ValueError(f"n_groups must be an int, got {n_groups!r}")
@@ -309,73 +336,122 @@ class MetricsTracker:
         slow = _real("slow_fraction", slow_fraction)
         if not 0.0 <= slow <= 1.0:
             raise ValueError(f"slow_fraction must lie in [0, 1], got {slow_fraction!r}")
+        if n_worlds is not None and (isinstance(n_worlds, (bool, np.bool_)) or not isinstance(
+                n_worlds, (int, np.integer)) or n_worlds < 1):
+            raise ValueError(f"n_worlds must be None or an integer >= 1, got {n_worlds!r}")
 
-        self.group_of: NDArray[np.int64] = groups.astype(np.int64)
+        self.batched = n_worlds is not None
+        self.n_worlds: int = 1 if n_worlds is None else int(n_worlds)
         self.n_groups: int = int(n_groups)
+        #: Robots per world.
         self.n_robots: int = int(groups.shape[0])
         self.dt: float = _positive_finite("dt", dt)
         self.max_speed: float = _positive_finite("max_speed", max_speed)
         self.radius: float = _positive_finite("radius", radius)
         self.slow_fraction: float = slow
-        self._group_sizes: NDArray[np.int64] = counts.astype(np.int64)
-        self.reset()
+        b, n, g = self.n_worlds, self.n_robots, self.n_groups
+        #: (n,) group of each robot of one world.
+        self.group_of: NDArray[np.int64] = groups.astype(np.int64)
+        # global group per robot row (world w's groups are w g ... w g + g - 1)
+        self._group_rows = (np.arange(b)[:, None] * g + self.group_of).ravel()
+        self._group_sizes: NDArray[np.int64] = np.tile(counts.astype(np.int64), b)
+        self._rows = b * n
+        self._slow_speed = self.slow_fraction * self.max_speed
+        self._all = np.ones(b, dtype=bool)
+        self._init_state()
+
+    def _init_state(self) -> None:
+        b, rows = self.n_worlds, self._rows
+        self._prev_vel: NDArray[np.float64] = np.zeros((rows, 2))
+        self._steps = np.zeros(b, dtype=np.int64)
+        # Iteration of the first pass / first arrival per robot; 0 means "not yet", which
+        # is unambiguous because iterations start at 1.
+        self._pass_iter = np.zeros(rows, dtype=np.int64)
+        self._arrive_iter = np.zeros(rows, dtype=np.int64)
+        # The same latches as flags and counts, so that a step tests them in one pass
+        self._passed_ever = np.zeros(rows, dtype=bool)
+        self._arrived_ever = np.zeros(rows, dtype=bool)
+        self._n_passed = np.zeros(b, dtype=np.int64)
+        self._n_arrived = np.zeros(b, dtype=np.int64)
+        self._paper_time = np.zeros(b, dtype=np.int64)  # first all-passed iteration; 0 never
+        self._makespan = np.zeros(b, dtype=np.int64)  # first all-arrived iteration; 0 never
+        self._prev_keys = np.empty(0, dtype=np.int64)  # sorted pair keys i * (B n) + k
+        self._last_at_goal = np.zeros(rows, dtype=bool)
+        self._collisions = np.zeros(b, dtype=np.int64)
+        self._intergroup = np.zeros(b, dtype=np.int64)
+        self._min_clearance = np.full(b, math.inf)
+        self._cohesion_sum = np.zeros(b)
+        self._overlap_integral = np.zeros(b)
+        self._stall_count = np.zeros(b, dtype=np.int64)
+        self._blocked_count = np.zeros(b, dtype=np.int64)
+        self._accel_sum = np.zeros(b)
+        self.events: RobotEvents | None = None
 
     # ------------------------------------------------------------------ episode state
 
-    def reset(self, velocities: ArrayLike | None = None) -> None:
-        """Start a new episode.
+    def reset(self, velocities: ArrayLike | None = None,
+              worlds: ArrayLike | None = None) -> None:
+        """Start a new episode (of every world, or of the worlds named).
 
         Parameters
         ----------
-        velocities : array_like, shape (N, 2), optional
+        velocities : array_like, shape (B n, 2) (or (k n, 2) with ``worlds``), optional
             Robot velocities at the start of the episode (m/s); the first update's
             ``mean_accel`` is measured against them. Default zeros (robots start at rest).
+        worlds : array_like of int (k,) or of bool (B,), optional
+            Only these worlds start a new episode; the others keep theirs untouched.
 
         Raises
         ------
         ValueError
-            If ``velocities`` has the wrong shape or is not finite.
+            If ``velocities`` has the wrong shape or is not finite, or ``worlds`` names no
+            world of the tracker.
         """
-        n = self.n_robots
-        if velocities is None:
-            prev_vel = np.zeros((n, 2))
-        else:
-            prev_vel = _float_array("velocities", velocities, (n, 2)).copy()
-        self._prev_vel: NDArray[np.float64] = prev_vel
-        self._steps = 0
-        # Iteration of the first pass / first arrival per robot; 0 means "not yet", which
-        # is unambiguous because iterations start at 1.
-        self._pass_iter = np.zeros(n, dtype=np.int64)
-        self._arrive_iter = np.zeros(n, dtype=np.int64)
-        # The same latches as flags and counts, so that a step tests them in one pass
-        self._passed_ever = np.zeros(n, dtype=bool)
-        self._arrived_ever = np.zeros(n, dtype=bool)
-        self._n_passed = 0
-        self._n_arrived = 0
-        self._paper_time = 0  # first iteration at which every robot had passed; 0 = never
-        self._makespan = 0  # first iteration at which every robot had arrived; 0 = never
-        self._prev_keys = np.empty(0, dtype=np.int64)  # sorted pair keys i * N + k
-        # What the last update found, for callers that derive more from the same step
-        # (the env's per-robot contact and stall terms): the keys before it, the keys of
-        # the contacts it saw begin, its slow flags and the velocities they came from.
-        self._keys_before = self._prev_keys
-        self._last_begun = self._prev_keys
-        self._last_slow: NDArray[np.bool_] | None = None
-        self._last_vel: NDArray[np.float64] | None = None
-        self._last_at_goal = np.zeros(n, dtype=bool)
-        self._collisions = 0
-        self._intergroup = 0
-        self._min_clearance = math.inf
-        self._cohesion_sum = 0.0
-        self._overlap_integral = 0.0
-        self._stall_count = 0
-        self._blocked_count = 0
-        self._accel_sum = 0.0
+        mask = self._world_mask(worlds)
+        k = int(np.count_nonzero(mask))
+        vel = None
+        if velocities is not None:
+            vel = _float_array("velocities", velocities, (k * self.n_robots, 2)).copy()
+        if k == self.n_worlds:
+            self._init_state()
+            if vel is not None:
+                self._prev_vel = vel
+            return
+        rows = np.repeat(mask, self.n_robots)
+        self._prev_vel[rows] = 0.0 if vel is None else vel
+        for name in ("_pass_iter", "_arrive_iter", "_passed_ever", "_arrived_ever",
+                     "_last_at_goal"):
+            getattr(self, name)[rows] = 0
+        for name in ("_steps", "_n_passed", "_n_arrived", "_paper_time", "_makespan",
+                     "_collisions", "_intergroup", "_cohesion_sum", "_overlap_integral",
+                     "_stall_count", "_blocked_count", "_accel_sum"):
+            getattr(self, name)[mask] = 0
+        self._min_clearance[mask] = math.inf
+        keys = self._prev_keys
+        if keys.size:
+            self._prev_keys = keys[~mask[keys // self._rows // self.n_robots]]
+
+    def _world_mask(self, worlds: ArrayLike | None) -> NDArray[np.bool_]:
+        if worlds is None:
+            return self._all
+        arr = np.asarray(worlds)
+        if arr.dtype == np.bool_:
+            if arr.shape != (self.n_worlds,):
+                raise ValueError(f"worlds as a mask must have shape ({self.n_worlds},), got "
+                                 f"{arr.shape}")
+            return arr
+        if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
+            raise ValueError(f"worlds must be world indices or a boolean mask, got {worlds!r}")
+        if arr.size and (arr.min() < 0 or arr.max() >= self.n_worlds):
+            raise ValueError(f"worlds must lie in [0, {self.n_worlds}), got {arr.tolist()}")
+        mask = np.zeros(self.n_worlds, dtype=bool)
+        mask[arr] = True
+        return mask
 
     @property
-    def steps(self) -> int:
-        """Number of updates since the last reset."""
-        return self._steps
+    def steps(self) -> int | NDArray[np.int64]:
+        """Number of updates since the last reset (per world when batched)."""
+        return self._steps.copy() if self.batched else int(self._steps[0])
 
     @property
     def pass_iteration(self) -> NDArray[np.int64]:
@@ -387,11 +463,16 @@ class MetricsTracker:
         """Iteration at which each robot first reached its goal, 0 if never (copy)."""
         return self._arrive_iter.copy()
 
+    @property
+    def all_passed(self) -> NDArray[np.bool_]:
+        """(B,) whether every robot of the world has passed its checkpoint."""
+        return self._n_passed == self.n_robots
+
     # ------------------------------------------------------------------ per step
 
     def _pair_keys(self, contact_pairs: ArrayLike) -> NDArray[np.int64]:
         """Validate robot-robot contact pairs and return their sorted unique keys."""
-        n = self.n_robots
+        n = self._rows
         pairs = np.asarray(contact_pairs)
         if pairs.size == 0:
             # An empty list arrives as a float array of shape (0,); accept any empty input.
@@ -406,56 +487,79 @@ class MetricsTracker:
         hi = np.maximum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
         if np.any(lo == hi):
             raise ValueError("contact_pairs must not pair a robot with itself")
+        if np.any(lo // self.n_robots != hi // self.n_robots):
+            raise ValueError("contact_pairs must not pair robots of two worlds")
         # Order within a pair is normalised and duplicates (several contact points of one
         # pair) merged, so each touching pair is one key.
         return np.unique(lo * n + hi)
 
+    def _per_world(self, name: str, value: ArrayLike) -> NDArray[np.float64]:
+        arr = _as_float(name, value)
+        if self.batched:
+            if arr.shape != (self.n_worlds,):
+                raise ValueError(f"{name} must have shape ({self.n_worlds},), got {arr.shape}")
+        else:
+            if arr.ndim != 0:
+                raise ValueError(f"{name} must be a number, got shape {arr.shape}")
+            arr = arr.reshape(1)
+        if np.isnan(arr).any():
+            raise ValueError(f"{name} must not be NaN")
+        return arr
+
     def update(
         self,
         *,
-        positions: ArrayLike,
         velocities: ArrayLike,
         passed: ArrayLike,
         at_goal: ArrayLike,
         inside_own: ArrayLike,
         contact_pairs: ArrayLike,
         stalled: ArrayLike,
-        overlap_area: float,
-        clearance: float,
-    ) -> dict[str, float]:
-        """Record one simulation step and return its metrics.
+        overlap_area: ArrayLike,
+        clearance: ArrayLike,
+        positions: ArrayLike | None = None,
+        check: bool = True,
+    ) -> dict[str, float] | dict[str, NDArray[np.float64]]:
+        """Record one simulation step of every world and return its metrics.
 
         All arguments are validated before any state changes, so a rejected call leaves
-        the tracker as it was.
+        the tracker as it was. Per-robot arguments have one row per robot of every world
+        (B n); per-world ones are numbers (one world) or (B,) arrays.
 
         Parameters
         ----------
-        positions : array_like, shape (N, 2)
-            Robot positions after the step (m). Validated; kept for API symmetry.
-        velocities : array_like, shape (N, 2)
+        velocities : array_like, shape (B n, 2)
             Robot velocities after the step (m/s).
-        passed : array_like of bool, shape (N,)
+        passed : array_like of bool, shape (B n,)
             Whether each robot is on or beyond its checkpoint line now (see
             :func:`checkpoint_passed`). Latched: once passed, a robot stays passed.
-        at_goal : array_like of bool, shape (N,)
+        at_goal : array_like of bool, shape (B n,)
             Whether each robot is at its goal now.
-        inside_own : array_like of bool, shape (N,)
+        inside_own : array_like of bool, shape (B n,)
             Whether each robot is inside its own group's ellipse.
         contact_pairs : array_like of int, shape (M, 2)
-            Robot index pairs in contact now. Order within a pair and duplicate rows do
-            not matter; an empty list or ``(0, 2)`` array means no contacts.
-        stalled : array_like of bool, shape (N,)
+            Robot index pairs in contact now, both robots of one world. Order within a
+            pair and duplicate rows do not matter; an empty list or ``(0, 2)`` array
+            means no contacts.
+        stalled : array_like of bool, shape (B n,)
             The world's stall flag: robots held in place this step by the ``stall``
             contact rule (all False under ``slide``). Reported as ``blocked_fraction``.
-        overlap_area : float
+        overlap_area : float or (B,)
             Sum of the pairwise ellipse intersection areas this step (m^2), >= 0.
-        clearance : float
+        clearance : float or (B,)
             Minimum gap between robot surfaces this step (m); negative for penetration,
             ``inf`` when there is no pair to measure.
+        positions : array_like, shape (B n, 2), optional
+            Robot positions after the step (m); validated if given, otherwise unused.
+        check : bool
+            Validate the arguments (default). ``False`` is for callers that build them
+            themselves (the simulation): boolean and float64 arrays of the shapes above,
+            per-world values as (B,) arrays, and the contact pairs as the world reports
+            them (rows ``i < k``, sorted, unique); nothing of them is kept.
 
         Returns
         -------
-        dict of str to float
+        dict of str to float (one world) or to (B,) float arrays
             Keys :data:`STEP_KEYS`:
 
             - ``passed_fraction``: fraction of robots that have passed their checkpoint
@@ -475,49 +579,55 @@ class MetricsTracker:
               first update compares with the velocities given to :meth:`reset`.
             - ``arrivals``: robots at their goal for the first time this episode.
 
+            The per-robot findings are kept as :attr:`events` (:class:`RobotEvents`).
+
         Raises
         ------
         ValueError
             If an argument has the wrong shape, dtype or value, naming it.
         """
-        n = self.n_robots
-        _float_array("positions", positions, (n, 2))
-        vel = _float_array("velocities", velocities, (n, 2))
-        passed_now = _bool_array("passed", passed, n)
-        goal_now = _bool_array("at_goal", at_goal, n)
-        inside = _bool_array("inside_own", inside_own, n)
-        blocked = _bool_array("stalled", stalled, n)
-        keys = self._pair_keys(contact_pairs)
-        area = _real("overlap_area", overlap_area)
-        if not (math.isfinite(area) and area >= 0.0):
-            raise ValueError(f"overlap_area must be finite and >= 0, got {overlap_area!r}")
-        gap = _real("clearance", clearance)
-        if gap == -math.inf:
-            raise ValueError("clearance must be finite or +inf, got -inf")
-        return self._record(vel, passed_now, goal_now, int(np.count_nonzero(inside)), keys,
-                            blocked, area, gap)
+        if check:
+            rows = self._rows
+            if positions is not None:
+                _float_array("positions", positions, (rows, 2))
+            velocities = _float_array("velocities", velocities, (rows, 2))
+            passed = _bool_array("passed", passed, rows)
+            at_goal = _bool_array("at_goal", at_goal, rows)
+            inside_own = _bool_array("inside_own", inside_own, rows)
+            stalled = _bool_array("stalled", stalled, rows)
+            keys = self._pair_keys(contact_pairs)
+            overlap_area = self._per_world("overlap_area", overlap_area)
+            if not (np.isfinite(overlap_area).all() and (overlap_area >= 0.0).all()):
+                raise ValueError(f"overlap_area must be finite and >= 0, got {overlap_area!r}")
+            clearance = self._per_world("clearance", clearance)
+            if (clearance == -math.inf).any():
+                raise ValueError("clearance must be finite or +inf, got -inf")
+        else:
+            keys = _sorted_pair_keys(np.asarray(contact_pairs), self._rows)
+        return self._record(velocities, passed, at_goal, inside_own, keys, stalled,
+                            overlap_area, clearance)
 
-    def _record(self, vel: NDArray[np.float64], passed_now: NDArray[np.bool_] | None,
-                goal_now: NDArray[np.bool_], n_inside: int, keys: NDArray[np.int64],
-                blocked: NDArray[np.bool_], area: float, gap: float) -> dict[str, float]:
-        """The body of :meth:`update` on inputs already known to be valid: ``keys`` are
-        the sorted unique contact keys ``i * N + k`` (``i < k``), ``n_inside`` the number
-        of robots inside their own ellipse; ``passed_now`` may be None once every robot
-        has passed (the latches are all set then). ``SwarmSim`` calls it directly with the
-        arrays it built itself; nothing here keeps a reference to an argument except
-        ``keys`` (kept as the previous keys) and ``vel`` (as :attr:`_last_vel`, an
-        identity tag for :attr:`_last_slow`)."""
-        n = self.n_robots
+    def _world_counts(self, flags: NDArray[np.bool_]) -> NDArray[np.int64]:
+        """(B,) number of True flags among each world's rows."""
+        return np.count_nonzero(flags.reshape(self.n_worlds, self.n_robots), axis=1)
+
+    def _record(self, vel: NDArray[np.float64], passed_now: NDArray[np.bool_],
+                goal_now: NDArray[np.bool_], inside: NDArray[np.bool_],
+                keys: NDArray[np.int64], blocked: NDArray[np.bool_],
+                area: NDArray[np.float64], gap: NDArray[np.float64]
+                ) -> dict[str, float] | dict[str, NDArray[np.float64]]:
+        b, n, rows = self.n_worlds, self.n_robots, self._rows
         # np.linalg.norm(., axis=1) as x * x + y * y (the same sums), squares taken on
-        # the (N, 2) rows at once
+        # the (B n, 2) rows at once
         sq = vel * vel
         speed = np.add(sq[:, 0], sq[:, 1])
         np.sqrt(speed, out=speed)
         np.subtract(vel, self._prev_vel, out=sq)
         sq *= sq
         dv = np.add(sq[:, 0], sq[:, 1])
-        accel = float(np.add.reduce(np.sqrt(dv, out=dv))) / n / self.dt
-        if not math.isfinite(accel) and not np.isfinite(vel).all():
+        np.sqrt(dv, out=dv)
+        accel = np.add.reduce(dv.reshape(b, n), axis=1) / n / self.dt
+        if not np.isfinite(accel).all() and not np.isfinite(vel).all():
             raise ValueError("velocities must be finite (no NaN or infinity)")
 
         # ---- all inputs valid: mutate state from here on
@@ -525,74 +635,83 @@ class MetricsTracker:
         k = self._steps
 
         # latched passes and arrivals: "now and not before" is a > b on booleans
-        if self._n_passed < n:
-            newly = np.greater(passed_now, self._passed_ever)
-            n_new = int(np.count_nonzero(newly))
-            if n_new:
-                self._pass_iter[newly] = k
-                self._passed_ever |= newly
-                self._n_passed += n_new
-                if self._n_passed == n and self._paper_time == 0:
-                    self._paper_time = k
+        newly = np.greater(passed_now, self._passed_ever)
+        if newly.any():
+            at = newly.nonzero()[0]
+            self._pass_iter[at] = k[at // n]
+            self._passed_ever[at] = True
+            self._n_passed += self._world_counts(newly)
+            done = (self._n_passed == n) & (self._paper_time == 0)
+            self._paper_time[done] = k[done]
         new_arrivals = np.greater(goal_now, self._arrived_ever)
-        n_arrivals = int(np.count_nonzero(new_arrivals))
-        if n_arrivals:
-            self._arrive_iter[new_arrivals] = k
-            self._arrived_ever |= new_arrivals
+        n_arrivals = self._world_counts(new_arrivals)
+        if n_arrivals.any():
+            at = new_arrivals.nonzero()[0]
+            self._arrive_iter[at] = k[at // n]
+            self._arrived_ever[at] = True
             self._n_arrived += n_arrivals
-            if self._n_arrived == n and self._makespan == 0:
-                self._makespan = k
+            done = (self._n_arrived == n) & (self._makespan == 0)
+            self._makespan[done] = k[done]
         self._last_at_goal = goal_now.copy()
 
         begun = _new_keys(keys, self._prev_keys)
-        n_begun = int(begun.size)
-        if n_begun:
-            n_inter = int(np.count_nonzero(self.group_of[begun // n]
-                                           != self.group_of[begun % n]))
+        per_robot = np.zeros(rows)
+        if begun.size:
+            first, second = np.divmod(begun, rows)
+            world = first // n
+            n_begun = np.bincount(world, minlength=b)
+            inter = self._group_rows[first] != self._group_rows[second]
+            n_inter = np.bincount(world, weights=inter, minlength=b).astype(np.int64)
+            per_robot += np.bincount(first, minlength=rows)
+            per_robot += np.bincount(second, minlength=rows)
         else:
-            n_inter = 0
-        self._keys_before = self._prev_keys
-        self._last_begun = begun
+            n_begun = n_inter = np.zeros(b, dtype=np.int64)
         self._prev_keys = keys
         self._collisions += n_begun
         self._intergroup += n_inter
+        n_contacts = (np.bincount(keys // rows // n, minlength=b) if keys.size
+                      else np.zeros(b, dtype=np.int64))
 
-        slow = np.less(speed, self.slow_fraction * self.max_speed)
+        slow = np.less(speed, self._slow_speed)
         np.greater(slow, goal_now, out=slow)  # slow and not at the goal
-        n_slow = int(np.count_nonzero(slow))
-        n_blocked = int(np.count_nonzero(blocked))
-        self._last_slow = slow
-        self._last_vel = vel
+        n_slow = self._world_counts(slow)
+        n_blocked = self._world_counts(blocked)
         self._stall_count += n_slow
         self._blocked_count += n_blocked
+        self.events = RobotEvents(per_robot, slow, new_arrivals, goal_now)
 
         self._prev_vel = vel.copy()
         self._accel_sum += accel
 
-        cohesion = n_inside / n
+        cohesion = self._world_counts(inside) / n
         self._cohesion_sum += cohesion
         self._overlap_integral += area * self.dt
-        self._min_clearance = min(self._min_clearance, gap)
+        np.minimum(self._min_clearance, gap, out=self._min_clearance)
 
-        return {
+        values = {
             "passed_fraction": self._n_passed / n,
-            "at_goal_fraction": float(np.count_nonzero(goal_now)) / n,
+            "at_goal_fraction": self._world_counts(goal_now) / n,
             "cohesion": cohesion,
-            "contacts_begun": float(n_begun),
-            "intergroup_contacts_begun": float(n_inter),
-            "contacts": float(keys.size),
-            "min_clearance": gap,
-            "overlap_area": area,
+            "contacts_begun": n_begun.astype(float),
+            "intergroup_contacts_begun": n_inter.astype(float),
+            "contacts": n_contacts.astype(float),
+            "min_clearance": np.array(gap, dtype=float),
+            "overlap_area": np.array(area, dtype=float),
             "stall_fraction": n_slow / n,
             "blocked_fraction": n_blocked / n,
             "mean_accel": accel,
-            "arrivals": float(n_arrivals),
+            "arrivals": n_arrivals.astype(float),
         }
+        if self.batched:
+            return values
+        return {key: float(v[0]) for key, v in values.items()}
 
     # ------------------------------------------------------------------ per episode
 
-    def summary(self) -> dict[str, float | int | bool | list[int]]:
-        """Episode metrics so far.
+    def summary(self, world: int | None = None
+                ) -> dict[str, float | int | bool | list[int]] | list[dict]:
+        """Episode metrics so far: one dict (one world, or world ``world`` of a batch) or,
+        batched without ``world``, one dict per world.
 
         Well defined before any update (``steps`` 0): times are 0 and censored, counts 0,
         ``success_rate`` 0, ``min_clearance`` inf, and averages over steps (``cohesion``,
@@ -634,28 +753,42 @@ class MetricsTracker:
               ``N * steps``.
             - ``smoothness`` (float): mean over steps of ``mean_accel`` (m/s^2).
         """
-        n = self.n_robots
-        steps = self._steps
-        nan = math.nan
+        if world is not None:
+            if isinstance(world, (bool, np.bool_)) or not isinstance(world, (int, np.integer)) \
+                    or not 0 <= world < self.n_worlds:
+                raise ValueError(f"world must be an index in [0, {self.n_worlds}), got "
+                                 f"{world!r}")
+            return self._summary(int(world))
+        if not self.batched:
+            return self._summary(0)
+        return [self._summary(w) for w in range(self.n_worlds)]
 
-        passed = self._pass_iter > 0
+    def _summary(self, w: int) -> dict[str, float | int | bool | list[int]]:
+        n, g = self.n_robots, self.n_groups
+        rows = slice(w * n, (w + 1) * n)
+        steps = int(self._steps[w])
+        nan = math.nan
+        pass_iter = self._pass_iter[rows]
+
+        passed = pass_iter > 0
         n_not_passed = int(n - np.count_nonzero(passed))
-        censored = self._paper_time == 0
-        paper_time = steps if censored else self._paper_time
+        censored = bool(self._paper_time[w] == 0)
+        paper_time = steps if censored else int(self._paper_time[w])
 
         # Per group: the latest first-pass iteration; a group with a robot still to pass
         # is censored at the current step count.
-        group_last = np.zeros(self.n_groups, dtype=np.int64)
-        np.maximum.at(group_last, self.group_of, self._pass_iter)
-        group_passed = np.bincount(self.group_of, weights=passed, minlength=self.n_groups)
-        group_not_passed = self._group_sizes - group_passed.astype(np.int64)
+        group_last = np.zeros(g, dtype=np.int64)
+        np.maximum.at(group_last, self.group_of, pass_iter)
+        group_passed = np.bincount(self.group_of, weights=passed, minlength=g)
+        group_not_passed = self._group_sizes[:g] - group_passed.astype(np.int64)
         group_time = np.where(group_not_passed > 0, steps, group_last)
 
-        arrived = self._arrive_iter > 0
+        arrive_iter = self._arrive_iter[rows]
+        arrived = arrive_iter > 0
         n_arrived = int(np.count_nonzero(arrived))
-        makespan_censored = self._makespan == 0
-        makespan = steps if makespan_censored else self._makespan
-        arrival_iters = self._arrive_iter[arrived]
+        makespan_censored = bool(self._makespan[w] == 0)
+        makespan = steps if makespan_censored else int(self._makespan[w])
+        arrival_iters = arrive_iter[arrived]
         mean_arrival = float(arrival_iters.mean()) if n_arrived else nan
         if n_arrived >= 2:
             span = float(arrival_iters.max() - arrival_iters.min()) * self.dt
@@ -665,26 +798,27 @@ class MetricsTracker:
 
         robot_steps = n * steps
         minutes = steps * self.dt / 60.0
+        collisions = int(self._collisions[w])
         return {
             "steps": steps,
             "paper_time": int(paper_time),
-            "censored": bool(censored),
+            "censored": censored,
             "n_not_passed": n_not_passed,
             "paper_time_per_group": [int(t) for t in group_time],
             "n_not_passed_per_group": [int(c) for c in group_not_passed],
             "makespan": int(makespan),
-            "makespan_censored": bool(makespan_censored),
+            "makespan_censored": makespan_censored,
             "n_arrived": n_arrived,
             "mean_arrival_time": mean_arrival,
-            "success_rate": float(np.count_nonzero(self._last_at_goal)) / n,
+            "success_rate": float(np.count_nonzero(self._last_at_goal[rows])) / n,
             "throughput": float(throughput),
-            "collisions": self._collisions,
-            "intergroup_collisions": self._intergroup,
-            "collisions_per_robot_minute": (self._collisions / (n * minutes)) if steps else nan,
-            "min_clearance": float(self._min_clearance),
-            "cohesion": self._cohesion_sum / steps if steps else nan,
-            "overlap_integral": float(self._overlap_integral),
-            "stall_fraction": self._stall_count / robot_steps if steps else nan,
-            "blocked_fraction": self._blocked_count / robot_steps if steps else nan,
-            "smoothness": self._accel_sum / steps if steps else nan,
+            "collisions": collisions,
+            "intergroup_collisions": int(self._intergroup[w]),
+            "collisions_per_robot_minute": (collisions / (n * minutes)) if steps else nan,
+            "min_clearance": float(self._min_clearance[w]),
+            "cohesion": float(self._cohesion_sum[w]) / steps if steps else nan,
+            "overlap_integral": float(self._overlap_integral[w]),
+            "stall_fraction": int(self._stall_count[w]) / robot_steps if steps else nan,
+            "blocked_fraction": int(self._blocked_count[w]) / robot_steps if steps else nan,
+            "smoothness": float(self._accel_sum[w]) / steps if steps else nan,
         }

@@ -507,6 +507,7 @@ def robot_observations(
     low: np.ndarray | None = None,
     high: np.ndarray | None = None,
     tree: cKDTree | None = None,
+    groups_per_world: int | None = None,
 ) -> np.ndarray:
     """Observations of every robot, ``(N, D)`` float32 in ``robot_layout`` order.
 
@@ -524,6 +525,10 @@ def robot_observations(
     sensing_radius : neighbours farther than this (centre to centre, m) are masked out.
     low, high : optional float32 bounds (``ObservationLayout.bounds``) to clip into.
     tree : optional ``cKDTree`` already built on ``points`` (saves building one).
+    groups_per_world : the groups form worlds of this many groups (groups ``w m`` to
+        ``w m + m - 1``, see ``SwarmSim``) and a robot sees only the groups of its world;
+        its neighbours must then come from ``tree`` or be its world's (the points of
+        different worlds, in their own frames, overlap). None: one world.
 
     Returns
     -------
@@ -531,7 +536,8 @@ def robot_observations(
     """
     return _robot_observations(points, velocities, headings, group_of, ellipses,
                                group_velocities, robot_goals, group_goals, n_neighbors,
-                               n_nearby_groups, sensing_radius, low, high, tree)
+                               n_nearby_groups, sensing_radius, low, high, tree,
+                               groups_per_world=groups_per_world)
 
 
 def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np.ndarray,
@@ -539,18 +545,21 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
                         group_velocities: np.ndarray, robot_goals: np.ndarray,
                         group_goals: np.ndarray, k: int, m: int, sensing_radius: float,
                         low: np.ndarray | None, high: np.ndarray | None,
-                        tree: cKDTree | None, pairs: np.ndarray | None = None
-                        ) -> np.ndarray:
-    """``robot_observations``; ``pairs``, if given, replaces the neighbour query (see
-    ``_neighbor_block_from_pairs``)."""
+                        tree: cKDTree | None, pairs: np.ndarray | None = None,
+                        neighbors: np.ndarray | None = None,
+                        groups_per_world: int | None = None) -> np.ndarray:
+    """``robot_observations``; ``pairs`` (``_neighbor_block_from_pairs``) or
+    ``neighbors`` (the (N, K) indices of ``_neighbor_indices``), if given, replace the
+    neighbour query."""
     n = len(points)
-    g = len(ellipses)
+    g_all = len(ellipses)
+    g = g_all if groups_per_world is None else int(groups_per_world)
     points = np.asarray(points, dtype=float)
     velocities = np.asarray(velocities, dtype=float)
     group_of = np.asarray(group_of)
     # per group: _group_table's columns, the entry mask 1 and the goal, so that one
     # table serves the own-group gather and the other-group entries
-    table = np.empty((g, 11))
+    table = np.empty((g_all, 11))
     table[:, 0:2] = ellipses[:, 0:2]
     np.cos(ellipses[:, 2], out=table[:, 2])
     np.sin(ellipses[:, 2], out=table[:, 3])
@@ -574,7 +583,8 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
         block = out[:, 16:16 + 6 * k]
         if n > 1:
             if pairs is None:
-                idx = _neighbor_indices(points, k, sensing_radius, tree)
+                idx = (_neighbor_indices(points, k, sensing_radius, tree) if neighbors is None
+                       else neighbors)
                 _neighbor_entries_into(block.reshape(n, k, 6), idx, points, velocities,
                                        group_of)
             else:
@@ -583,25 +593,32 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
         else:
             block[:] = 0.0
 
-    # M other groups with the nearest borders (radial distance phi), own group excluded
+    # M other groups of its world with the nearest borders (radial distance phi), own
+    # group excluded; group indices are the world's first group plus a local index
     if m > 0:
         block = out[:, 16 + 6 * k:].reshape(n, m, 9)
+        local = group_of if g == g_all else group_of % g
+        base = 0 if g == g_all else group_of - local
         if g == 2 and _radial_distance_is_finite(points, table):
             # one other group: nothing to rank. phi (finite here) would put it first and
             # the own group (inf) second, then padding, as the general branch does
             index = np.zeros((n, max(m, 2)), dtype=np.intp)
-            np.subtract(1, group_of, out=index[:, 0])
-            index[:, 1] = group_of
-            index = index[:, :m]
+            np.subtract(1, local, out=index[:, 0])
+            index[:, 1] = local
+            index = index[:, :m] + (base if np.ndim(base) == 0 else base[:, None])
             valid = np.zeros((n, m), dtype=bool)
             valid[:, 0] = True
             _padded_group_entries_into(block, index, valid, points, table)
         elif g > 1:
-            cols = (table[:, 0], table[:, 1], table[:, 2], table[:, 3], table[:, 4],
-                    table[:, 5])
+            if g == g_all:
+                cols = tuple(table[:, c] for c in range(6))
+            else:
+                # each robot against the groups of its own world
+                idx = base[:, None] + np.arange(g)
+                cols = tuple(table[:, c].take(idx) for c in range(6))
             phi = _radial_distance_parts(points[:, 0, None], points[:, 1, None], cols)
             finite = bool(np.isfinite(phi).all())
-            phi[np.arange(n), group_of] = np.inf
+            phi[np.arange(n), local] = np.inf
             if finite:
                 # only the own group is inf and it sorts last: the first min(m, G - 1)
                 # slots are real groups, the rest padding
@@ -614,6 +631,8 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
                         [index, np.zeros((n, m - take), dtype=index.dtype)], axis=1)
             else:
                 index, valid = _nearest_groups(phi, m)
+            if g != g_all:
+                index = index + base[:, None]
             _padded_group_entries_into(block, index, valid, points, table)
         else:
             block[:] = 0.0
@@ -641,6 +660,7 @@ def group_observations(
     n_nearby_groups: int = 3,
     low: np.ndarray | None = None,
     high: np.ndarray | None = None,
+    groups_per_world: int | None = None,
 ) -> np.ndarray:
     """Observations of every group, ``(G, D)`` float32 in ``group_layout`` order.
 
@@ -654,12 +674,15 @@ def group_observations(
     at_goal : (N,) bool, robots at their goal.
     n_nearby_groups : M, other-group slots.
     low, high : optional float32 bounds to clip into.
+    groups_per_world : the groups form worlds of this many groups (see
+        ``robot_observations``); a group sees only the groups of its world.
 
     Returns
     -------
     (G, 11 + 9 M) float32 array.
     """
     g = len(ellipses)
+    per = g if groups_per_world is None else int(groups_per_world)
     m = n_nearby_groups
     out = np.empty((g, 11 + 9 * m), dtype=np.float32)
     table = _group_table(ellipses, group_velocities)
@@ -668,10 +691,13 @@ def group_observations(
     out[:, 2:4] = group_velocities
     out[:, 4:8] = table[:, 2:6]
     if m > 0:
-        diff = centres[None, :, :] - centres[:, None, :]
-        dist = np.hypot(diff[..., 0], diff[..., 1])
-        np.fill_diagonal(dist, np.inf)
-        index, valid = _nearest_groups(dist, m)
+        c = centres.reshape(g // per, per, 2)
+        diff = c[:, None, :, :] - c[:, :, None, :]
+        dist = np.hypot(diff[..., 0], diff[..., 1])  # (world, group, other)
+        dist[:, np.arange(per), np.arange(per)] = np.inf
+        index, valid = _nearest_groups(dist.reshape(g, per), m)
+        if per != g:
+            index = index + (np.arange(g) // per * per)[:, None]
         _group_entries_into(out[:, 8:8 + 9 * m].reshape(g, m, 9), index, valid, centres,
                             table)
     # the robots' radial distance to their own group's border
@@ -713,8 +739,7 @@ class ObservationBuilder:
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
         if sensing_radius is None:
-            gains = sim.flat_gains if sim.robot_controller == "flat" else sim.hierarchical_gains
-            sensing_radius = gains.repulsion.delta + 2.0 * sim.radius
+            sensing_radius = sim.sensing_range
         sensing_radius = _positive("sensing_radius", sensing_radius, allow_inf=True)
         xmin, ymin, xmax, ymax = sim.scenario.arena
         if length_bound is None:
@@ -733,36 +758,35 @@ class ObservationBuilder:
         self.group_low, self.group_high = self.group_layout.bounds(self.length_bound,
                                                                    self.speed_bound)
 
-    def robots(self, sim: SwarmSim, tree: cKDTree | None = None) -> np.ndarray:
-        """(N, D) float32 robot observations of the sim's current state; ``tree``, if
-        given, must be a ``cKDTree`` on the control points (``sim.control_points()[0]``).
+    def robots(self, sim: SwarmSim) -> np.ndarray:
+        """(B n, D) float32 robot observations of the sim's current state (every world).
 
-        Without a tree, the neighbours come from the sim's neighbour pairs of the current
-        state when they cover the sensing radius (the default radius is their range):
-        the search the next step's controller needs anyway, done once. Otherwise one
-        KD-tree query runs, on the world's tree of the positions when the control points
-        are the body centres (holonomic and kinematic models)."""
-        points, velocities = sim._control_state()
-        pairs = None
-        if tree is None and sim.n_robots > 1 and self.n_neighbors > 0:
-            if self.sensing_radius <= sim._default_delta() + 2.0 * sim.radius:
-                pairs = sim._neighbor_pairs()
-            elif sim._steers_centres:
-                tree = sim.world._kdtree()
+        The neighbours come from the sim's neighbour pairs of the current state when
+        they cover the sensing radius (the default radius is their range): the search
+        the next step's controller needs anyway, done once. Otherwise from one KD-tree
+        query over the control points (``SwarmSim.nearest_robots``)."""
+        points, velocities = sim.control_points()
+        pairs = neighbors = None
+        if sim.n_robots > 1 and self.n_neighbors > 0:
+            if self.sensing_radius <= sim.sensing_range:
+                pairs = sim.neighbor_pairs()
+            else:
+                neighbors = sim.nearest_robots(self.n_neighbors, self.sensing_radius)
         return _robot_observations(
             points, velocities, sim.headings, sim.group_of, sim.ellipses,
             sim.group_velocities, sim.robot_goals, sim.group_goals, self.n_neighbors,
-            self.n_nearby_groups, self.sensing_radius, self.robot_low, self.robot_high, tree,
-            pairs)
+            self.n_nearby_groups, self.sensing_radius, self.robot_low, self.robot_high, None,
+            pairs, neighbors, sim.n_groups)
 
     def groups(self, sim: SwarmSim, at_goal: np.ndarray | None = None) -> np.ndarray:
-        """(G, D) float32 group observations of the sim's current state."""
+        """(B g, D) float32 group observations of the sim's current state (every world);
+        ``at_goal`` (B n,) the robots at their goal, if known."""
         if at_goal is None:
             at_goal = sim.at_goal()
         return group_observations(
             sim.ellipses, sim.group_velocities, sim.group_goals, sim.group_of,
             sim.positions, at_goal, n_nearby_groups=self.n_nearby_groups,
-            low=self.group_low, high=self.group_high)
+            low=self.group_low, high=self.group_high, groups_per_world=sim.n_groups)
 
 
 def _positive(name: str, value: object, allow_inf: bool = False) -> float:

@@ -178,6 +178,48 @@ class Viewport:
         return int(left), int(top), int(right - left), int(bottom - top)
 
 
+@dataclass(frozen=True)
+class WorldView:
+    """One world of a ``SwarmSim`` as the renderer draws it: that world's rows of the
+    sim's arrays, its groups numbered from 0."""
+
+    scenario: Any
+    n_robots: int
+    n_groups: int
+    t: int
+    positions: np.ndarray
+    headings: np.ndarray
+    group_of: np.ndarray
+    ellipses: np.ndarray
+    goal_regions: np.ndarray
+    group_goals: np.ndarray
+    checkpoint_origin: np.ndarray
+    checkpoint_direction: np.ndarray
+    checkpoint_distance: np.ndarray
+    passed_fraction: float | None
+
+    @classmethod
+    def of(cls, sim: SwarmSim, world: int = 0) -> WorldView:
+        if not hasattr(sim, "ellipses"):
+            raise RuntimeError("the simulation has no state yet: call sim.reset() first")
+        b = int(getattr(sim, "n_worlds", 1))
+        if isinstance(world, bool) or not isinstance(world, (int, np.integer)) \
+                or not 0 <= world < b:
+            raise ValueError(f"world must be an index in [0, {b}), got {world!r}")
+        n, g = sim.n_robots, sim.n_groups
+        rows, groups = slice(world * n, (world + 1) * n), slice(world * g, (world + 1) * g)
+        t = np.atleast_1d(sim.t)[world]
+        passes = sim.tracker.pass_iteration[rows]
+        return cls(sim.scenario, n, g, int(t), np.asarray(sim.positions[rows], float),
+                   np.asarray(sim.headings[rows], float),
+                   np.asarray(sim.group_of[rows]) - world * g, np.asarray(sim.ellipses[groups]),
+                   np.asarray(sim.goal_regions[groups]), np.asarray(sim.group_goals[groups]),
+                   np.asarray(sim.checkpoint_origin[groups]),
+                   np.asarray(sim.checkpoint_direction[groups]),
+                   np.asarray(sim.checkpoint_distance[groups]),
+                   float(np.mean(passes > 0)) if len(passes) else None)
+
+
 class Renderer:
     """Draws ``SwarmSim`` states to RGB arrays or to a pygame window.
 
@@ -260,14 +302,16 @@ class Renderer:
         return group_colors(sim.n_groups)
 
     # ------------------------------------------------------------------- drawing
-    def render(self, sim: SwarmSim, mode: str = "rgb_array") -> np.ndarray | None:
-        """Draw ``sim``'s state.
+    def render(self, sim: SwarmSim, mode: str = "rgb_array", world: int = 0
+               ) -> np.ndarray | None:
+        """Draw ``sim``'s state (of world ``world`` when it has several).
 
         Parameters
         ----------
         sim : a ``SwarmSim`` after ``reset``.
         mode : ``"rgb_array"`` returns the frame; ``"human"`` shows it in a window (opened
             on first use) held to ``render_fps`` and returns ``None``.
+        world : which world of a batched sim.
 
         Returns
         -------
@@ -275,7 +319,7 @@ class Renderer:
         """
         if mode not in RENDER_MODES:
             raise ValueError(f"unknown render mode {mode!r}; valid: {', '.join(RENDER_MODES)}")
-        self.draw(sim)
+        self.draw(sim, world)
         if mode == "human":
             self._show()
             return None
@@ -286,10 +330,10 @@ class Renderer:
         raw = self.pygame.image.tobytes(self.surface, "RGB")
         return np.frombuffer(raw, dtype=np.uint8).reshape(self.height, self.width, 3).copy()
 
-    def draw(self, sim: SwarmSim) -> Any:
-        """Draw ``sim``'s state on the off-screen surface and return the surface."""
-        if not hasattr(sim, "ellipses"):
-            raise RuntimeError("the simulation has no state yet: call sim.reset() first")
+    def draw(self, sim: SwarmSim, world: int = 0) -> Any:
+        """Draw ``sim``'s state (world ``world``) on the off-screen surface and return the
+        surface."""
+        sim = WorldView.of(sim, world)
         pg = self.pygame
         surf = self.surface
         view = self.viewport(sim)
@@ -317,9 +361,8 @@ class Renderer:
             self._draw_text(sim)
         return surf
 
-    def _draw_goal_regions(self, sim: SwarmSim, view: Viewport, colors: np.ndarray) -> None:
-        regions = np.asarray(getattr(sim, "goal_regions", None)
-                             if getattr(sim, "goal_regions", None) is not None else [])
+    def _draw_goal_regions(self, sim: WorldView, view: Viewport, colors: np.ndarray) -> None:
+        regions = sim.goal_regions
         if regions.size == 0:
             return
         outlines = view.to_pixels(_ellipse_outlines(regions, self.ellipse_points))
@@ -330,43 +373,30 @@ class Renderer:
             for a, b in zip(pts[::2].tolist(), nxt[::2].tolist(), strict=True):  # dashes
                 draw_line(self.surface, color, a, b, 1)
 
-    def checkpoint_segments(self, sim: SwarmSim) -> np.ndarray:
+    def checkpoint_segments(self, sim: SwarmSim | WorldView, world: int = 0) -> np.ndarray:
         """(G, 2, 2) world endpoints of each group's checkpoint line.
 
         The line is normal to the group's start-to-goal direction at
-        ``checkpoint_fraction`` of the way, taken from the sim's checkpoints (set at
-        ``reset``, from the start abstraction's centre) or else from the scenario's starts
-        and goals; it is as long as the group's goal region is wide, plus a metre.
+        ``checkpoint_fraction`` of the way, as the sim set it at ``reset`` (from the start
+        abstraction's centre); it is as long as the group's goal region is wide, plus a
+        metre.
         """
-        sc = sim.scenario
-        origin = getattr(sim, "_checkpoint_origin", None)
-        if origin is not None:
-            _, first = np.unique(np.asarray(sim.group_of), return_index=True)
-            direction = np.asarray(sim._checkpoint_direction)[first]
-            point = origin[first] + direction * np.asarray(sim._checkpoint_distance)[first,
-                                                                                     None]
-        else:
-            travel = np.asarray(sc.goals, float) - np.asarray(sc.starts, float)
-            length = np.linalg.norm(travel, axis=1)
-            direction = travel / np.maximum(length, 1e-12)[:, None]
-            point = sc.starts + sc.checkpoint_fraction * travel
+        if not isinstance(sim, WorldView):
+            sim = WorldView.of(sim, world)
+        direction = sim.checkpoint_direction
+        point = sim.checkpoint_origin + direction * sim.checkpoint_distance[:, None]
         normal = np.stack([-direction[:, 1], direction[:, 0]], axis=1)
-        regions = getattr(sim, "goal_regions", None)
-        if regions is not None:
-            half = _support(np.asarray(regions), normal) + 1.0
-        else:
-            half = np.full(len(point), 3.0 * float(np.max(sc.spreads)) + 1.0)
+        half = _support(sim.goal_regions, normal) + 1.0
         return np.stack([point - half[:, None] * normal, point + half[:, None] * normal],
                         axis=1)
 
-    def _draw_checkpoints(self, sim: SwarmSim, view: Viewport, colors: np.ndarray) -> None:
+    def _draw_checkpoints(self, sim: WorldView, view: Viewport, colors: np.ndarray) -> None:
         segments = view.to_pixels(self.checkpoint_segments(sim))
         for g, (a, b) in enumerate(segments.tolist()):
             self.pygame.draw.line(self.surface, _tint(colors[g], 0.3), a, b, 2)
 
-    def _draw_goal_markers(self, sim: SwarmSim, view: Viewport, colors: np.ndarray) -> None:
-        goals = getattr(sim, "group_goals", None)
-        goals = sim.scenario.goals if goals is None else goals
+    def _draw_goal_markers(self, sim: WorldView, view: Viewport, colors: np.ndarray) -> None:
+        goals = sim.group_goals
         size = 6
         for g, (x, y) in enumerate(view.to_pixel_indices(goals).tolist()):
             color = _shade(colors[g], 0.8)
@@ -375,19 +405,19 @@ class Renderer:
             self.pygame.draw.line(self.surface, color, (x - size, y + size),
                                   (x + size, y - size), 3)
 
-    def _draw_obstacles(self, sim: SwarmSim, view: Viewport) -> None:
+    def _draw_obstacles(self, sim: WorldView, view: Viewport) -> None:
         for poly in sim.scenario.obstacles:
             pts = view.to_pixels(np.asarray(poly, float)).tolist()
             self.pygame.draw.polygon(self.surface, OBSTACLE, pts)
             self.pygame.draw.polygon(self.surface, WALL, pts, 1)
 
-    def _draw_ellipses(self, sim: SwarmSim, view: Viewport, colors: np.ndarray) -> None:
+    def _draw_ellipses(self, sim: WorldView, view: Viewport, colors: np.ndarray) -> None:
         outlines = view.to_pixels(_ellipse_outlines(np.asarray(sim.ellipses),
                                                     self.ellipse_points))
         for g, pts in enumerate(outlines.tolist()):
             self.pygame.draw.polygon(self.surface, _shade(colors[g], 0.85), pts, 2)
 
-    def _draw_robots(self, sim: SwarmSim, view: Viewport, colors: np.ndarray) -> None:
+    def _draw_robots(self, sim: WorldView, view: Viewport, colors: np.ndarray) -> None:
         pos = np.asarray(sim.positions, dtype=np.float64)
         centres = view.to_pixel_indices(pos)
         robot_colors = colors[np.asarray(sim.group_of)]
@@ -443,14 +473,14 @@ class Renderer:
                 self._font = None
         return self._font
 
-    def _draw_text(self, sim: SwarmSim) -> None:
+    def _draw_text(self, sim: WorldView) -> None:
         font = self._get_font()
         if font is None:
             return
         sc = sim.scenario
         text = (f"{sc.name}  t = {sim.t}  ({sim.t * sc.dt:.1f} s)  "
                 f"N = {sim.n_robots}  G = {sim.n_groups}")
-        passed = self._passed_fraction(sim)
+        passed = sim.passed_fraction
         if passed is not None:
             text += f"  passed {100 * passed:.0f}%"
         try:
@@ -458,13 +488,6 @@ class Renderer:
         except Exception:  # a broken font backend must not stop rendering
             return
         self.surface.blit(label, (4, max(0, (self.margin - label.get_height()) // 2)))
-
-    @staticmethod
-    def _passed_fraction(sim: SwarmSim) -> float | None:
-        passes = getattr(getattr(sim, "tracker", None), "pass_iteration", None)
-        if passes is None or len(passes) == 0:
-            return None
-        return float(np.mean(np.asarray(passes) > 0))
 
     # --------------------------------------------------------------------- window
     def _show(self) -> None:

@@ -36,17 +36,22 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from swarm_envs import geometry
+from swarm_envs.metrics import RobotEvents
+
+if TYPE_CHECKING:
+    from swarm_envs.sim import SimStep, SwarmSim
 
 __all__ = [
     "DEFAULT_WEIGHTS",
     "GROUP_TERMS",
     "ROBOT_TERMS",
-    "begun_contacts_per_robot",
-    "group_overlap_areas",
+    "Rewards",
+    "StepRewards",
     "group_terms",
     "resolve_weights",
     "robot_terms",
@@ -96,102 +101,22 @@ def resolve_weights(weights: Mapping[str, float] | None = None) -> dict[str, flo
     return out
 
 
-def begun_contacts_per_robot(pairs: np.ndarray, previous_keys: np.ndarray, n: int
-                             ) -> tuple[np.ndarray, np.ndarray]:
-    """Contacts that began this step, counted per robot.
-
-    Parameters
-    ----------
-    pairs : (M, 2) int robot pairs in contact now (any order within a pair).
-    previous_keys : sorted unique int64 keys ``i * n + k`` (i < k) of the pairs in contact
-        at the previous step (empty at the start of an episode).
-    n : number of robots.
-
-    Returns
-    -------
-    counts : (N,) float, for each robot the number of its contacts that began this step.
-    keys : the sorted unique keys of ``pairs``, to pass as ``previous_keys`` next step.
-    """
-    if len(pairs) == 0:
-        return np.zeros(n), np.empty(0, dtype=np.int64)
-    lo = np.minimum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
-    hi = np.maximum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
-    keys = np.unique(lo * n + hi)
-    begun = keys[~np.isin(keys, previous_keys, assume_unique=True)]
-    return _begun_counts(begun, n), keys
-
-
-def _begun_counts(begun: np.ndarray, n: int) -> np.ndarray:
-    """(N,) float: how many of the begun contacts (keys ``i * n + k``) involve each
-    robot."""
-    if begun.size == 0:
-        return np.zeros(n)
-    return (np.bincount(begun // n, minlength=n)
-            + np.bincount(begun % n, minlength=n)).astype(float)
-
-
-def robot_terms(
-    distance_before: np.ndarray,
-    distance_after: np.ndarray,
-    contacts_begun: np.ndarray,
-    speeds: np.ndarray,
-    at_goal: np.ndarray,
-    arrived_before: np.ndarray,
-    slow_speed: float,
-) -> np.ndarray:
+def robot_terms(distance_before: np.ndarray, distance_after: np.ndarray,
+                events: RobotEvents) -> np.ndarray:
     """Per-robot terms, (N, 4) float64 in ``ROBOT_TERMS`` order.
 
     Parameters
     ----------
     distance_before, distance_after : (N,) distance to the own goal before and after the
         step (m).
-    contacts_begun : (N,) contacts that began this step per robot
-        (``begun_contacts_per_robot``).
-    speeds : (N,) robot speeds after the step (m/s).
-    at_goal : (N,) bool, at the goal after the step.
-    arrived_before : (N,) bool, at the goal at some earlier step of the episode.
-    slow_speed : speed below which a robot not at its goal counts as stalled (m/s).
+    events : what the step's metrics found per robot (``SimStep.events``): contacts
+        begun, slow and not at goal, first arrival.
     """
-    return _robot_terms_from_flags(distance_before, distance_after, contacts_begun,
-                                   (speeds < slow_speed) & ~at_goal, at_goal & ~arrived_before)
-
-
-def _robot_terms_from_flags(distance_before: np.ndarray, distance_after: np.ndarray,
-                            contacts_begun: np.ndarray, slow: np.ndarray, arrival: np.ndarray
-                            ) -> np.ndarray:
-    """``robot_terms`` with the stall and arrival flags already formed (the env takes
-    the stall flags the metrics tracker computed this step)."""
-    out = np.empty((len(slow), len(ROBOT_TERMS)))
+    out = np.empty((len(distance_after), len(ROBOT_TERMS)))
     np.subtract(distance_before, distance_after, out=out[:, 0])
-    out[:, 1] = contacts_begun
-    out[:, 2] = slow
-    out[:, 3] = arrival
-    return out
-
-
-def group_overlap_areas(ellipses: np.ndarray) -> np.ndarray:
-    """(G,) for each group the summed area of its intersections with the other groups'
-    ellipses (m^2); pairs whose bounding circles are apart are skipped."""
-    g = len(ellipses)
-    out = np.zeros(g)
-    if g < 2:
-        return out
-    i, k = np.triu_indices(g, k=1)
-    close = geometry.bounding_circles_overlap(ellipses[i], ellipses[k])
-    if close.any():
-        i, k = i[close], k[close]
-        return _pair_areas_per_group(g, i, k, geometry.overlap_area_batched(ellipses[i],
-                                                                            ellipses[k]))
-    return out
-
-
-def _pair_areas_per_group(g: int, i: np.ndarray, k: np.ndarray, area: np.ndarray
-                          ) -> np.ndarray:
-    """(G,) per group the summed ``area`` of the pairs ``(i, k)`` it is part of."""
-    out = np.zeros(g)
-    if len(area):
-        out += np.bincount(i, weights=area, minlength=g) + np.bincount(k, weights=area,
-                                                                      minlength=g)
+    out[:, 1] = events.contacts_begun
+    out[:, 2] = events.slow
+    out[:, 3] = events.arrived
     return out
 
 
@@ -209,7 +134,7 @@ def group_terms(
     ----------
     distance_before, distance_after : (G,) distance of the centre to the goal before and
         after the step (m).
-    overlap_areas : (G,) intersection area with the other groups (``group_overlap_areas``).
+    overlap_areas : (G,) intersection area with the other groups (``SimStep.group_overlap``).
     dt : step length (s).
     robot_rewards : (N,) the robots' weighted rewards this step.
     group_of : (N,) group of each robot.
@@ -227,3 +152,71 @@ def weighted_sum(terms: np.ndarray, names: tuple[str, ...], weights: Mapping[str
                  ) -> np.ndarray:
     """``terms @ w``: the rewards (A,) from terms (A, T) named ``names``."""
     return terms @ np.array([weights[name] for name in names])
+
+
+def _distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row norms of ``a - b`` (``np.linalg.norm(a - b, axis=1)``, the same sums)."""
+    d = a - b
+    d *= d
+    return np.sqrt(np.add(d[:, 0], d[:, 1], out=d[:, 0]))
+
+
+@dataclass(frozen=True)
+class StepRewards:
+    """The rewards of one step: weighted sums and their unweighted terms."""
+
+    robot_rewards: np.ndarray  # (B n,)
+    robot_terms: np.ndarray  # (B n, 4)
+    group_rewards: np.ndarray | None  # (B g,), or None where groups are not rewarded
+    group_terms: np.ndarray | None  # (B g, 3)
+
+
+class Rewards:
+    """The reward terms of a ``SwarmSim``'s robots and groups, step by step.
+
+    Keeps what the terms compare against (each robot's and group's distance to its goal
+    at the previous step) for every world; ``reset`` it with the worlds the sim reset.
+
+    Parameters
+    ----------
+    sim : the simulation.
+    weights : term weights (``resolve_weights``).
+    groups : whether to compute the group terms (they need the groups' distances).
+    """
+
+    def __init__(self, sim: SwarmSim, weights: Mapping[str, float], groups: bool) -> None:
+        self.sim = sim
+        self.weights = dict(weights)
+        self.groups = bool(groups)
+        self._robot_w = np.array([self.weights[t] for t in ROBOT_TERMS])
+        self._group_w = np.array([self.weights[t] for t in GROUP_TERMS])
+
+    def reset(self, worlds: np.ndarray | None = None) -> None:
+        """Start the episodes of ``worlds`` (a (B,) mask; default all) from the sim's
+        current state."""
+        sim = self.sim
+        robot = _distances(sim.robot_goals, sim.positions)
+        group = _distances(sim.group_goals, sim.ellipses[:, :2])
+        if worlds is None or worlds.all():
+            self._robot_distance, self._group_distance = robot, group
+            return
+        rows = np.repeat(worlds, sim.n_robots)
+        self._robot_distance[rows] = robot[rows]
+        groups = np.repeat(worlds, sim.n_groups)
+        self._group_distance[groups] = group[groups]
+
+    def step(self, out: SimStep) -> StepRewards:
+        """The rewards of the step the sim just took (``out`` is what it returned)."""
+        sim = self.sim
+        distance = _distances(sim.robot_goals, sim.positions)
+        r_terms = robot_terms(self._robot_distance, distance, out.events)
+        r_rewards = r_terms @ self._robot_w
+        self._robot_distance = distance
+        g_terms = g_rewards = None
+        if self.groups:
+            g_distance = _distances(sim.group_goals, sim.ellipses[:, :2])
+            g_terms = group_terms(self._group_distance, g_distance, out.group_overlap,
+                                  sim.dt, r_rewards, sim.group_of)
+            g_rewards = g_terms @ self._group_w
+            self._group_distance = g_distance
+        return StepRewards(r_rewards, r_terms, g_rewards, g_terms)

@@ -44,7 +44,8 @@ class RobotModel(Protocol):
     max_speed: float
 
     def command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
-                omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]: ...
+                omega: np.ndarray, dt: float, *, check: bool = True
+                ) -> tuple[np.ndarray, np.ndarray]: ...
 
     def control_points(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray: ...
 
@@ -156,7 +157,8 @@ class Holonomic:
         object.__setattr__(self, "max_accel", _positive("max_accel", self.max_accel))
 
     def command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
-                omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+                omega: np.ndarray, dt: float, *, check: bool = True
+                ) -> tuple[np.ndarray, np.ndarray]:
         """Velocities for the next step from the commanded accelerations.
 
         Parameters
@@ -170,6 +172,9 @@ class Holonomic:
             so that every model takes the same inputs.
         dt : float
             Step length (s).
+        check : bool
+            Validate the inputs (default). ``False`` is for callers that hand in finite
+            float64 arrays of matching shapes (the simulation); ``u`` is never modified.
 
         Returns
         -------
@@ -178,12 +183,8 @@ class Holonomic:
         omega_cmd : (N,) array
             Zeros.
         """
-        return self._command(*_inputs(u, vel, heading, omega, dt))
-
-    def _command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
-                 omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """``command`` on inputs already valid (finite float64 arrays of matching shapes,
-        as the simulation passes them); ``u`` is not modified."""
+        if check:
+            u, vel, heading, omega, dt = _inputs(u, vel, heading, omega, dt)
         accel = _clip_rows(u.copy(), self.max_accel)
         accel *= dt
         accel += vel
@@ -223,7 +224,8 @@ class Kinematic:
         object.__setattr__(self, "max_speed", _positive("max_speed", self.max_speed))
 
     def command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
-                omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+                omega: np.ndarray, dt: float, *, check: bool = True
+                ) -> tuple[np.ndarray, np.ndarray]:
         """Velocities for the next step: ``clip(u, max_speed)`` and zero turning.
 
         Parameters
@@ -240,11 +242,8 @@ class Kinematic:
         omega_cmd : (N,) array
             Zeros.
         """
-        return self._command(*_inputs(u, vel, heading, omega, dt))
-
-    def _command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
-                 omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """``command`` on inputs already valid; ``u`` is not modified."""
+        if check:
+            u, vel, heading, omega, dt = _inputs(u, vel, heading, omega, dt)
         return _clip_rows(u.copy(), self.max_speed), np.zeros(len(u))
 
     def control_points(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
@@ -302,7 +301,8 @@ class Unicycle:
             object.__setattr__(self, field, _positive(field, getattr(self, field)))
 
     def command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
-                omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+                omega: np.ndarray, dt: float, *, check: bool = True
+                ) -> tuple[np.ndarray, np.ndarray]:
         """Forward and turning speeds that move the control point as ``u`` asks.
 
         Parameters
@@ -323,11 +323,8 @@ class Unicycle:
         omega_cmd : (N,) array
             ``w``.
         """
-        return self._command(*_inputs(u, vel, heading, omega, dt))
-
-    def _command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
-                 omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """``command`` on inputs already valid; ``u`` is not modified."""
+        if check:
+            u, vel, heading, omega, dt = _inputs(u, vel, heading, omega, dt)
         cos_h, sin_h = np.cos(heading), np.sin(heading)
         b = self.offset
         vp = (vel + (b * omega)[:, None] * np.stack([-sin_h, cos_h], axis=1)

@@ -4,27 +4,40 @@
 level takes its actions from outside or from its scripted controller:
 
 - group level: ``"avoidance"`` (the paper's eq. (5)-(7)) or ``"straight"`` (eq. (7)
-  without the deviation term); an external (G, 2) group acceleration replaces it;
+  without the deviation term); an external group acceleration replaces it;
 - robot level: ``"hierarchical"`` (eq. (4): the robots follow their group's ellipse) or
   ``"flat"`` (the paper's comparison: own goals and local repulsion only); an external
-  (N, 2) command (acceleration, or velocity for the kinematic model) replaces it.
+  robot command (acceleration, or velocity for the kinematic model) replaces it.
 
 There are no PettingZoo types here; every quantity is a numpy array indexed by robot or
-by group, and a step has no Python loop over robots.
+by group, and a step has no Python loop over robots or worlds.
+
+Worlds
+------
+``SwarmSim(..., n_worlds=B)`` holds B independent copies of one scenario configuration,
+each with its own seed and episode, stepped by one call: robot ``w n + i`` is robot ``i``
+of world ``w`` (``n = n_robots``), group ``w g + j`` its group ``j`` (``g = n_groups``),
+so every per-robot array has ``B n`` rows and every per-group array ``B g``. The worlds
+share one pymunk space, their arenas tiled apart (``World``); every interaction stays
+inside a world: contacts and neighbours, eq. (4)'s grouping term, eq. (5)-(7) between
+groups, ellipse overlaps, and every metric. With the default ``n_worlds=None`` the sim is
+one world with the single-world API (numbers where a batch has (B,) arrays, one summary
+dict); ``n_worlds=1`` is the same world with the batched API.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from swarm_envs import control, geometry
-from swarm_envs.metrics import MetricsTracker, _sorted_pair_keys
+from swarm_envs.metrics import MetricsTracker, RobotEvents
 from swarm_envs.robots import make_robot_model
 from swarm_envs.scenarios import Scenario, make_scenario, place_robots
-from swarm_envs.world import World
+from swarm_envs.world import World, WorldStep
 
 ROBOT_CONTROLLERS = ("hierarchical", "flat")
 GROUP_CONTROLLERS = ("avoidance", "straight")
@@ -36,11 +49,26 @@ ABSTRACTION_MARGIN_RADII = 2.2
 
 @dataclass(frozen=True)
 class SimStep:
-    """What one step returns: the step's metrics, and whether the episode ended."""
+    """What one step returns.
 
-    metrics: dict[str, float]
-    terminated: bool
-    truncated: bool
+    Attributes
+    ----------
+    metrics : the step's metrics (``metrics.STEP_KEYS``): floats for a single-world sim,
+        (B,) arrays with a world axis.
+    terminated, truncated : whether each world's episode ended (bool, or (B,) bool).
+    events : what the metrics found per robot (contacts begun, slow, first arrivals, at
+        goal), for the reward terms (``metrics.RobotEvents``, B n rows).
+    world_step : the world's record of the step (contacts, stalls).
+    group_overlap : (B g,) each group's summed intersection area with the other groups
+        of its world after the step (m^2).
+    """
+
+    metrics: dict
+    terminated: bool | np.ndarray
+    truncated: bool | np.ndarray
+    events: RobotEvents
+    world_step: WorldStep
+    group_overlap: np.ndarray
 
 
 def check_seed(seed: object) -> int:
@@ -66,6 +94,44 @@ def action_array(name: str, value: object, shape: tuple[int, int]) -> np.ndarray
         bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
         raise ValueError(f"{name} has a non-finite value at row {bad}")
     return arr
+
+
+def world_mask(worlds: object, n_worlds: int) -> np.ndarray:
+    """(B,) bool mask of ``worlds``: None (every world), a sequence of distinct world
+    indices, or a (B,) bool mask; a ValueError naming ``worlds`` for anything else."""
+    if worlds is None:
+        return np.ones(n_worlds, dtype=bool)
+    arr = np.asarray(worlds)
+    if arr.dtype == np.bool_:
+        if arr.shape != (n_worlds,):
+            raise ValueError(f"worlds as a mask must have shape ({n_worlds},), got "
+                             f"{arr.shape}")
+        return arr.copy()
+    if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
+        raise ValueError(f"worlds must be world indices or a boolean mask, got {worlds!r}")
+    bad = (arr < 0) | (arr >= n_worlds)
+    if bad.any():
+        raise ValueError(f"worlds: index {int(arr[bad][0])} is not a world "
+                         f"(n_worlds={n_worlds})")
+    if len(np.unique(arr)) != len(arr):
+        raise ValueError(f"worlds must not repeat a world, got {arr.tolist()}")
+    mask = np.zeros(n_worlds, dtype=bool)
+    mask[arr] = True
+    return mask
+
+
+def world_seeds(seed: object, worlds: np.ndarray) -> list[int | None]:
+    """One seed per world of ``worlds`` (indices): None (fresh entropy each), an integer
+    ``s`` (world ``w`` gets ``s + w``) or a sequence of one seed per world."""
+    if seed is None:
+        return [None] * len(worlds)
+    if isinstance(seed, Sequence) or isinstance(seed, np.ndarray):
+        seeds = [check_seed(s) for s in seed]
+        if len(seeds) != len(worlds):
+            raise ValueError(f"seed: {len(seeds)} seeds for {len(worlds)} world(s)")
+        return seeds
+    base = check_seed(seed)
+    return [base + int(w) for w in worlds]
 
 
 def _support(ellipses: np.ndarray, directions: np.ndarray) -> np.ndarray:
@@ -106,23 +172,37 @@ def _inside_columns(points: np.ndarray, cols: np.ndarray) -> np.ndarray:
     x += y
     return x < 1.0
 
+
 class SwarmSim:
-    """A swarm of robots in groups, with the paper's two control levels.
+    """A swarm of robots in groups, with the paper's two control levels, in one or more
+    independent worlds.
 
     Parameters
     ----------
     scenario : a ``Scenario`` or a registered scenario name.
+    n_worlds : None (one world, single-world API) or B >= 1 worlds (see the module
+        docstring).
     robot_controller : scripted robot level, ``"hierarchical"`` or ``"flat"``.
     group_controller : scripted group level, ``"avoidance"`` or ``"straight"``.
     hierarchical, group, flat : gain overrides (dataclasses of ``control`` or dicts of
         their fields) on top of the scenario's defaults.
     **scenario_kwargs : keyword arguments of the named scenario.
+
+    Attributes
+    ----------
+    n_robots, n_groups : robots and groups per world.
+    n_worlds : B (1 for a single-world sim).
+    group_of : (B n,) the global group (``w g + j``) of each robot.
+    positions, velocities, headings : the robots' state (B n rows, each world's frame).
+    ellipses, group_velocities, group_goals, goal_regions : per group (B g rows).
+    robot_goals : (B n, 2) the flat baseline's goals (start offsets carried to the goal).
     """
 
     def __init__(
         self,
         scenario: Scenario | str = "headon",
         *,
+        n_worlds: int | None = None,
         robot_controller: str = "hierarchical",
         group_controller: str = "avoidance",
         hierarchical: control.HierarchicalGains | dict | None = None,
@@ -132,9 +212,15 @@ class SwarmSim:
     ) -> None:
         if isinstance(scenario, str):
             scenario = make_scenario(scenario, **scenario_kwargs)
+        elif not isinstance(scenario, Scenario):
+            raise TypeError(f"scenario must be a scenario name or a Scenario, got "
+                            f"{type(scenario).__name__} {scenario!r}")
         elif scenario_kwargs:
             raise ValueError("scenario keyword arguments need a scenario name, "
                              f"got a Scenario and {sorted(scenario_kwargs)}")
+        if n_worlds is not None and (isinstance(n_worlds, (bool, np.bool_)) or not isinstance(
+                n_worlds, (int, np.integer)) or n_worlds < 1):
+            raise ValueError(f"n_worlds must be None or an integer >= 1, got {n_worlds!r}")
         if robot_controller not in ROBOT_CONTROLLERS:
             raise ValueError(f"unknown robot_controller {robot_controller!r}; "
                              f"valid: {', '.join(ROBOT_CONTROLLERS)}")
@@ -142,6 +228,8 @@ class SwarmSim:
             raise ValueError(f"unknown group_controller {group_controller!r}; "
                              f"valid: {', '.join(GROUP_CONTROLLERS)}")
         self.scenario = scenario
+        self.batched = n_worlds is not None
+        self.n_worlds = 1 if n_worlds is None else int(n_worlds)
         self.robot_controller = robot_controller
         self.group_controller = group_controller
         self.hierarchical_gains = control.resolve_gains(scenario.hierarchical, hierarchical,
@@ -151,28 +239,30 @@ class SwarmSim:
 
         self.model = make_robot_model(scenario.robot_model, **scenario.model_params)
         self.damping = self.model.input_kind == "acceleration"
-        # the holonomic and kinematic models steer the body centres themselves (no offset
-        # point): their control points and velocities are the world's arrays
-        self._steers_centres = float(getattr(self.model, "offset", 0.0)) == 0.0
-        self.n_robots = scenario.n_robots
-        self.n_groups = scenario.n_groups
-        self.group_of = scenario.group_of
+        #: the holonomic and kinematic models steer the body centres themselves (no
+        #: offset point): their control points and velocities are the world's arrays
+        self.steers_centres = float(getattr(self.model, "offset", 0.0)) == 0.0
+        b = self.n_worlds
+        self.n_robots = n = scenario.n_robots
+        self.n_groups = g = scenario.n_groups
         self.radius = scenario.robot_radius
         self.dt = scenario.dt
         self.group_max_speed = self.group_gains.speed_ratio * scenario.max_speed
+        self.group_of = (np.arange(b)[:, None] * g + scenario.group_of).ravel()
+        self.world_of_robot = np.repeat(np.arange(b), n)
+        self.world_of_group = np.repeat(np.arange(b), g)
+        # the group pairs that interact: those within each world
+        i, j = np.triu_indices(g, k=1)
+        offset = (np.arange(b) * g)[:, None]
+        self.group_pairs = ((offset + i).ravel(), (offset + j).ravel())
         self.world = World(scenario.robot_radius, scenario.arena, scenario.obstacles,
-                           contact=scenario.contact, dt=scenario.dt)
-        self.tracker = MetricsTracker(self.group_of, self.n_groups, scenario.dt,
-                                      scenario.max_speed, scenario.robot_radius)
-        self._pair_i, self._pair_k = np.triu_indices(self.n_groups, k=1)
-        self._no_pairs = (np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp), np.empty(0))
-        # the models' unchecked command: the step hands them its own float64 arrays
-        self._command = getattr(self.model, "_command", self.model.command)
-        self._last_overlap: tuple[np.ndarray, ...] | None = None
+                           contact=scenario.contact, dt=scenario.dt, n_worlds=b)
+        self.tracker = MetricsTracker(scenario.group_of, g, scenario.dt, scenario.max_speed,
+                                      scenario.robot_radius, n_worlds=b)
+        self._steps = np.zeros(b, dtype=np.int64)
         self._pairs_cache: tuple | None = None
-        # columns of the own ellipses and the goal regions (see _inside_table)
-        self._inside_src: np.ndarray | None = None
-        self.t = 0
+        self._state = 0  # counts the states the sim has been in: the caches' key
+        self._inside_cols: np.ndarray | None = None
 
     # ------------------------------------------------------------------ state
     @property
@@ -187,126 +277,181 @@ class SwarmSim:
     def headings(self) -> np.ndarray:
         return self.world.headings
 
+    @property
+    def t(self) -> int | np.ndarray:
+        """Steps since each world's reset: an int for a single-world sim, a (B,) array
+        (a copy) with a world axis."""
+        return self._steps.copy() if self.batched else int(self._steps[0])
+
     def control_points(self) -> tuple[np.ndarray, np.ndarray]:
-        """The points the controllers steer and their velocities, (N, 2) each."""
+        """The points the controllers steer and their velocities, (B n, 2) each: for the
+        holonomic and kinematic models the world's own (read-only) arrays of the body
+        centres, for the unicycle new arrays of its offset points."""
         w = self.world
+        if self.steers_centres:
+            return w.positions, w.velocities
         return (self.model.control_points(w.positions, w.headings),
                 self.model.control_velocities(w.velocities, w.headings,
                                               w.angular_velocities))
 
     # ------------------------------------------------------------------ reset
-    def reset(self, seed: int | None = None) -> None:
+    def reset(self, seed: object = None, worlds: object = None) -> None:
         """Place the robots, compute the groups' abstractions, clear the metrics.
 
-        ``seed`` is a non-negative integer (or None for fresh entropy); anything else is a
-        ValueError naming it, and the simulation is left as it was."""
-        sc = self.scenario
-        rng = np.random.default_rng(None if seed is None else check_seed(seed))
-        positions = place_robots(sc, rng)
-        travel = sc.goals - sc.starts
-        headings = np.arctan2(travel[:, 1], travel[:, 0])[self.group_of]
-        self.world.reset(positions, headings)
-        self.ellipses = geometry.abstraction_from_points(
-            positions, self.group_of, self.n_groups, margin=ABSTRACTION_MARGIN_RADII * self.radius,
-            circular=sc.circular_groups)
-        self.group_velocities = np.zeros((self.n_groups, 2))
-        self.group_goals = sc.goals.copy()
-        centres = self.ellipses[:, :2]
-        # the flat baseline keeps the formation: start offsets carried to the group goal
-        self.robot_goals = positions - centres[self.group_of] + self.group_goals[self.group_of]
-        if sc.goal_radius is not None:
-            self.goal_regions = np.zeros((self.n_groups, 5))
-            self.goal_regions[:, :2] = self.group_goals
-            self.goal_regions[:, 3:] = sc.goal_radius
+        Parameters
+        ----------
+        seed : a non-negative integer, or None for fresh entropy. With a world axis:
+            an integer ``s`` gives world ``w`` the seed ``s + w``, and a sequence gives
+            one seed per reset world.
+        worlds : with a world axis, the worlds to reset (indices or a (B,) bool mask;
+            default all); every other world is left bit for bit as it was.
+
+        A bad argument is a ValueError naming it, and the simulation is left as it was.
+        """
+        if not self.batched and worlds is not None:
+            raise ValueError("worlds: a single-world sim resets its one world (use "
+                             "n_worlds=... for a batch)")
+        mask = world_mask(worlds, self.n_worlds)
+        chosen = np.flatnonzero(mask)
+        if not chosen.size:
+            return
+        if self.batched:
+            seeds = world_seeds(seed, chosen)
         else:
-            self.goal_regions = self.ellipses.copy()
-            self.goal_regions[:, :2] = self.group_goals
-            self.goal_regions[:, 3:] += self.radius
-        direction = self.group_goals - centres
+            seeds = [None if seed is None else check_seed(seed)]
+        sc = self.scenario
+        positions = np.concatenate([place_robots(sc, np.random.default_rng(s))
+                                    for s in seeds])
+        travel = sc.goals - sc.starts
+        headings = np.tile(np.arctan2(travel[:, 1], travel[:, 0])[sc.group_of], len(chosen))
+        every = len(chosen) == self.n_worlds
+        self.world.reset(positions, headings, worlds=None if every else chosen)
+
+        n, g = self.n_robots, self.n_groups
+        rows = np.repeat(mask, n)
+        groups = np.repeat(mask, g)
+        labels = np.repeat(np.arange(len(chosen)), n) * g + np.tile(sc.group_of, len(chosen))
+        ellipses = geometry.abstraction_from_points(
+            positions, labels, len(chosen) * g, margin=ABSTRACTION_MARGIN_RADII * self.radius,
+            circular=sc.circular_groups)
+        goals = np.tile(sc.goals, (len(chosen), 1))
+        centres = ellipses[:, :2]
+        # the flat baseline keeps the formation: start offsets carried to the group goal
+        robot_goals = positions - centres[labels] + goals[labels]
+        if sc.goal_radius is not None:
+            regions = np.zeros((len(ellipses), 5))
+            regions[:, :2] = goals
+            regions[:, 3:] = sc.goal_radius
+        else:
+            regions = ellipses.copy()
+            regions[:, :2] = goals
+            regions[:, 3:] += self.radius
+        direction = goals - centres
         length = np.linalg.norm(direction, axis=1)
         unit = direction / np.maximum(length, 1e-12)[:, None]
         # the line lies at checkpoint_fraction of the way, or before the goal region where
         # that reaches further back, so that no robot can arrive without passing it
-        reach = _support(self.goal_regions, -unit) + self.radius
-        self.checkpoint_distance = np.minimum(sc.checkpoint_fraction * length, length - reach)
-        self.checkpoint_origin = centres
-        self.checkpoint_direction = unit
-        self._checkpoint_origin = centres[self.group_of]
-        self._checkpoint_direction = unit[self.group_of]
-        self._checkpoint_distance = self.checkpoint_distance[self.group_of]
-        self._inside_src = None
-        self._pairs_cache = None
-        self.tracker.reset()
+        reach = _support(regions, -unit) + self.radius
+        distance = np.minimum(sc.checkpoint_fraction * length, length - reach)
+        fresh = {
+            "ellipses": (groups, ellipses), "start_ellipses": (groups, ellipses),
+            "group_velocities": (groups, np.zeros((len(ellipses), 2))),
+            "group_goals": (groups, goals), "goal_regions": (groups, regions),
+            "checkpoint_origin": (groups, centres), "checkpoint_direction": (groups, unit),
+            "checkpoint_distance": (groups, distance), "robot_goals": (rows, robot_goals),
+        }
+        for name, (where, value) in fresh.items():
+            if every:
+                new = np.array(value)
+            else:
+                new = np.array(getattr(self, name))
+                new[where] = value
+            setattr(self, name, new)
+        g_of = self.group_of
+        self._checkpoint_origin = self.checkpoint_origin[g_of]
+        self._checkpoint_direction = self.checkpoint_direction[g_of]
+        self._checkpoint_distance = self.checkpoint_distance[g_of]
+        self._inside_cols = None
+        self.tracker.reset(worlds=mask)
+        self._steps[mask] = 0
+        self._state += 1
         self.last_world_step = None
         self.last_at_goal = self.at_goal()
-        self.t = 0
-        self.last_metrics = self._start_metrics()
 
-    def _start_metrics(self) -> dict[str, float]:
+    def reset_metrics(self) -> dict:
         """The step metrics (``metrics.STEP_KEYS``) of the state just after a reset, as
         the first step would report them for a state it found: nothing has begun,
-        arrived, moved or been blocked yet, and robots at rest count as slow."""
+        arrived, moved or been blocked yet, and robots at rest count as slow. Floats for
+        a single-world sim, (B,) arrays with a world axis (meaningful for the worlds just
+        reset)."""
         pos = self.world.positions
-        n = self.n_robots
+        b, n = self.n_worlds, self.n_robots
         own, at_goal = self._inside_own_and_goal(pos)
         rel = (pos - self._checkpoint_origin) * self._checkpoint_direction
         passed = rel[:, 0] + rel[:, 1] >= self._checkpoint_distance
         contacts = self.world.neighbor_pairs(2 * self.radius + self.world.contact_tolerance)
-        n_at_goal = int(np.count_nonzero(at_goal))
-        return {
-            "passed_fraction": int(np.count_nonzero(passed)) / n,
+
+        def count(flags: np.ndarray) -> np.ndarray:
+            return np.count_nonzero(flags.reshape(b, n), axis=1)
+
+        n_at_goal = count(at_goal)
+        zeros = np.zeros(b)
+        values = {
+            "passed_fraction": count(passed) / n,
             "at_goal_fraction": n_at_goal / n,
-            "cohesion": int(np.count_nonzero(own)) / n,
-            "contacts_begun": 0.0,
-            "intergroup_contacts_begun": 0.0,
-            "contacts": float(len(contacts)),
-            "min_clearance": self._min_gap(pos, self._neighbor_pairs(), contacts),
-            "overlap_area": self._overlap_area(),
+            "cohesion": count(own) / n,
+            "contacts_begun": zeros,
+            "intergroup_contacts_begun": zeros,
+            "contacts": np.bincount(contacts[:, 0] // n, minlength=b).astype(float),
+            "min_clearance": self._min_gaps(pos, self.neighbor_pairs(), contacts),
+            "overlap_area": self._overlap()[0],
             "stall_fraction": (n - n_at_goal) / n,
-            "blocked_fraction": 0.0,
-            "mean_accel": 0.0,
-            "arrivals": 0.0,
+            "blocked_fraction": zeros,
+            "mean_accel": zeros,
+            "arrivals": zeros,
         }
+        if self.batched:
+            return values
+        return {k: float(v[0]) for k, v in values.items()}
 
     # ------------------------------------------------------------------- step
     def scripted_group_actions(self, controller: str | None = None,
                                gains: control.GroupGains | None = None) -> np.ndarray:
-        """(G, 2) group accelerations of a scripted group level (eq. (7)); by default the
-        sim's own ``group_controller`` and gains."""
+        """(B g, 2) group accelerations of a scripted group level (eq. (7)); by default
+        the sim's own ``group_controller`` and gains."""
         controller = controller or self.group_controller
         gains = gains or self.group_gains
         if controller == "straight" and gains.avoidance:
             gains = control.replace_gains(gains, avoidance=False)
         return control.group_control(self.ellipses, self.group_velocities, self.group_goals,
-                                     gains)
-
-    def neighbor_pairs(self, delta: float | None = None) -> np.ndarray:
-        """Robot pairs whose control points' surface gap is within the local repulsion's
-        sensing range ``delta`` (default: that of the sim's robot controller): the
-        spatial index. Control points ahead of the body (the unicycle's offset point) can
-        be up to twice the offset closer than the bodies, so the body search is widened
-        by that much and filtered on the control points.
-
-        Returns a fresh (M, 2) array; the search itself runs once per state (the step
-        and the robot observations share it, see ``_neighbor_pairs``)."""
-        return self._neighbor_pairs(delta).copy()
+                                     gains, self.group_pairs)
 
     def _default_delta(self) -> float:
         return (self.flat_gains if self.robot_controller == "flat"
                 else self.hierarchical_gains).repulsion.delta
 
-    def _neighbor_pairs(self, delta: float | None = None) -> np.ndarray:
-        """``neighbor_pairs`` as a read-only array cached for the current state: the
-        observations after a step search the same pairs the next step's controller and
-        clearance use (the world's positions and headings are fresh arrays after every
-        step and reset, so their identity names the state)."""
+    @property
+    def sensing_range(self) -> float:
+        """``delta + 2 r`` of the sim's robot controller: the centre-to-centre range of
+        its local repulsion (the paper's N_i), the range of ``neighbor_pairs()``."""
+        return self._default_delta() + 2.0 * self.radius
+
+    def neighbor_pairs(self, delta: float | None = None) -> np.ndarray:
+        """Robot pairs (of one world) whose control points' surface gap is within the
+        local repulsion's sensing range ``delta`` (default: that of the sim's robot
+        controller): the spatial index. Control points ahead of the body (the unicycle's
+        offset point) can be up to twice the offset closer than the bodies, so the body
+        search is widened by that much and filtered on the control points.
+
+        Returns a read-only (M, 2) array, rows ``(i, k)``, ``i < k``, sorted; the search
+        runs once per state and range (the step's controller and the observations after
+        it share it)."""
         if delta is None:
             delta = self._default_delta()
-        w = self.world
         cache = self._pairs_cache
-        if (cache is not None and cache[0] == delta and cache[1] is w.positions
-                and cache[2] is w.headings):
-            return cache[3]
+        if cache is not None and cache[0] == delta and cache[1] == self._state:
+            return cache[2]
+        w = self.world
         reach = delta + 2.0 * self.radius
         offset = float(getattr(self.model, "offset", 0.0))
         pairs = w.neighbor_pairs(reach + 2.0 * offset)
@@ -314,18 +459,18 @@ class SwarmSim:
             points = self.model.control_points(w.positions, w.headings)
             d = points[pairs[:, 0]] - points[pairs[:, 1]]
             pairs = pairs[np.hypot(d[:, 0], d[:, 1]) < reach]
-        if pairs.flags.writeable:
-            pairs = pairs.copy() if pairs.base is not None else pairs
-            pairs.flags.writeable = False
-        self._pairs_cache = (delta, w.positions, w.headings, pairs)
+        if pairs.base is not None:
+            pairs = pairs.copy()
+        pairs.flags.writeable = False
+        self._pairs_cache = (delta, self._state, pairs)
         return pairs
 
-    def _control_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """``control_points()`` without the copies when the control points are the body
-        centres (the world's read-only arrays)."""
-        if self._steers_centres:
-            return self.world.positions, self.world.velocities
-        return self.control_points()
+    def nearest_robots(self, k: int, max_distance: float) -> np.ndarray:
+        """(B n, k) indices of each robot's k nearest other robots of its world by their
+        control points, within ``max_distance`` (centre to centre), nearest first;
+        ``B n`` where there are fewer."""
+        points = None if self.steers_centres else self.control_points()[0]
+        return self.world.nearest(k, max_distance, points)
 
     def scripted_robot_actions(
         self,
@@ -333,144 +478,173 @@ class SwarmSim:
         controller: str | None = None,
         gains: control.HierarchicalGains | control.FlatGains | None = None,
     ) -> np.ndarray:
-        """(N, 2) robot commands of a scripted robot level (eq. (4) or the flat one); by
+        """(B n, 2) robot commands of a scripted robot level (eq. (4) or the flat one); by
         default the sim's own ``robot_controller`` and gains."""
         controller = controller or self.robot_controller
         if gains is None:
             gains = self.flat_gains if controller == "flat" else self.hierarchical_gains
-        points, velocities = self._control_state()
+        points, velocities = self.control_points()
         if pairs is None:
-            pairs = self._neighbor_pairs(gains.repulsion.delta)
+            pairs = self.neighbor_pairs(gains.repulsion.delta)
         if controller == "flat":
             return control.flat_robot_control(points, velocities, self.robot_goals, pairs,
                                               self.radius, gains, self.damping)
         return control.hierarchical_robot_control(
             points, velocities, self.group_of, self.ellipses, self.group_velocities, pairs,
-            self.radius, gains, self.damping)
+            self.radius, gains, self.damping, self.n_groups)
 
     def step(self, robot_actions: np.ndarray | None = None,
-             group_actions: np.ndarray | None = None) -> SimStep:
-        """Advance one step of ``dt``; either level may be driven from outside.
+             group_actions: np.ndarray | None = None,
+             shape_actions: np.ndarray | None = None, *, check: bool = True) -> SimStep:
+        """Advance every world one step of ``dt``; either level may be driven from
+        outside.
 
-        Actions are validated before anything changes (shape, dtype, finiteness).
+        Parameters
+        ----------
+        robot_actions : (B n, 2) robot commands (accelerations, velocities for the
+            kinematic model), or None for the scripted robot level.
+        group_actions : (B g, 2) group accelerations, or None for the scripted group level.
+        shape_actions : (B g, 3) shape control in [-1, 1] (rotation, stretch of each
+            semi-axis; ``control.shape_step``), applied before the groups move; or None.
+        check : validate the actions (shape, dtype, finiteness) before anything changes
+            (default). ``False`` is for callers that hand in float64 arrays of the right
+            shapes they built and checked themselves (the envs); nothing of them is kept.
         """
         if not hasattr(self, "ellipses"):
             raise RuntimeError("SwarmSim.step called before reset()")
-        if robot_actions is not None:
-            robot_actions = action_array("robot_actions", robot_actions, (self.n_robots, 2))
-        if group_actions is not None:
-            group_actions = action_array("group_actions", group_actions, (self.n_groups, 2))
-        return self._step(robot_actions, group_actions)
-
-    def _step(self, robot_actions: np.ndarray | None, group_actions: np.ndarray | None
-              ) -> SimStep:
-        """``step`` on actions already valid: float64 arrays of the right shapes, finite
-        (``action_array``'s output, or the env's own validated arrays)."""
+        b = self.n_worlds
+        if check:
+            if robot_actions is not None:
+                robot_actions = action_array("robot_actions", robot_actions,
+                                             (b * self.n_robots, 2))
+            if group_actions is not None:
+                group_actions = action_array("group_actions", group_actions,
+                                             (b * self.n_groups, 2))
+            if shape_actions is not None:
+                shape_actions = action_array("shape_actions", shape_actions,
+                                             (b * self.n_groups, 3))
         # both levels act on the same observed state, as an external policy does
-        pairs = self._neighbor_pairs()
+        pairs = self.neighbor_pairs()
         u_groups = self.scripted_group_actions() if group_actions is None else group_actions
         u_robots = (self.scripted_robot_actions(pairs) if robot_actions is None
                     else robot_actions)
+        ellipses = self.ellipses
+        if shape_actions is not None:
+            ellipses = control.shape_step(ellipses, self.start_ellipses, shape_actions,
+                                          self.dt)
         self.ellipses, self.group_velocities = control.integrate_groups(
-            self.ellipses, self.group_velocities, u_groups, self.group_max_speed, self.dt,
+            ellipses, self.group_velocities, u_groups, self.group_max_speed, self.dt,
             self.group_gains.max_accel)
         w = self.world
-        vel_cmd, omega_cmd = self._command(u_robots, w.velocities, w.headings,
-                                           w.angular_velocities, self.dt)
-        result = w.step(vel_cmd, omega_cmd)
+        vel_cmd, omega_cmd = self.model.command(u_robots, w.velocities, w.headings,
+                                                w.angular_velocities, self.dt, check=False)
+        result = w.step(vel_cmd, omega_cmd, check=False)
         self.last_world_step = result
-        self.t += 1
-        metrics = self._measure(result, pairs)
+        self._steps += 1
+        self._state += 1
+        metrics, overlap = self._measure(result, pairs)
         terminated = metrics["at_goal_fraction"] >= 1.0
-        truncated = (not terminated) and self.t >= self.scenario.max_cycles
-        return SimStep(metrics, terminated, truncated)
+        truncated = ~terminated & (self._steps >= self.scenario.max_cycles)
+        if not self.batched:
+            metrics = {k: float(v[0]) for k, v in metrics.items()}
+            terminated, truncated = bool(terminated[0]), bool(truncated[0])
+        return SimStep(metrics, terminated, truncated, self.tracker.events, result, overlap)
 
     # ---------------------------------------------------------------- metrics
-    def _overlap_area(self) -> float:
-        """Sum of the pairwise intersection areas of the groups' ellipses now; the
-        ellipses, pairs and areas are kept as ``_last_overlap`` for the groups' rewards.
-        (``overlap_area_batched`` itself skips pairs whose bounding circles are apart.)"""
+    def _overlap(self) -> tuple[np.ndarray, np.ndarray]:
+        """(B,) summed pairwise intersection area of each world's ellipses now, and (B g,)
+        each group's share of it (its pairs' areas; ``overlap_area_batched`` itself skips
+        pairs whose bounding circles are apart)."""
         e = self.ellipses
-        if self.n_groups < 2:
-            self._last_overlap = (e, *self._no_pairs)
-            return 0.0
-        area = geometry.overlap_area_batched(e[self._pair_i], e[self._pair_k])
-        self._last_overlap = (e, self._pair_i, self._pair_k, area)
-        return float(area.sum())
+        b, g = self.n_worlds, self.n_groups
+        if g < 2:
+            return np.zeros(b), np.zeros(b * g)
+        i, j = self.group_pairs
+        area = geometry.overlap_area_batched(e[i], e[j])
+        per_group = (np.bincount(i, weights=area, minlength=b * g)
+                     + np.bincount(j, weights=area, minlength=b * g))
+        pairs_per_world = len(i) // b
+        if b == 1:
+            return np.array([float(area.sum())]), per_group
+        return np.add.reduce(area.reshape(b, pairs_per_world), axis=1), per_group
 
-    def _measure(self, result, pairs: np.ndarray) -> dict[str, float]:
-        """The step's metrics from the state after the step and the pre-step neighbour
-        ``pairs``, handed to the tracker without its validation (the arrays are built
-        here, from the world's own)."""
+    def _measure(self, result: WorldStep, pairs: np.ndarray
+                 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The step's per-world metrics from the state after the step and the pre-step
+        neighbour ``pairs``, and each group's overlap area."""
         w = self.world
         pos = w.positions
-        inside = self._inside_own_and_goal(pos)
-        self.last_at_goal = at_goal = inside[1]
+        inside, at_goal = self._inside_own_and_goal(pos)
+        self.last_at_goal = at_goal
         contacts = result.contact_pairs
         # The pre-step neighbour pairs plus the pairs now in contact hold the closest pair
         # whenever its gap is below delta - 2 v_max dt or below the contact tolerance.
-        clearance = self._min_gap(pos, pairs, contacts)
-        n_inside = int(np.count_nonzero(inside[0]))
-        passed = None  # once every robot has passed, the tracker's latches need no flags
-        if self.tracker._n_passed < self.n_robots:
-            # checkpoint_passed: dot(position - origin, direction) >= distance
-            rel = pos - self._checkpoint_origin
-            rel *= self._checkpoint_direction
-            passed = np.add(rel[:, 0], rel[:, 1]) >= self._checkpoint_distance
-        return self.tracker._record(
-            w.velocities, passed, at_goal, n_inside, _sorted_pair_keys(contacts, self.n_robots),
-            result.stalled, self._overlap_area(), clearance)
-
-    def _inside_table(self) -> np.ndarray:
-        """(6, 2G) columns of the groups' ellipses (first G, filled by the caller) and
-        of their goal regions (last G: fixed for the episode, so their trig is done once
-        per ``goal_regions`` array)."""
-        regions = self.goal_regions
-        if self._inside_src is not regions:
-            g = self.n_groups
-            self._inside_cols = np.empty((6, 2 * g))
-            _fill_ellipse_columns(self._inside_cols[:, g:], regions)
-            self._inside_index = np.stack([self.group_of, self.group_of + g])
-            self._inside_src = regions
-        return self._inside_cols
+        clearance = self._min_gaps(pos, pairs, contacts)
+        # checkpoint_passed: dot(position - origin, direction) >= distance
+        rel = pos - self._checkpoint_origin
+        rel *= self._checkpoint_direction
+        passed = np.add(rel[:, 0], rel[:, 1]) >= self._checkpoint_distance
+        area, per_group = self._overlap()
+        metrics = self.tracker.update(
+            velocities=w.velocities, passed=passed, at_goal=at_goal, inside_own=inside,
+            contact_pairs=contacts, stalled=result.stalled, overlap_area=area,
+            clearance=clearance, check=False)
+        return metrics, per_group
 
     def _inside_own_and_goal(self, pos: np.ndarray) -> np.ndarray:
-        """(2, N): row 0 whether each robot is inside its own group's ellipse, row 1
+        """(2, B n): row 0 whether each robot is inside its own group's ellipse, row 1
         whether it is inside its goal region (``at_goal``): both tests in one pass over
-        the columns of ``_inside_table``, gathered by a (2, N) index."""
-        table = self._inside_table()
-        _fill_ellipse_columns(table[:, :self.n_groups], self.ellipses)
+        (6, 2 B g) columns of the ellipses and the goal regions (these fixed between
+        resets, their trig done once), gathered by a (2, B n) index."""
+        m = self.n_worlds * self.n_groups
+        if self._inside_cols is None:
+            self._inside_cols = np.empty((6, 2 * m))
+            _fill_ellipse_columns(self._inside_cols[:, m:], self.goal_regions)
+            self._inside_index = np.stack([self.group_of, self.group_of + m])
+        table = self._inside_cols
+        _fill_ellipse_columns(table[:, :m], self.ellipses)
         return _inside_columns(pos, table.take(self._inside_index, axis=1))
 
-    def _min_gap(self, pos: np.ndarray, *pair_lists: np.ndarray) -> float:
-        """Smallest surface gap (centre distance - 2 r) over the rows of ``pair_lists``,
-        ``inf`` if there are none: the squared distances from 1-D gathers of x and y
-        (much cheaper than gathering rows), one square root at the end."""
+    def _min_gaps(self, pos: np.ndarray, *pair_lists: np.ndarray) -> np.ndarray:
+        """(B,) smallest surface gap (centre distance - 2 r) of each world over the rows of
+        ``pair_lists``, ``inf`` where there are none: the squared distances from 1-D
+        gathers of x and y (much cheaper than gathering rows), one square root at the
+        end."""
+        b = self.n_worlds
+        out = np.full(b, math.inf)
         lists = [p for p in pair_lists if len(p)]
         if not lists:
-            return math.inf
+            return out
         pairs = lists[0] if len(lists) == 1 else np.concatenate(lists)
         d2 = geometry.squared_pair_distances(pos, pairs[:, 0], pairs[:, 1])
         # sqrt and - 2 r are monotone: the same as min over norm(...) - 2 r
-        return math.sqrt(float(d2.min())) - 2 * self.radius
+        if b == 1:
+            out[0] = float(d2.min())
+        else:
+            np.minimum.at(out, pairs[:, 0] // self.n_robots, d2)
+        return np.sqrt(out) - 2 * self.radius
 
     def at_goal(self) -> np.ndarray:
-        """(N,) True for robots inside their group's goal region."""
-        table = self._inside_table()
-        return _inside_columns(self.world.positions, table.take(self._inside_index[1], axis=1))
+        """(B n,) True for robots inside their group's goal region."""
+        return self._inside_own_and_goal(self.world.positions)[1]
 
-    def summary(self) -> dict:
-        """Episode metrics so far (see ``metrics.MetricsTracker.summary``)."""
-        return self.tracker.summary()
+    def summary(self, world: int | None = None) -> dict | list[dict]:
+        """Episode metrics so far (see ``metrics.MetricsTracker.summary``): one dict for
+        a single-world sim or for world ``world``, else one per world."""
+        if not self.batched and world is None:
+            world = 0
+        return self.tracker.summary(world)
 
 
 def run_episode(sim: SwarmSim, seed: int | None = None, *, until: str = "passed",
                 max_steps: int | None = None) -> dict:
-    """Reset and run the scripted levels until every robot has passed its checkpoint
-    (``until="passed"``, the paper's time measure), or until the episode ends
-    (``until="end"``); returns the episode summary."""
+    """Reset a single-world sim and run the scripted levels until every robot has
+    passed its checkpoint (``until="passed"``, the paper's time measure), or until the
+    episode ends (``until="end"``); returns the episode summary."""
     if until not in ("passed", "end"):
         raise ValueError(f"until must be 'passed' or 'end', got {until!r}")
+    if sim.batched:
+        raise ValueError("run_episode plays one world: use a sim without n_worlds")
     sim.reset(seed)
     limit = sim.scenario.max_cycles if max_steps is None else max_steps
     for _ in range(limit):

@@ -1,9 +1,11 @@
 """The stable-baselines3 face of ``swarm_envs``: a ``VecEnv`` with one slot per agent.
 
 ``SwarmVecEnv(scenario, control, n_worlds, seed, **env_kwargs)`` runs ``n_worlds``
-independent worlds (each a ``SwarmEnv``) and exposes every robot (``control="robots"``)
-or every group (``control="groups"``) of every world as one slot of a stable-baselines3
-``VecEnv``: one policy is shared by all agents of that kind (parameter sharing).
+independent worlds and exposes every robot (``control="robots"``) or every group
+(``control="groups"``) of every world as one slot of a stable-baselines3 ``VecEnv``: one
+policy is shared by all agents of that kind (parameter sharing). The worlds are one
+batched simulation (``swarm_envs.batched.BatchedSwarmEnv``, with auto-reset), stepped by
+one call whatever their number.
 
 Slot layout
 -----------
@@ -25,7 +27,8 @@ once), and in ``infos[i]`` for each of its slots:
 - ``"episode_metrics"``: the episode's ``SwarmSim.summary()`` (one dict per world,
   shared by its slots; undefined values as ``None``, ``metrics.undefined_as_none``);
 - ``"episode_seed"``: the seed of the finished episode, so that
-  ``parallel_env(...).reset(seed=infos[i]["episode_seed"])`` replays it.
+  ``parallel_env(...).reset(seed=infos[i]["episode_seed"])`` replays it (up to the
+  contact solver's order, see above).
 
 Other steps return empty info dicts (one per slot; no per-step reward terms or metrics,
 to keep the loop lean: use the PettingZoo env for those).
@@ -45,10 +48,11 @@ from fresh OS entropy at its first reset.
 
 The step path
 -------------
-Each world steps through ``SwarmEnv.step_arrays``, the array path under the PettingZoo
+The slots' actions go to the batched face's array step, the one under the PettingZoo
 env's dict ``step``: the same simulation step, reward terms and observations, with no
 dicts. ``tests/test_vector.py`` checks that rewards, observations and episode ends equal
-those of the PettingZoo env for the same seed and actions.
+those of the PettingZoo env for the same seed and actions (exactly in a lone world;
+within pymunk's contact solver order in a batch, see ``swarm_envs.world``).
 
 This module imports stable-baselines3 (and with it torch); ``import swarm_envs`` does not
 import it.
@@ -67,35 +71,13 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
-from swarm_envs.env import SwarmEnv, clip_unit_box
+from swarm_envs.batched import BatchedSwarmEnv, clip_unit_box, episode_seed
 from swarm_envs.sim import check_seed
 
 __all__ = ["VECTOR_CONTROLS", "SwarmVecEnv", "episode_seed"]
 
 #: The control modes a ``SwarmVecEnv`` supports (one agent kind, one pair of spaces).
 VECTOR_CONTROLS: tuple[str, ...] = ("groups", "robots")
-
-_SEED_BOUND = 2**63 - 1
-
-
-def episode_seed(base: int, k: int) -> int:
-    """The seed of episode ``k`` of a world whose reset seed is ``base``.
-
-    Parameters
-    ----------
-    base : the world's seed (``s + w`` for world ``w`` of a VecEnv seeded with ``s``).
-    k : the episode index since that reset (0 for the first episode).
-
-    Returns
-    -------
-    int
-        ``base`` for ``k = 0``; otherwise a non-negative 63-bit integer derived from
-        ``numpy.random.SeedSequence([base, k])``.
-    """
-    if k == 0:
-        return int(base)
-    hi, lo = np.random.SeedSequence([int(base), int(k)]).generate_state(2, np.uint32)
-    return ((int(hi) << 32) | int(lo)) & _SEED_BOUND
 
 
 class SwarmVecEnv(VecEnv):
@@ -112,12 +94,12 @@ class SwarmVecEnv(VecEnv):
     n_worlds : number of independent worlds (>= 1).
     seed : if given, ``seed(seed)`` is applied for the first ``reset()`` (world ``w``
         gets ``seed + w``).
-    **env_kwargs : keyword arguments of ``SwarmEnv`` (``max_cycles``, ``reward_weights``,
-        ``render_mode``, ``n_robots``, ...), the same for every world.
+    **env_kwargs : keyword arguments of ``BatchedSwarmEnv`` (``max_cycles``,
+        ``reward_weights``, ``render_mode``, ``n_robots``, ...), the same for every world.
 
     Attributes
     ----------
-    envs : the worlds, ``SwarmEnv`` instances (world ``w`` is ``envs[w]``).
+    batch : the worlds, one ``BatchedSwarmEnv`` (its ``sim`` holds every world).
     agents_per_world : A, robots or groups per world.
     agent_names : the agent names of one world, in slot order.
     episode_seeds : (n_worlds,) seed of each world's current episode (None before reset).
@@ -141,22 +123,19 @@ class SwarmVecEnv(VecEnv):
             raise ValueError(f"n_worlds must be an integer >= 1, got {n_worlds!r}")
         if seed is not None:
             seed = check_seed(seed)
-        self.envs: list[SwarmEnv] = [SwarmEnv(scenario, control, **env_kwargs)
-                                           for _ in range(int(n_worlds))]
+        self.batch = BatchedSwarmEnv(scenario, control, int(n_worlds), auto_reset=True,
+                                     **env_kwargs)
         self.n_worlds = int(n_worlds)
         self.control = control
-        first = self.envs[0]
-        self.agent_names: list[str] = list(first.possible_agents)
-        self.agents_per_world = len(self.agent_names)
         self.kind = "robot" if control == "robots" else "group"
+        self.agents_per_world = (self.batch.n_robots if control == "robots"
+                                 else self.batch.n_groups)
+        self.agent_names: list[str] = [f"{self.kind}_{k}" for k in range(self.agents_per_world)]
         super().__init__(self.n_worlds * self.agents_per_world,
-                         first.observation_space(self.agent_names[0]),
-                         first.action_space(self.agent_names[0]))
+                         self.batch.observation_spaces[control],
+                         self.batch.action_spaces[control])
         self._act_dim = int(self.action_space.shape[0])
-        self._obs = np.zeros((self.num_envs, *self.observation_space.shape), np.float32)
         self._actions: np.ndarray | None = None
-        self._base_seeds: list[int | None] = [None] * self.n_worlds
-        self._episode_index = [0] * self.n_worlds
         self.episode_seeds: list[int | None] = [None] * self.n_worlds
         self._has_reset = False
         if seed is not None:
@@ -170,10 +149,6 @@ class SwarmVecEnv(VecEnv):
     def world_of(self, slot: int) -> int:
         """The world of slot ``slot``."""
         return slot // self.agents_per_world
-
-    def _worlds_of(self, indices: VecEnvIndices) -> list[int]:
-        """The distinct worlds of ``indices``, in first-seen order."""
-        return list(dict.fromkeys(self.world_of(i) for i in self._slot_indices(indices)))
 
     def _slot_indices(self, indices: VecEnvIndices) -> list[int]:
         idx = list(self._get_indices(indices))
@@ -205,21 +180,6 @@ class SwarmVecEnv(VecEnv):
         self._seeds = [seed + self.world_of(i) for i in range(self.num_envs)]
         return list(self._seeds)
 
-    def _next_seed(self, w: int) -> int:
-        """Advance world ``w`` to its next episode and return that episode's seed."""
-        if self._base_seeds[w] is None:
-            self._base_seeds[w] = int(np.random.SeedSequence().entropy) & _SEED_BOUND
-            self._episode_index[w] = 0
-        else:
-            self._episode_index[w] += 1
-        return episode_seed(self._base_seeds[w], self._episode_index[w])
-
-    def _reset_world(self, w: int, seed: int) -> np.ndarray:
-        env = self.envs[w]
-        obs, _ = env.reset(seed=seed)
-        self.episode_seeds[w] = seed
-        return np.stack([obs[a] for a in self.agent_names])
-
     # ------------------------------------------------------------------ reset
     def reset(self) -> np.ndarray:
         """Reset every world; returns the (num_envs, D) float32 observations.
@@ -227,23 +187,18 @@ class SwarmVecEnv(VecEnv):
         A world with a pending seed (from ``seed``) starts its episode chain from it;
         one without continues its chain (or starts one from fresh entropy).
         """
-        A = self.agents_per_world
-        for w in range(self.n_worlds):
-            pending = self._seeds[w * A]
-            if pending is not None:
-                self._base_seeds[w] = check_seed(pending)
-                self._episode_index[w] = 0
-                seed = self._base_seeds[w]
-            else:
-                seed = self._next_seed(w)
-            self._obs[w * A:(w + 1) * A] = self._reset_world(w, seed)
-            for i in range(w * A, (w + 1) * A):
-                self.reset_infos[i] = {"episode_seed": seed}
+        a = self.agents_per_world
+        pending = [self._seeds[w * a] for w in range(self.n_worlds)]
+        obs, info = self.batch.reset(seed=pending)
+        seeds = info["episode_seed"].tolist()
+        self.episode_seeds = list(seeds)
+        for i in range(self.num_envs):
+            self.reset_infos[i] = {"episode_seed": seeds[self.world_of(i)]}
         self._reset_seeds()
         self._reset_options()
         self._actions = None
         self._has_reset = True
-        return self._obs.copy()
+        return obs.reshape(self.num_envs, -1)
 
     # ------------------------------------------------------------------- step
     def step_async(self, actions: np.ndarray) -> None:
@@ -283,76 +238,66 @@ class SwarmVecEnv(VecEnv):
         if self._actions is None:
             raise RuntimeError("SwarmVecEnv: step_wait() without step_async()")
         actions, self._actions = self._actions, None
-        A = self.agents_per_world
-        rewards = np.zeros(self.num_envs, np.float32)
-        dones = np.zeros(self.num_envs, bool)
+        obs, rewards, terminated, truncated, info = self.batch.step(
+            {self.control: actions}, check=False)
+        a = self.agents_per_world
+        ended = info["ended"]
+        dones = np.repeat(ended, a)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        # fresh observations, written once: a single world's own fresh array is returned
-        # as it is
-        obs_out = None if self.n_worlds == 1 else np.empty_like(self._obs)
-        robots = self.control == "robots"
-        for w, env in enumerate(self.envs):
-            rows = slice(w * A, (w + 1) * A)
-            # the actions were validated and clipped by step_async: the env's checked path
-            if robots:
-                out = env._step_arrays(actions[rows], None)
-                obs, reward = out.robot_obs, out.robot_rewards
-            else:
-                out = env._step_arrays(None, actions[rows])
-                obs, reward = out.group_obs, out.group_rewards
-            truncated, summary = out.truncated, out.summary
-            rewards[rows] = reward
-            if summary is not None:
-                dones[rows] = True
-                ended_seed = self.episode_seeds[w]
-                terminal = np.array(obs, dtype=np.float32)
-                for k in range(A):
-                    infos[w * A + k] = {"terminal_observation": terminal[k],
-                                        "TimeLimit.truncated": bool(truncated),
+        if ended.any():
+            final = info["final_observation"]
+            for w in np.flatnonzero(ended).tolist():
+                summary = info["episode_metrics"][w]
+                ended_seed = int(info["episode_seed"][w])
+                by_time = bool(truncated[w])
+                for k in range(a):
+                    infos[w * a + k] = {"terminal_observation": final[w, k],
+                                        "TimeLimit.truncated": by_time,
                                         "episode_metrics": summary,
                                         "episode_seed": ended_seed}
-                obs = self._reset_world(w, self._next_seed(w))
-            if obs_out is None:
-                obs_out = obs
-            else:
-                obs_out[rows] = obs
-        return obs_out, rewards, dones, infos
+            self.episode_seeds = self.batch.episode_seeds.tolist()
+        return obs.reshape(self.num_envs, -1), rewards.reshape(-1), dones, infos
 
     # ---------------------------------------------------------------- attributes
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        """The attribute of each slot's world (``SwarmEnv``), one entry per slot."""
-        return [getattr(self.envs[self.world_of(i)], attr_name)
-                for i in self._slot_indices(indices)]
+        """The attribute of the worlds (``BatchedSwarmEnv``), one entry per slot."""
+        value = getattr(self.batch, attr_name)
+        return [value for _ in self._slot_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        """Set the attribute on the worlds of ``indices`` (once per world)."""
-        for w in self._worlds_of(indices):
-            setattr(self.envs[w], attr_name, value)
+        """Set an attribute of the worlds. They are one batched simulation, so the
+        attribute is set for every slot: ``indices`` must name every slot (or be None).
+        A settable attribute validates its value (``max_cycles`` takes integers >= 1)."""
+        if len(set(self._slot_indices(indices))) != self.num_envs:
+            raise ValueError(f"set_attr({attr_name!r}): the worlds are one simulation, so "
+                             "an attribute is set for every slot (indices=None)")
+        if not hasattr(self.batch, attr_name):
+            raise AttributeError(f"the worlds have no attribute {attr_name!r}")
+        setattr(self.batch, attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
-        """Call a ``SwarmEnv`` method once per world of ``indices``; returns one result
-        per slot (the slots of a world share its result)."""
+        """Call a ``BatchedSwarmEnv`` method once; returns its result for every slot of
+        ``indices``."""
         slots = self._slot_indices(indices)
-        results = {w: getattr(self.envs[w], method_name)(*method_args, **method_kwargs)
-                   for w in dict.fromkeys(self.world_of(i) for i in slots)}
-        return [results[self.world_of(i)] for i in slots]
+        result = getattr(self.batch, method_name)(*method_args, **method_kwargs)
+        return [result for _ in slots]
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None
                        ) -> list[bool]:
-        """False for every slot: the worlds are bare ``SwarmEnv`` instances."""
+        """False for every slot: the worlds are a bare ``BatchedSwarmEnv``."""
         return [False] * len(self._slot_indices(indices))
 
     # ----------------------------------------------------------------- render
     def get_images(self) -> Sequence[np.ndarray | None]:
-        """One RGB frame per slot: its world's ``SwarmEnv.render()`` (drawn once per
-        world; needs ``render_mode="rgb_array"``)."""
-        frames = [env.render() for env in self.envs]
+        """One RGB frame per slot: its world drawn by ``BatchedSwarmEnv.render`` (once
+        per world; needs ``render_mode="rgb_array"``)."""
+        frames = [self.batch.render(w) for w in range(self.n_worlds)]
         return [frames[self.world_of(i)] for i in range(self.num_envs)]
 
     def render(self, mode: str | None = None) -> np.ndarray | None:
-        """The frame of world 0 (``SwarmEnv.render()``): an (H, W, 3) uint8 array in
-        ``"rgb_array"`` mode, a window in ``"human"`` mode (returns None).
+        """The frame of world 0: an (H, W, 3) uint8 array in ``"rgb_array"`` mode, a
+        window in ``"human"`` mode (returns None).
 
         The render mode is set at construction (``render_mode=...`` in ``env_kwargs``);
         ``mode``, if given, must equal it.
@@ -365,14 +310,12 @@ class SwarmVecEnv(VecEnv):
             warnings.warn(f"SwarmVecEnv.render(mode={mode!r}) differs from the render_mode "
                           f"{self.render_mode!r} set at construction", stacklevel=2)
             return None
-        return self.envs[0].render()
+        return self.batch.render(0)
 
     def close(self) -> None:
-        """Close every world (its render window, if any)."""
-        for env in self.envs:
-            env.close()
+        """Close the render window, if any."""
+        self.batch.close()
 
     def __repr__(self) -> str:
-        return (f"SwarmVecEnv({self.envs[0].scenario.name!r}, control={self.control!r}, "
+        return (f"SwarmVecEnv({self.batch.scenario.name!r}, control={self.control!r}, "
                 f"n_worlds={self.n_worlds}, num_envs={self.num_envs})")
-

@@ -365,10 +365,6 @@ class World:
     n_worlds : int
         B, the number of independent copies of the arena (>= 1); each holds the same
         number of robots (see *Worlds* below).
-    max_speed : float or None
-        The fastest speed any commanded velocity will have (m/s). Slide mode then takes
-        the same number of substeps every step, the one this speed needs; without it the
-        count follows the fastest commanded velocity of each step (of every world).
 
     Attributes
     ----------
@@ -377,7 +373,7 @@ class World:
         :meth:`reset` (and again when the number of robots changes).
     bodies : tuple of pymunk.Body
         The robots' bodies in robot index order.
-    radius, arena, obstacles, contact, dt, friction, n_worlds, max_speed
+    radius, arena, obstacles, contact, dt, friction, n_worlds
         The validated parameters (``obstacles`` as read-only counter-clockwise arrays).
     wall_thickness : float
         ``4 * radius``: thickness of the wall segments behind the arena's border.
@@ -418,8 +414,7 @@ class World:
 
     def __init__(self, radius: float, arena: Sequence[float],
                  obstacles: Sequence[np.ndarray] = (), contact: str = "slide",
-                 dt: float = 0.05, friction: float = 0.0, *, n_worlds: int = 1,
-                 max_speed: float | None = None) -> None:
+                 dt: float = 0.05, friction: float = 0.0, *, n_worlds: int = 1) -> None:
         self.radius = _positive("radius", radius)
         self.arena = _arena(arena, self.radius)
         self.obstacles = _obstacles(obstacles)
@@ -437,7 +432,6 @@ class World:
                 or n_worlds < 1:
             raise ValueError(f"n_worlds must be an integer >= 1, got {n_worlds!r}")
         self.n_worlds = int(n_worlds)
-        self.max_speed = None if max_speed is None else _positive("max_speed", max_speed)
         self.contact_tolerance = 1e-2 * self.radius
         self.overlap_tolerance = 1e-3 * self.radius
         self.wall_thickness = 4.0 * self.radius
@@ -862,14 +856,21 @@ class World:
             return np.empty((0, 2), dtype=np.intp)
         return self._pairs_below(max_distance, self._wanted_radius)[0]
 
-    def nearest(self, k: int, max_distance: float = math.inf) -> np.ndarray:
+    def nearest(self, k: int, max_distance: float = math.inf,
+                points: np.ndarray | None = None) -> np.ndarray:
         """(B n, k) indices of each robot's k nearest other robots of its world closer
-        than ``max_distance`` (centre to centre), nearest first; ``B n`` where there are
-        fewer. One KD-tree query for all robots."""
+        than ``max_distance``, nearest first; ``B n`` where there are fewer. Distances
+        are between the robots' centres, or between ``points`` (B n, 2; one per robot,
+        in its world's frame, e.g. the unicycles' offset points) if given. One KD-tree
+        query for all robots."""
         n = self.n_robots
         bound = min(float(max_distance), self.reach_limit)
-        _, idx = self._kdtree().query(self._tiled(self._pos), k=k + 1,
-                                      distance_upper_bound=bound)
+        if points is None:
+            tree, where = self._kdtree(), self._tiled(self._pos)
+        else:
+            where = self._tiled(np.asarray(points, dtype=float))
+            tree = cKDTree(where)
+        _, idx = tree.query(where, k=k + 1, distance_upper_bound=bound)
         idx = idx.reshape(n, k + 1)
         rows = np.arange(n)
         if np.array_equal(idx[:, 0], rows):
@@ -945,12 +946,12 @@ class World:
         -----
         Slide mode: the commands are written to the bodies (``pymunk.batch``) and pymunk
         steps ``dt`` in ``n`` equal substeps of ``h = dt / n``,
-        ``n = ceil(v dt / (r / 16))`` clipped to ``[1, 64]`` with ``v`` the world's
-        ``max_speed`` (or, without one, the largest ``|vel_cmd|`` of the step), after one
-        contact pass of length ``h`` that leaves the poses unchanged and lets the solver
-        remove the commanded motion into current contacts (pymunk moves bodies before
-        solving contacts, so without it a robot commanded into a neighbour every step
-        would sit about ``|v| h`` deep in it). Contacts may change the velocities within
+        ``n = ceil(max |vel_cmd| dt / (r / 16))`` clipped to ``[1, 64]`` (the fastest
+        robot of every world: the worlds share pymunk's steps), after one contact pass of
+        length ``h`` that leaves the poses unchanged and lets the solver remove the
+        commanded motion into current contacts (pymunk moves bodies before solving
+        contacts, so without it a robot commanded into a neighbour every step would sit
+        about ``|v| h`` deep in it). Contacts may change the velocities within
         the step; the state read back (``pymunk.batch``) is pymunk's. A free robot moves
         ``vel_cmd * dt`` (bit for bit when ``n = 1`` in a lone world). A robot pushed
         into a contact stays within pymunk's slop (``1e-3 r``); an impact at speed ``v``
@@ -998,11 +999,8 @@ class World:
         pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
 
     def _substeps(self, vel: np.ndarray) -> int:
-        if self.max_speed is None:
-            # np.max without its Python-level dispatch (the same reduction)
-            top = float(np.maximum.reduce(np.hypot(vel[:, 0], vel[:, 1])))
-        else:
-            top = self.max_speed
+        # np.max without its Python-level dispatch (the same reduction)
+        top = float(np.maximum.reduce(np.hypot(vel[:, 0], vel[:, 1])))
         # The small allowance keeps a robot at exactly a multiple of the travel limit
         # (e.g. at its speed cap) from taking an extra substep through rounding.
         travel = top * self.dt / (_SUBSTEP_TRAVEL * self.radius)
@@ -1033,9 +1031,15 @@ class World:
         _space_steps(self.space, h, substeps)
         state = self._read_state(n)
         # Contiguous copies: the read buffer is reused, the arrays handed out must not be.
-        pos, heading = state[:, _S_POS].copy(), state[:, _S_ANGLE].copy()
-        if self._row_offsets is not None:
-            pos -= self._row_offsets
+        if self._row_offsets is None:
+            pos = state[:, _S_POS].copy()
+        else:
+            # each world's frame: the old positions plus pymunk's displacement (exact: the
+            # tiled poses before and after are close), so a robot pymunk did not move
+            # keeps its position bit for bit
+            pos = state[:, _S_POS] - tiled
+            pos += self._pos
+        heading = state[:, _S_ANGLE].copy()
         new_vel, new_omega = state[:, _S_VEL].copy(), state[:, _S_OMEGA].copy()
 
         xmin, ymin, xmax, ymax = self.arena

@@ -58,10 +58,11 @@ def _snapshot(e: SwarmEnv) -> dict:
     s = e.sim
     return {"positions": s.positions.copy(), "velocities": s.velocities.copy(),
             "headings": s.headings.copy(), "ellipses": s.ellipses.copy(),
-            "group_velocities": s.group_velocities.copy(), "t": s.t, "env_t": e._t,
+            "group_velocities": s.group_velocities.copy(), "t": s.t,
             "summary": repr(s.summary()), "agents": list(e.agents),
-            "contact_keys": e._contact_keys.copy(), "arrived": e._arrived.copy(),
-            "robot_distance": e._robot_distance.copy()}
+            "contact_keys": s.tracker._prev_keys.copy(),
+            "arrived": s.tracker._arrived_ever.copy(),
+            "robot_distance": e._core.rewards._robot_distance.copy()}
 
 
 def _assert_same(a: dict, b: dict) -> None:
@@ -614,43 +615,8 @@ def test_shape_control_is_rate_limited_and_bounded() -> None:
     assert s <= lim["max_factor"] * start[0, 3] + 1e-9
     assert t >= lim["min_factor"] * start[0, 4] - 1e-9
     assert s * t >= lim["min_area_factor"] * start[0, 3] * start[0, 4] * (1 - 1e-9)
-    obs = e._observations(e.sim.at_goal())["group_0"]
+    obs = e.group_observations()[0]
     np.testing.assert_allclose(e.group_layout.get(obs, "shape")[2:], [s, t], rtol=1e-6)
-
-
-# ------------------------------------------------------------- fast paths vs reference
-@pytest.mark.parametrize("control", CONTROLS)
-def test_reused_step_quantities_match_the_recomputed_ones(control: str) -> None:
-    """The env takes the per-robot contact and stall flags and the overlap areas from
-    the step's metrics; forcing the fallback (recomputing them as before) gives the
-    same rewards and infos."""
-    kw = {"n_robots": 24, "n_groups": 3, "max_cycles": 80}
-    fast, slow = parallel_env("shared_goal", control, **kw), parallel_env(
-        "shared_goal", control, **kw)
-    for e in (fast, slow):
-        e.reset(seed=4)
-        # two ellipses on top of each other: overlap areas from the first step
-        moved = e.sim.ellipses.copy()
-        moved[1, :2] = moved[0, :2] + 0.5
-        e.sim.ellipses = moved
-    rng = np.random.default_rng(1)
-    overlap = 0.0
-    while fast.agents:
-        acts = _random_actions(fast, rng)
-        slow._contact_keys = slow._contact_keys.copy()  # not the tracker's: recompute
-        slow.sim.tracker._last_vel = None
-        slow.sim._last_overlap = None
-        a, b = fast.step(acts), slow.step(acts)
-        for got, want in zip(a, b, strict=True):
-            assert got.keys() == want.keys()
-        for agent in a[0]:
-            np.testing.assert_array_equal(a[0][agent], b[0][agent])
-            assert a[1][agent] == b[1][agent]
-            assert a[4][agent]["reward_terms"] == b[4][agent]["reward_terms"]
-            assert a[4][agent]["metrics"] == b[4][agent]["metrics"]
-        np.testing.assert_array_equal(fast._contact_keys, slow._contact_keys)
-        overlap += next(iter(a[4].values()))["metrics"]["overlap_area"]
-    assert overlap > 0 and fast.sim.summary()["collisions"] > 0
 
 
 def test_infos_and_observations_are_fresh_each_step() -> None:

@@ -242,7 +242,9 @@ def test_observations_are_clipped_into_bounds() -> None:
     far = env.sim.ellipses.copy()
     far[1, :2] = [1e6, -1e6]
     env.sim.ellipses = far
-    for agent, o in env._observations(env.sim.at_goal()).items():
+    obs = {**dict(zip(env.robot_agents, env.robot_observations(), strict=True)),
+           **dict(zip(env.group_agents, env.group_observations(), strict=True))}
+    for agent, o in obs.items():
         assert env.observation_space(agent).contains(o), agent
     lay = env.robot_layout
     o = env.robot_observations()[0]

@@ -287,7 +287,7 @@ def test_unchecked_command_is_bit_identical(name):
     vel[7] = [0.6, 0.8]                           # speed exactly 1
     heading, omega = rng.uniform(-4, 4, n), rng.normal(0, 2, n)
     u_before = u.copy()
-    v_fast, w_fast = model._command(u, vel, heading, omega, DT)
+    v_fast, w_fast = model.command(u, vel, heading, omega, DT, check=False)
     v_pub, w_pub = model.command(u, vel, heading, omega, DT)
     assert np.array_equal(u, u_before)           # the caller's array is not modified
     assert np.array_equal(v_fast, v_pub) and np.array_equal(w_fast, w_pub)

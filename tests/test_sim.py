@@ -585,33 +585,34 @@ def test_min_gap_matches_norms_and_handles_empty_lists():
     a = a[a[:, 0] != a[:, 1]]
     b = a[:5]
     want = float((np.linalg.norm(pos[a[:, 0]] - pos[a[:, 1]], axis=1) - 2 * sim.radius).min())
-    assert sim._min_gap(pos, a, b) == want
-    assert sim._min_gap(pos, np.empty((0, 2), int), b) == float(
-        (np.linalg.norm(pos[b[:, 0]] - pos[b[:, 1]], axis=1) - 2 * sim.radius).min())
-    assert sim._min_gap(pos, np.empty((0, 2), int), np.empty((0, 2), int)) == math.inf
+    assert sim._min_gaps(pos, a, b).tolist() == [want]
+    assert sim._min_gaps(pos, np.empty((0, 2), int), b).tolist() == [float(
+        (np.linalg.norm(pos[b[:, 0]] - pos[b[:, 1]], axis=1) - 2 * sim.radius).min())]
+    assert sim._min_gaps(pos, np.empty((0, 2), int), np.empty((0, 2), int)).tolist() == [
+        math.inf]
 
 
-def test_neighbor_pairs_are_searched_once_per_state_and_handed_out_fresh():
+def test_neighbor_pairs_are_searched_once_per_state_and_read_only():
     sim = make("headon", n_robots=40, robot_model="unicycle")
-    first = sim.neighbor_pairs()
-    assert first.flags.writeable
-    first[:] = -1  # a caller's copy: the cache does not see it
-    cached = sim._neighbor_pairs()
-    assert cached is sim._neighbor_pairs() and not cached.flags.writeable
-    reach = sim._default_delta() + 2 * sim.radius
+    cached = sim.neighbor_pairs()
+    assert cached is sim.neighbor_pairs() and not cached.flags.writeable
+    with pytest.raises(ValueError, match="read-only"):
+        cached[:] = -1
+    reach = sim.sensing_range
     points = sim.model.control_points(sim.positions, sim.headings)
     d = np.linalg.norm(points[:, None] - points[None], axis=-1)
     want = np.argwhere(np.triu(d < reach, k=1))
     np.testing.assert_array_equal(cached, want)
     sim.step()
-    assert sim._neighbor_pairs() is not cached
+    assert sim.neighbor_pairs() is not cached
     points = sim.model.control_points(sim.positions, sim.headings)
     d = np.linalg.norm(points[:, None] - points[None], axis=-1)
-    np.testing.assert_array_equal(sim._neighbor_pairs(), np.argwhere(np.triu(d < reach, k=1)))
-    other = sim._neighbor_pairs(delta=0.05)
-    assert len(other) <= len(sim._neighbor_pairs())
+    np.testing.assert_array_equal(sim.neighbor_pairs(), np.argwhere(np.triu(d < reach, k=1)))
+    other = sim.neighbor_pairs(delta=0.05)
+    assert len(other) <= len(sim.neighbor_pairs())
+    before = sim.neighbor_pairs()
     sim.reset(1)
-    assert sim._pairs_cache is None or sim._pairs_cache[1] is sim.positions
+    assert sim.neighbor_pairs() is not before
 
 
 def test_fused_inside_tests_match_the_separate_ones():
@@ -654,12 +655,13 @@ def test_overlap_area_sums_the_pairs_whose_bounding_circles_meet():
         sim.ellipses = e
         close = bool(geometry.bounding_circles_overlap(e[0], e[1]))
         want = float(geometry.overlap_area_batched(e[:1], e[1:])[0]) if close else 0.0
-        assert sim._overlap_area() == want
-        last = sim._last_overlap
-        assert last[0] is e and float(last[3].sum()) == want
+        total, per_group = sim._overlap()
+        assert total.tolist() == [want]
+        assert per_group.tolist() == [want, want]  # each group's share of its one pair
     # a NaN semi-axis counts as apart, as in bounding_circles_overlap
     e = np.array([[0.0, 0.0, 0.0, 1.0, np.nan], [0.5, 0.0, 0.0, 1.0, 1.0]])
     sim.ellipses = e
-    assert sim._overlap_area() == 0.0 and not geometry.bounding_circles_overlap(e[0], e[1])
+    assert sim._overlap()[0].tolist() == [0.0]
+    assert not geometry.bounding_circles_overlap(e[0], e[1])
 
 

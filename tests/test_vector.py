@@ -134,14 +134,14 @@ def test_termination_is_not_truncation():
     kwargs = {"n_robots": 2, "distance": 4.0, "max_cycles": 300}
     venv = SwarmVecEnv("headon", "groups", n_worlds=1, seed=0, **kwargs)
     venv.reset()
-    env = venv.envs[0]
+    env = venv.batch
     for _ in range(300):
         u = env.sim.scripted_group_actions()
         _, _, dones, infos = venv.step(np.clip(u / env.group_action_scale, -1, 1))
         if dones.any():
             break
     assert dones.all()
-    assert env.sim.summary()["steps"] == 0  # already reset
+    assert env.sim.summary(0)["steps"] == 0  # already reset
     for info in infos:
         assert info["TimeLimit.truncated"] is False
         assert info["episode_metrics"]["success_rate"] == 1.0
@@ -209,7 +209,7 @@ def test_bad_actions_raise_clearly():
     with pytest.raises(TypeError, match="numeric"):
         venv.step(np.array([["a", "b"]] * 4))
     # nothing changed: the worlds are still at step 0
-    assert all(env.sim.t == 0 for env in venv.envs)
+    assert (venv.batch.sim.t == 0).all()
     # out-of-range finite actions are clipped, as in the PettingZoo env
     venv.step(np.full((4, 2), 5.0))
     with pytest.raises(ValueError, match="control"):
@@ -226,9 +226,17 @@ def test_attributes_methods_and_wrappers():
     assert venv.get_attr("n_robots") == [6] * n
     assert venv.get_attr("control", indices=2) == ["groups"]
     assert venv.has_attr("max_cycles") and not venv.has_attr("no_such_attribute")
-    venv.set_attr("marker", "x", indices=[2, 3])
-    assert not hasattr(venv.envs[0], "marker") and venv.envs[1].marker == "x"
-    assert venv.env_method("__repr__", indices=[0, 1, 2]) == [repr(venv.envs[0])] * 3
+    # the worlds are one simulation: an attribute is set for all of them, validated
+    with pytest.raises(ValueError, match="every slot"):
+        venv.set_attr("max_cycles", 7, indices=[2, 3])
+    with pytest.raises(ValueError, match="max_cycles must be an integer >= 1"):
+        venv.set_attr("max_cycles", -5)
+    with pytest.raises(AttributeError, match="no attribute 'marker'"):
+        venv.set_attr("marker", "x")
+    assert venv.get_attr("max_cycles") == [venv.batch.max_cycles] * n
+    venv.set_attr("max_cycles", 7)
+    assert venv.get_attr("max_cycles") == [7] * n
+    assert venv.env_method("__repr__", indices=[0, 1, 2]) == [repr(venv.batch)] * 3
     assert venv.env_is_wrapped(VecMonitor) == [False] * n
     with pytest.raises(IndexError):
         venv.get_attr("n_robots", indices=[n])
@@ -249,7 +257,9 @@ def test_render_world_zero():
     venv.reset()
     frame = venv.render()
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
-    np.testing.assert_array_equal(frame, venv.envs[0].render())
+    lone = parallel_env("headon", "groups", n_robots=6, render_mode="rgb_array")
+    lone.reset(seed=venv.episode_seeds[0])
+    np.testing.assert_array_equal(frame, lone.render())
     assert len(venv.get_images()) == venv.num_envs
     venv.close()
     quiet = _venv("groups", n_worlds=1)

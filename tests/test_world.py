@@ -868,8 +868,7 @@ def test_worlds_of_a_batch_move_as_lone_worlds(contact):
     # pairwise contacts: the same in a batch as alone (pymunk's solver order cannot
     # matter for a contact that shares no body with another)
     starts, commands = _pairs_colliding()
-    lone, batch, lone_pairs, batch_pairs = _lone_and_batched(contact, starts, commands,
-                                                             max_speed=1.0)
+    lone, batch, lone_pairs, batch_pairs = _lone_and_batched(contact, starts, commands)
     assert max(batch_pairs) >= 9  # the pairs did collide
     assert lone_pairs == batch_pairs
     pos = batch.positions.reshape(3, 18, 2)
@@ -887,8 +886,7 @@ def test_jammed_worlds_stay_apart_and_stall_ones_move_as_lone_worlds():
     # move as a lone world does up to the solver's tolerance, stall worlds exactly
     starts, commands = _crowds()
     for contact in CONTACT_MODELS:
-        lone, batch, lone_pairs, batch_pairs = _lone_and_batched(contact, starts, commands,
-                                                                 max_speed=1.2)
+        lone, batch, lone_pairs, batch_pairs = _lone_and_batched(contact, starts, commands)
         assert min(batch_pairs[10:]) > 30  # jammed
         pos = batch.positions.reshape(3, 16, 2)
         for w, world in enumerate(lone):
@@ -957,7 +955,7 @@ def test_arenas_are_tiled_apart():
 
 @pytest.mark.parametrize("contact", CONTACT_MODELS)
 def test_resetting_some_worlds_leaves_the_others_bit_identical(contact):
-    world = World(R, ARENA, contact=contact, dt=DT, n_worlds=3, max_speed=1.0)
+    world = World(R, ARENA, contact=contact, dt=DT, n_worlds=3)
     starts = [jittered_grid(16, 2.05 * R, s) for s in range(3)]
     world.reset(np.concatenate(starts))
     rng = np.random.default_rng(4)
@@ -987,12 +985,12 @@ def test_a_reset_world_starts_with_no_contact_history():
     # a fresh world (no warm start from the old episode)
     touching = np.array([[0.0, 0.0], [2 * R + 1e-4, 0.0]])
     push = np.array([[0.5, 0.0], [-0.5, 0.0]])
-    batch = World(R, ARENA, dt=DT, n_worlds=2, max_speed=1.0)
+    batch = World(R, ARENA, dt=DT, n_worlds=2)
     batch.reset(np.concatenate([touching, touching]))
     for _ in range(5):
         batch.step(np.concatenate([push, push]), np.zeros(4))
     batch.reset(touching, worlds=[1])
-    lone = make(touching, max_speed=1.0)
+    lone = make(touching)
     for _ in range(5):
         batch.step(np.concatenate([push, push]), np.zeros(4))
         lone.step(push, np.zeros(2))
@@ -1024,32 +1022,36 @@ def test_bad_world_reset_is_rejected_and_changes_nothing():
     assert (world.positions, world.velocities, world.space) == state
 
 
-def test_max_speed_fixes_the_substeps():
-    fixed = make([[0.0, 0.0], [3.0, 0.0]], max_speed=1.0)
-    free = make([[0.0, 0.0], [3.0, 0.0]])
-    slow = np.array([[0.1, 0.0], [0.0, 0.1]])
-    assert fixed.step(slow, np.zeros(2)).substeps == 4  # ceil(1 * 0.05 / (0.2 / 16))
-    assert free.step(slow, np.zeros(2)).substeps == 1
-    np.testing.assert_allclose(fixed.positions, free.positions, rtol=0, atol=1e-15)
-    with pytest.raises(ValueError, match="max_speed"):
-        World(R, ARENA, max_speed=0.0)
-    with pytest.raises(ValueError, match="n_worlds"):
-        World(R, ARENA, n_worlds=0)
+def test_bad_world_count():
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="n_worlds"):
+            World(R, ARENA, n_worlds=bad)
 
 
-def _rss_kb() -> int:
+_LEAK_PROBE = """
+import os, numpy as np
+from swarm_envs.world import World
+def rss_kb():
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+rng = np.random.default_rng(0)
+side = np.arange(-8.5, 9.0, 1.0)
+start = np.stack(np.meshgrid(side, side), -1).reshape(-1, 2)[:300]
+world = World(0.2, (-30.0, -30.0, 30.0, 30.0), dt=0.05)
+for _ in range(100):  # the allocator settles
+    world.reset(start)
+before = rss_kb()
+for _ in range(100):
+    world.reset(start)
+print(rss_kb() - before)
+"""
 
 
 @pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs /proc")
 def test_resets_do_not_leak_memory():
-    world = World(R, (-30.0, -30.0, 30.0, 30.0), dt=DT)
-    start = jittered_grid(1000, 1.0, 0)
-    for _ in range(20):
-        world.reset(start)
-    before = _rss_kb()
-    for _ in range(200):
-        world.reset(start)
-    # a new pymunk.batch read buffer per reset kept 49 KB per 1,000 bodies for good
-    assert _rss_kb() - before < 3000
+    # in a fresh interpreter: a long test session's own garbage moves its RSS more
+    out = subprocess.run([sys.executable, "-c", _LEAK_PROBE], capture_output=True, text=True,
+                         check=True)
+    # a new pymunk.batch read buffer per reset kept 49 KB per 1,000 bodies for good:
+    # 1.5 MB over these 100 resets of 300 robots
+    assert int(out.stdout) < 600
