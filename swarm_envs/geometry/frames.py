@@ -1,0 +1,178 @@
+"""Frames and ellipse arrays: the conventions every geometry function shares.
+
+An ellipse has centre ``mu = (x, y)``, orientation ``theta``, semi-axis ``s`` along its local
+x axis and ``t`` along its local y axis (the abstraction ``a_j = (g_j, p_j)`` of eq. (1)).
+In array form an ellipse is a float64 array of shape ``(..., 5)`` with columns
+``[x, y, theta, s, t]``. ``psi(q) = R(theta)^T (q - mu)`` maps world points to the local
+frame; a local vector goes back to the world by ``R(theta)`` alone.
+
+The array functions here run every step on (N,) or (N, G) points, so they work on the x
+and y components separately: no (..., 2) temporaries but the result, and cos/sin of each
+angle taken once even where a function goes to the local frame and back.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+ELLIPSE_FIELDS = ("x", "y", "theta", "s", "t")
+
+
+def _pack(x: FloatArray, y: FloatArray) -> FloatArray:
+    """The (..., 2) array of two broadcastable components (``np.stack`` without its overhead)."""
+    shape = x.shape if x.shape == y.shape else np.broadcast_shapes(x.shape, y.shape)
+    out = np.empty((*shape, 2))
+    out[..., 0] = x
+    out[..., 1] = y
+    return out
+
+
+def _local_components(
+    points: ArrayLike, cx: FloatArray, cy: FloatArray, theta: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``psi(q)`` as its x and y components, with ``cos theta`` and ``sin theta``."""
+    p = np.asarray(points, dtype=float)
+    c, s = np.cos(theta), np.sin(theta)
+    dx = p[..., 0] - cx
+    dy = p[..., 1] - cy
+    return c * dx + s * dy, c * dy - s * dx, c, s
+
+
+def _rotate_components(
+    vx: FloatArray, vy: FloatArray, c: FloatArray, s: FloatArray
+) -> FloatArray:
+    """``R(theta) v`` from the components of ``v`` and ``cos theta``, ``sin theta``."""
+    return _pack(c * vx - s * vy, s * vx + c * vy)
+
+
+def rotation_matrix(theta: ArrayLike) -> FloatArray:
+    """Rotation matrices ``R(theta)``.
+
+    Parameters
+    ----------
+    theta : array_like, shape (...)
+        Angles in radians.
+
+    Returns
+    -------
+    ndarray, shape (..., 2, 2)
+        ``[[cos, -sin], [sin, cos]]`` for each angle.
+    """
+    theta = np.asarray(theta, dtype=float)
+    c, s = np.cos(theta), np.sin(theta)
+    out = np.empty((*theta.shape, 2, 2))
+    out[..., 0, 0] = c
+    out[..., 0, 1] = -s
+    out[..., 1, 0] = s
+    out[..., 1, 1] = c
+    return out
+
+
+def to_local(points: ArrayLike, center: ArrayLike, theta: ArrayLike) -> FloatArray:
+    """World points to an ellipse's local frame, ``psi(q) = R(theta)^T (q - mu)``.
+
+    Parameters
+    ----------
+    points : array_like, shape (..., 2)
+    center : array_like, shape (..., 2)
+    theta : array_like, shape (...)
+        All three broadcast against each other (``theta`` without the trailing 2).
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    mu = np.asarray(center, dtype=float)
+    x, y, _, _ = _local_components(points, mu[..., 0], mu[..., 1],
+                                   np.asarray(theta, dtype=float))
+    return _pack(x, y)
+
+
+def to_world_vectors(vectors: ArrayLike, theta: ArrayLike) -> FloatArray:
+    """Local vectors (gradients, forces) to the world frame, ``R(theta) v``.
+
+    Parameters
+    ----------
+    vectors : array_like, shape (..., 2)
+    theta : array_like, shape (...), broadcastable against ``vectors[..., 0]``.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    v = np.asarray(vectors, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    return _rotate_components(v[..., 0], v[..., 1], np.cos(theta), np.sin(theta))
+
+
+def _ellipse_array(ellipses: ArrayLike) -> FloatArray:
+    e = np.asarray(ellipses, dtype=float)
+    if e.shape[-1:] != (5,):
+        raise ValueError(
+            f"ellipses must have a last dimension of 5 ([x, y, theta, s, t]), got shape {e.shape}"
+        )
+    return e
+
+
+def _local_of(points: ArrayLike, e: FloatArray) -> tuple[FloatArray, ...]:
+    """``_local_components`` of points against a checked ellipse array."""
+    return _local_components(points, e[..., 0], e[..., 1], e[..., 2])
+
+
+def local_from_columns(px: ArrayLike, py: ArrayLike, cx: ArrayLike, cy: ArrayLike,
+                       c: ArrayLike, s: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Local-frame coordinates ``psi(q) = R(theta)^T (q - mu)`` (``to_local``) of points
+    with coordinates ``px, py`` against frames given as columns ``cx, cy`` (centre) and
+    ``c, s`` (cos and sin of theta), all broadcast against each other: two new arrays,
+    computed in place (the column tables of the metrics and observations reuse their trig
+    across steps, and this avoids the (..., 2) stacks of ``to_local``)."""
+    dx = np.subtract(px, cx)
+    dy = np.subtract(py, cy)
+    x = c * dx
+    y = c * dy
+    dy *= s
+    dx *= s
+    x += dy
+    y -= dx
+    return x, y
+
+
+def squared_pair_distances(points: FloatArray, i: NDArray[np.intp],
+                           k: NDArray[np.intp]) -> FloatArray:
+    """``|points[i] - points[k]|^2`` for index arrays ``i, k`` (M,): a new (M,) array.
+
+    From 1-D gathers of the x and y columns and in-place products: several times cheaper
+    than gathering (M, 2) rows and a norm, and exact to the last bit of each product.
+    """
+    x, y = points[:, 0], points[:, 1]
+    d2 = x[i] - x[k]
+    dy = y[i] - y[k]
+    d2 *= d2
+    dy *= dy
+    d2 += dy
+    return d2
+
+
+def bounding_circles_overlap(a: ArrayLike, b: ArrayLike) -> BoolArray:
+    """Cheap pre-test: do the circles of radius ``max(s, t)`` around each centre meet?
+
+    Parameters
+    ----------
+    a, b : array_like, shape (..., 5)
+        Broadcast against each other.
+
+    Returns
+    -------
+    ndarray of bool, shape (...)
+        False only where the two ellipses certainly do not touch (a relative slack of 1e-9
+        keeps pairs that are tangent within ``intersect_batched``'s default tolerance).
+    """
+    a, b = _ellipse_array(a), _ellipse_array(b)
+    dx, dy = a[..., 0] - b[..., 0], a[..., 1] - b[..., 1]
+    reach = np.maximum(a[..., 3], a[..., 4]) + np.maximum(b[..., 3], b[..., 4])
+    # the slack keeps pairs that ``intersect_batched`` would still call tangent
+    return np.sqrt(dx * dx + dy * dy) <= reach * (1.0 + 1e-9)
