@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from swarm_envs import validation
+
 __all__ = [
     "STEP_KEYS",
     "SUMMARY_KEYS",
@@ -82,60 +84,10 @@ SUMMARY_KEYS: tuple[str, ...] = (
 _UNIT_TOL = 1e-6
 
 
-# --------------------------------------------------------------------------- validation
-
-
-def _as_float(name: str, value: ArrayLike) -> NDArray[np.float64]:
-    """Convert to float64, turning numpy's conversion errors into one naming ``name``."""
-    try:
-        return np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a numeric array, got {type(value).__name__}") from exc
-
-
-def _float_array(name: str, value: ArrayLike, shape: tuple[int, ...]) -> NDArray[np.float64]:
-    """Return ``value`` as a finite float64 array of exactly ``shape``."""
-    arr = _as_float(name, value)
-    if arr.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite (no NaN or infinity)")
-    return arr
-
-
-def _bool_array(name: str, value: ArrayLike, n: int) -> NDArray[np.bool_]:
-    """Return ``value`` as a boolean array of shape ``(n,)``.
-
-    Only boolean dtype is accepted: a float or integer array here is almost always a
-    mix-up with a neighbouring argument (a distance, an index), and truth-testing it
-    would hide the mistake.
-    """
-    arr = np.asarray(value)
-    if arr.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
-    if arr.dtype != np.bool_:
-        raise ValueError(f"{name} must be a boolean array, got dtype {arr.dtype}")
-    return arr
-
-
-def _real(name: str, value: Any) -> float:
-    """Return ``value`` as a Python float, rejecting bools and non-numbers."""
-    if isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be a real number, got a bool")
-    try:
-        out = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a real number, got {value!r}") from exc
-    if math.isnan(out):
-        raise ValueError(f"{name} must not be NaN")
-    return out
-
-
-def _positive_finite(name: str, value: Any) -> float:
-    out = _real(name, value)
-    if not (math.isfinite(out) and out > 0.0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return out
+def _float_array(name: str, value: ArrayLike, shape: tuple[int | None, ...]
+                 ) -> NDArray[np.float64]:
+    """``value`` as a finite float64 array of ``shape``, rows named as robots."""
+    return validation.real_array(name, value, shape, row="robot")
 
 
 # --------------------------------------------------------------------------- checkpoint
@@ -178,14 +130,11 @@ def checkpoint_passed(
     ValueError
         If an argument has the wrong shape, is not finite, or a direction is not unit.
     """
-    pos = _as_float("positions", positions)
-    if pos.ndim != 2 or pos.shape[1] != 2:
-        raise ValueError(f"positions must have shape (N, 2), got {pos.shape}")
+    pos = _float_array("positions", positions, (None, 2))
     n = pos.shape[0]
-    pos = _float_array("positions", pos, (n, 2))
 
     def per_robot(name: str, value: ArrayLike, tail: tuple[int, ...]) -> NDArray[np.float64]:
-        arr = _as_float(name, value)
+        arr = np.asarray(value)
         if arr.shape == tail:
             # One value for every robot: broadcast rather than make the caller tile it.
             arr = np.broadcast_to(arr, (n, *tail))
@@ -291,10 +240,7 @@ class MetricsTracker:
         radius: float,
         slow_fraction: float = 0.1,
     ) -> None:
-        if isinstance(n_groups, (bool, np.bool_)) or not isinstance(n_groups, (int, np.integer)):
-            raise ValueError(f"n_groups must be an int, got {n_groups!r}")
-        if n_groups < 1:
-            raise ValueError(f"n_groups must be >= 1, got {n_groups}")
+        n_groups = validation.integer("n_groups", n_groups, low=1)
         groups = np.asarray(group_of)
         if groups.ndim != 1 or groups.shape[0] < 1:
             raise ValueError(f"group_of must have shape (N,) with N >= 1, got {groups.shape}")
@@ -306,16 +252,14 @@ class MetricsTracker:
         if np.any(counts == 0):
             empty = np.flatnonzero(counts == 0).tolist()
             raise ValueError(f"group_of leaves groups {empty} empty (n_groups={n_groups})")
-        slow = _real("slow_fraction", slow_fraction)
-        if not 0.0 <= slow <= 1.0:
-            raise ValueError(f"slow_fraction must lie in [0, 1], got {slow_fraction!r}")
+        slow = validation.real("slow_fraction", slow_fraction, low=0.0, high=1.0)
 
         self.group_of: NDArray[np.int64] = groups.astype(np.int64)
         self.n_groups: int = int(n_groups)
         self.n_robots: int = int(groups.shape[0])
-        self.dt: float = _positive_finite("dt", dt)
-        self.max_speed: float = _positive_finite("max_speed", max_speed)
-        self.radius: float = _positive_finite("radius", radius)
+        self.dt: float = validation.positive("dt", dt)
+        self.max_speed: float = validation.positive("max_speed", max_speed)
+        self.radius: float = validation.positive("radius", radius)
         self.slow_fraction: float = slow
         self._group_sizes: NDArray[np.int64] = counts.astype(np.int64)
         self.reset()
@@ -483,17 +427,15 @@ class MetricsTracker:
         n = self.n_robots
         _float_array("positions", positions, (n, 2))
         vel = _float_array("velocities", velocities, (n, 2))
-        passed_now = _bool_array("passed", passed, n)
-        goal_now = _bool_array("at_goal", at_goal, n)
-        inside = _bool_array("inside_own", inside_own, n)
-        blocked = _bool_array("stalled", stalled, n)
+        passed_now = validation.bool_array("passed", passed, (n,))
+        goal_now = validation.bool_array("at_goal", at_goal, (n,))
+        inside = validation.bool_array("inside_own", inside_own, (n,))
+        blocked = validation.bool_array("stalled", stalled, (n,))
         keys = self._pair_keys(contact_pairs)
-        area = _real("overlap_area", overlap_area)
-        if not (math.isfinite(area) and area >= 0.0):
-            raise ValueError(f"overlap_area must be finite and >= 0, got {overlap_area!r}")
-        gap = _real("clearance", clearance)
-        if gap == -math.inf:
-            raise ValueError("clearance must be finite or +inf, got -inf")
+        area = validation.real("overlap_area", overlap_area, low=0.0)
+        # +inf: no pair to measure
+        gap = validation.real("clearance", clearance, low=-math.inf, low_open=True,
+                              finite=False)
         return self._record(vel, passed_now, goal_now, int(np.count_nonzero(inside)), keys,
                             blocked, area, gap)
 

@@ -79,6 +79,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
+from swarm_envs import validation
 from swarm_envs.geometry import local_from_columns, squared_pair_distances
 
 if TYPE_CHECKING:
@@ -715,14 +716,14 @@ class ObservationBuilder:
         if sensing_radius is None:
             gains = sim.flat_gains if sim.robot_controller == "flat" else sim.hierarchical_gains
             sensing_radius = gains.repulsion.delta + 2.0 * sim.radius
-        sensing_radius = _positive("sensing_radius", sensing_radius, allow_inf=True)
+        sensing_radius = validation.positive("sensing_radius", sensing_radius, allow_inf=True)
         xmin, ymin, xmax, ymax = sim.scenario.arena
         if length_bound is None:
             length_bound = 2.0 * math.hypot(xmax - xmin, ymax - ymin)
         if speed_bound is None:
             speed_bound = 4.0 * sim.scenario.max_speed
-        self.length_bound = _positive("length_bound", length_bound)
-        self.speed_bound = _positive("speed_bound", speed_bound)
+        self.length_bound = validation.positive("length_bound", length_bound)
+        self.speed_bound = validation.positive("speed_bound", speed_bound)
         self.n_neighbors = int(n_neighbors)
         self.n_nearby_groups = int(n_nearby_groups)
         self.sensing_radius = sensing_radius
@@ -763,16 +764,3 @@ class ObservationBuilder:
             sim.ellipses, sim.group_velocities, sim.group_goals, sim.group_of,
             sim.positions, at_goal, n_nearby_groups=self.n_nearby_groups,
             low=self.group_low, high=self.group_high)
-
-
-def _positive(name: str, value: object, allow_inf: bool = False) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
-    if math.isnan(v) or v <= 0 or (math.isinf(v) and not allow_inf):
-        raise ValueError(f"{name} must be a positive {'' if allow_inf else 'finite '}"
-                         f"number, got {value!r}")
-    return v

@@ -21,10 +21,11 @@ its velocity. All functions take arrays over N robots and have no Python loop ov
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from numbers import Real
 from typing import ClassVar, Protocol
 
 import numpy as np
+
+from swarm_envs import validation
 
 __all__ = [
     "ROBOT_MODELS",
@@ -53,30 +54,10 @@ class RobotModel(Protocol):
 
 
 # ----------------------------------------------------------------------------- validation
-def _positive(name: str, value: object) -> float:
-    # bool is an int subclass; a flag where a gain belongs is always a mistake.
-    if isinstance(value, bool) or not isinstance(value, Real):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
-    value = float(value)
-    if not np.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    return value
-
-
 def _array(name: str, value: object, shape: tuple[int | None, ...]) -> np.ndarray:
-    """``value`` as a finite float64 array of ``shape`` (None matches any length)."""
-    arr = np.asarray(value)
-    if arr.dtype.kind not in "iuf":
-        raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
-    if arr.ndim != len(shape) or any(s is not None and s != a
-                                     for s, a in zip(shape, arr.shape, strict=True)):
-        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
-    arr = arr.astype(np.float64, copy=False)
-    if not np.isfinite(arr).all():
-        bad = int(np.flatnonzero(~np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1))[0])
-        raise ValueError(f"{name} must be finite (robot {bad} is not)")
-    return arr
+    """``value`` as a finite float64 array of ``shape`` (None matches any length), rows
+    named as robots in its errors."""
+    return validation.real_array(name, value, shape, row="robot")
 
 
 def _inputs(u: object, vel: object, heading: object, omega: object, dt: object
@@ -84,7 +65,7 @@ def _inputs(u: object, vel: object, heading: object, omega: object, dt: object
     u_arr = _array("u", u, (None, 2))
     n = u_arr.shape[0]
     return (u_arr, _array("vel", vel, (n, 2)), _array("heading", heading, (n,)),
-            _array("omega", omega, (n,)), _positive("dt", dt))
+            _array("omega", omega, (n,)), validation.positive("dt", dt))
 
 
 def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
@@ -152,8 +133,8 @@ class Holonomic:
     input_kind: ClassVar[str] = "acceleration"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "max_speed", _positive("max_speed", self.max_speed))
-        object.__setattr__(self, "max_accel", _positive("max_accel", self.max_accel))
+        object.__setattr__(self, "max_speed", validation.positive("max_speed", self.max_speed))
+        object.__setattr__(self, "max_accel", validation.positive("max_accel", self.max_accel))
 
     def command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
                 omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -220,7 +201,7 @@ class Kinematic:
     input_kind: ClassVar[str] = "velocity"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "max_speed", _positive("max_speed", self.max_speed))
+        object.__setattr__(self, "max_speed", validation.positive("max_speed", self.max_speed))
 
     def command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
                 omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -299,7 +280,7 @@ class Unicycle:
 
     def __post_init__(self) -> None:
         for field in ("max_speed", "max_omega", "offset", "max_accel"):
-            object.__setattr__(self, field, _positive(field, getattr(self, field)))
+            object.__setattr__(self, field, validation.positive(field, getattr(self, field)))
 
     def command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
                 omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -386,12 +367,7 @@ def make_robot_model(name: str, **kwargs: float) -> Holonomic | Kinematic | Unic
     TypeError
         For a non-string name, an unknown parameter or a non-numeric value.
     """
-    if not isinstance(name, str):
-        raise TypeError(f"robot model name must be a str, got {type(name).__name__}")
-    if name not in ROBOT_MODELS:
-        raise ValueError(f"unknown robot model {name!r}; valid models: "
-                         + ", ".join(repr(k) for k in ROBOT_MODELS))
-    cls = ROBOT_MODELS[name]
+    cls = ROBOT_MODELS[validation.choice("robot_model", name, tuple(ROBOT_MODELS))]
     valid = {f.name for f in fields(cls)}
     unknown = sorted(set(kwargs) - valid)
     if unknown:

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from swarm_envs import validation
 from swarm_envs.control import FlatGains, GroupGains, HierarchicalGains, RepulsionGains
 
 ROBOT_MODELS = ("holonomic", "kinematic", "unicycle")
@@ -98,34 +99,7 @@ class Scenario:
         return float(self.model_params["max_speed"])
 
 
-# --------------------------------------------------------------------------- validation
-
-
-def _int_param(name: str, value: object, low: int, high: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if value < low or (high is not None and value > high):
-        bound = f">= {low}" if high is None else f"in [{low}, {high}]"
-        raise ValueError(f"{name} must be {bound}, got {value}")
-    return int(value)
-
-
-def _float_param(name: str, value: object, low: float = 0.0, high: float = math.inf,
-                 low_inclusive: bool = False) -> float:
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v > high or v < low or (v == low and not low_inclusive):
-        op = ">=" if low_inclusive else ">"
-        raise ValueError(f"{name} must be finite, {op} {low} and <= {high}, got {value!r}")
-    return v
-
-
-def _choice(name: str, value: object, options: tuple[str, ...]) -> str:
-    if value not in options:
-        raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(options)}")
-    return str(value)
+# ------------------------------------------------------------------------- building
 
 
 def _split(n_robots: int, n_groups: int) -> np.ndarray:
@@ -173,25 +147,25 @@ def _gains_for(robot_model: str, contact: str, crossing: bool = False
 
 def _common(n_robots: object, n_groups: object, robot_radius: object, robot_model: object,
             contact: object, max_cycles: object, dt: object) -> dict:
-    n = _int_param("n_robots", n_robots, 1)
-    g = _int_param("n_groups", n_groups, 1)
+    n = validation.integer("n_robots", n_robots, low=1)
+    g = validation.integer("n_groups", n_groups, low=1)
     if g > n:
         raise ValueError(f"n_groups ({g}) must not exceed n_robots ({n})")
     return {
         "n_robots": n,
         "n_groups": g,
-        "robot_radius": _float_param("robot_radius", robot_radius),
-        "robot_model": _choice("robot_model", robot_model, ROBOT_MODELS),
-        "contact": _choice("contact", contact, CONTACT_MODELS),
-        "max_cycles": _int_param("max_cycles", max_cycles, 1),
-        "dt": _float_param("dt", dt, high=1.0),
+        "robot_radius": validation.positive("robot_radius", robot_radius),
+        "robot_model": validation.choice("robot_model", robot_model, ROBOT_MODELS),
+        "contact": validation.choice("contact", contact, CONTACT_MODELS),
+        "max_cycles": validation.integer("max_cycles", max_cycles, low=1),
+        "dt": validation.positive("dt", dt, high=1.0),
     }
 
 
 def _model_params(robot_model: str, max_speed: float | None) -> dict[str, float]:
     params = dict(MODEL_DEFAULTS[robot_model])
     if max_speed is not None:
-        params["max_speed"] = _float_param("max_speed", max_speed)
+        params["max_speed"] = validation.positive("max_speed", max_speed)
     return params
 
 
@@ -226,14 +200,14 @@ def _build(name: str, common: dict, starts: np.ndarray, goals: np.ndarray,
     if len(starts) != len(sizes):
         raise ValueError(f"{name}: {len(starts)} start areas for {len(sizes)} groups")
     r = common["robot_radius"]
-    spacing = _float_param("spacing", spacing) if spacing is not None else 2.0 * r + 0.3
+    spacing = validation.positive("spacing", spacing) if spacing is not None else 2.0 * r + 0.3
     if spacing < 2.0 * r:
         raise ValueError(f"spacing ({spacing}) must be at least the robot diameter ({2 * r})")
-    aspect = _float_param("start_aspect", aspect)
+    aspect = validation.positive("start_aspect", aspect)
     if spread is None:
         base = np.array([_default_spread(int(s), spacing) for s in sizes])
     else:
-        base = np.full(len(sizes), _float_param("start_spread", spread))
+        base = np.full(len(sizes), validation.positive("start_spread", spread))
     # aspect > 1 stretches the start area across the direction of travel
     spreads = np.stack([base / np.sqrt(aspect), base * np.sqrt(aspect)], axis=1)
     _check_start_areas_apart(starts, 3.0 * spreads.max(axis=1) + r + spacing,
@@ -269,13 +243,13 @@ def headon(n_robots: int = 48, n_groups: int = 2, robot_radius: float = 0.25,
     common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
     if common["n_groups"] != 2:
         raise ValueError(f"n_groups must be 2 for headon, got {common['n_groups']}")
-    d = _float_param("distance", distance)
+    d = validation.positive("distance", distance)
     starts = np.array([[-d / 2, 0.0], [d / 2, 0.0]])
     # room to swerve: the arena reaches a third of the distance to each side
     return _build("headon", common, starts, starts[::-1].copy(), start_spread, start_aspect,
                   spacing, d / 3.0, max_speed, False,
-                  checkpoint_fraction=_float_param("checkpoint_fraction",
-                                                   checkpoint_fraction, high=1.0))
+                  checkpoint_fraction=validation.positive(
+                      "checkpoint_fraction", checkpoint_fraction, high=1.0))
 
 
 def crossing(n_robots: int = 40, n_groups: int = 4, robot_radius: float = 0.25,
@@ -292,11 +266,11 @@ def crossing(n_robots: int = 40, n_groups: int = 4, robot_radius: float = 0.25,
     common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
     if common["n_groups"] < 2:
         raise ValueError(f"n_groups must be >= 2 for crossing, got {common['n_groups']}")
-    starts = _ring(common["n_groups"], _float_param("radius", radius))
+    starts = _ring(common["n_groups"], validation.positive("radius", radius))
     return _build("crossing", common, starts, -starts, start_spread, 1.0, spacing, 4.0,
                   max_speed, True, circular_groups=True, apart_param="radius",
-                  checkpoint_fraction=_float_param("checkpoint_fraction",
-                                                   checkpoint_fraction, high=1.0))
+                  checkpoint_fraction=validation.positive(
+                      "checkpoint_fraction", checkpoint_fraction, high=1.0))
 
 
 def epuck(n_robots: int = 12, n_groups: int = 2, robot_radius: float = 0.035,
@@ -310,7 +284,7 @@ def epuck(n_robots: int = 12, n_groups: int = 2, robot_radius: float = 0.035,
     common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
     if common["n_groups"] not in (2, 4):
         raise ValueError(f"n_groups must be 2 or 4 for epuck, got {common['n_groups']}")
-    starts = _ring(common["n_groups"], _float_param("radius", radius))
+    starts = _ring(common["n_groups"], validation.positive("radius", radius))
     sc = _build("epuck", common, starts, -starts, None, 1.0, 2.0 * common["robot_radius"]
                 + 0.03, 0.3, max_speed, common["n_groups"] > 2)
     # The defaults are for 0.5 m robots at 1 m/s; the e-puck is 7 cm at 0.13 m/s, and
@@ -340,7 +314,7 @@ def shared_goal(n_robots: int = 30, n_groups: int = 3, robot_radius: float = 0.2
     """
     common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
     g = common["n_groups"]
-    starts = _ring(g, _float_param("radius", radius), phase=np.pi / 2)
+    starts = _ring(g, validation.positive("radius", radius), phase=np.pi / 2)
     spacing = 2.0 * common["robot_radius"] + 0.3
     # the goal disk holds the groups' abstractions side by side around the centre, and
     # R_g is off inside it: otherwise the groups push each other out and circle
@@ -366,9 +340,9 @@ def bottleneck(n_robots: int = 40, n_groups: int = 2, robot_radius: float = 0.25
     common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
     if common["n_groups"] != 2:
         raise ValueError(f"n_groups must be 2 for bottleneck, got {common['n_groups']}")
-    d = _float_param("distance", distance)
-    w = _float_param("door_width", door_width)
-    th = _float_param("wall_thickness", wall_thickness)
+    d = validation.positive("distance", distance)
+    w = validation.positive("door_width", door_width)
+    th = validation.positive("wall_thickness", wall_thickness)
     if w <= 2.0 * common["robot_radius"]:
         raise ValueError(f"door_width ({w}) must exceed the robot diameter")
     starts = np.array([[-d / 2, 0.0], [d / 2, 0.0]])

@@ -202,7 +202,8 @@ def test_factory_passes_parameters():
 
 
 def test_unknown_model_name_lists_valid_ones():
-    with pytest.raises(ValueError, match="'tank'.*'holonomic', 'kinematic', 'unicycle'"):
+    with pytest.raises(ValueError, match="robot_model must be one of 'holonomic', "
+                                         "'kinematic', 'unicycle', got 'tank'"):
         make_robot_model("tank")
     with pytest.raises(TypeError, match="str"):
         make_robot_model(3)

@@ -9,6 +9,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from swarm_envs import validation
 from swarm_envs.geometry.frames import FloatArray, to_local
 from swarm_envs.geometry.potential_field import _border_distance
 
@@ -29,31 +30,15 @@ def coverage_constant(coverage: float) -> float:
     -------
     float
     """
-    coverage = _real("coverage", coverage)
-    if not 0.0 < coverage < 1.0:
-        raise ValueError(f"coverage must be in (0, 1), got {coverage!r}")
+    coverage = validation.real("coverage", coverage, low=0.0, high=1.0, low_open=True,
+                               high_open=True)
     return -2.0 * math.log1p(-coverage)
 
 
-def _real(name: str, value: object) -> float:
-    try:
-        out = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a real number, got {value!r}") from exc
-    if not math.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return out
-
-
 def _check_points(points: ArrayLike) -> FloatArray:
-    try:
-        p = np.asarray(points, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"points must be a real (N, 2) array, got {points!r}") from exc
-    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 1:
-        raise ValueError(f"points must have shape (N, 2) with N >= 1, got shape {p.shape}")
-    if not np.isfinite(p).all():
-        raise ValueError("points must be finite")
+    p = validation.real_array("points", points, (None, 2), row="point")
+    if p.shape[0] < 1:
+        raise ValueError(f"points must hold at least one point, got shape {p.shape}")
     return p
 
 
@@ -95,14 +80,10 @@ def _abstraction_args(
     coverage: float, margin: float, min_semi_axis: float | None
 ) -> tuple[float, float, float]:
     c = coverage_constant(coverage)
-    margin = _real("margin", margin)
-    if margin < 0:
-        raise ValueError(f"margin must be >= 0, got {margin!r}")
+    margin = validation.real("margin", margin, low=0.0)
     if min_semi_axis is None:
         min_semi_axis = max(margin, 1e-3)
-    min_semi_axis = _real("min_semi_axis", min_semi_axis)
-    if min_semi_axis <= 0:
-        raise ValueError(f"min_semi_axis must be > 0, got {min_semi_axis!r}")
+    min_semi_axis = validation.positive("min_semi_axis", min_semi_axis)
     return c, margin, min_semi_axis
 
 
@@ -137,8 +118,7 @@ def abstraction_from_points(
     """
     p = _check_points(points)
     c, margin, min_semi_axis = _abstraction_args(coverage, margin, min_semi_axis)
-    if isinstance(n_groups, bool) or not isinstance(n_groups, (int, np.integer)) or n_groups < 1:
-        raise ValueError(f"n_groups must be an int >= 1, got {n_groups!r}")
+    n_groups = validation.integer("n_groups", n_groups, low=1)
     lab = np.asarray(labels)
     if lab.shape != (len(p),) or not np.issubdtype(lab.dtype, np.integer):
         raise ValueError(

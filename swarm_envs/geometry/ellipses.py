@@ -8,12 +8,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from swarm_envs.geometry.abstraction import (
-    _abstraction,
-    _abstraction_args,
-    _check_points,
-    _real,
-)
+from swarm_envs import validation
+from swarm_envs.geometry.abstraction import _abstraction, _abstraction_args, _check_points
 from swarm_envs.geometry.frames import (
     ELLIPSE_FIELDS,
     BoolArray,
@@ -59,10 +55,8 @@ class Ellipse:
 
     def __post_init__(self) -> None:
         for name in ELLIPSE_FIELDS:
-            object.__setattr__(self, name, _real(name, getattr(self, name)))
-        for name in ("s", "t"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+            check = validation.positive if name in ("s", "t") else validation.real
+            object.__setattr__(self, name, check(name, getattr(self, name)))
 
     @property
     def center(self) -> FloatArray:
@@ -161,9 +155,8 @@ class Ellipse:
 
     def boundary(self, n: int = 64) -> FloatArray:
         """``n`` points on the border, evenly spaced in the parameter, shape (n, 2)."""
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ValueError(f"n must be an int >= 1, got {n!r}")
-        tau = np.linspace(0.0, 2 * np.pi, int(n), endpoint=False)
+        n = validation.integer("n", n, low=1)
+        tau = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
         local = np.stack([self.s * np.cos(tau), self.t * np.sin(tau)], axis=-1)
         return to_world_vectors(local, self.theta) + self.center
 

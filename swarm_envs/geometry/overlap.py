@@ -9,6 +9,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike
 
+from swarm_envs import validation
 from swarm_envs.geometry.frames import (
     FloatArray,
     _ellipse_array,
@@ -75,8 +76,7 @@ def overlap_area_batched(a: ArrayLike, b: ArrayLike, n_samples: int = 1024) -> F
     -------
     ndarray, shape (...)
     """
-    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
-        raise ValueError(f"n_samples must be an int >= 1, got {n_samples!r}")
+    n_samples = validation.integer("n_samples", n_samples, low=1)
     a_arr, b_arr = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if a_arr.shape != b_arr.shape:
         a_arr, b_arr = np.broadcast_arrays(a_arr, b_arr)
@@ -84,7 +84,7 @@ def overlap_area_batched(a: ArrayLike, b: ArrayLike, n_samples: int = 1024) -> F
     lead = a_arr.shape[:-1]
     a_flat, b_flat = a_arr.reshape(-1, 5), b_arr.reshape(-1, 5)
     if len(a_flat) <= _FLOAT_PAIRS:
-        return np.array([_overlap_pair(ea, eb, int(n_samples)) for ea, eb in
+        return np.array([_overlap_pair(ea, eb, n_samples) for ea, eb in
                          zip(a_flat.tolist(), b_flat.tolist(), strict=True)]).reshape(lead)
     out = np.zeros(len(a_flat))
     near = np.flatnonzero(bounding_circles_overlap(a_flat, b_flat))
@@ -93,15 +93,15 @@ def overlap_area_batched(a: ArrayLike, b: ArrayLike, n_samples: int = 1024) -> F
     a_near, b_near = a_flat[near], b_flat[near]
     swap = (b_near[:, 3] * b_near[:, 4] < a_near[:, 3] * a_near[:, 4])[:, None]
     sampled, other = np.where(swap, b_near, a_near), np.where(swap, a_near, b_near)
-    disk_x, disk_y = _sunflower(int(n_samples))
-    chunk = max(1, (1 << 18) // int(n_samples))  # bounds memory at a few MB per chunk
+    disk_x, disk_y = _sunflower(n_samples)
+    chunk = max(1, (1 << 18) // n_samples)  # bounds memory at a few MB per chunk
     for start in range(0, len(near), chunk):
         part = slice(start, start + chunk)
         cx, cy, ux, uy, vx, vy = (
             v[:, None] for v in _affine_in_frame_of(sampled[part], other[part])
         )
         # the lattice in the other ellipse's normalised frame, in place: (P, n) buffers
-        frac = _lattice_inside(cx, cy, ux, uy, vx, vy, disk_x, disk_y) / int(n_samples)
+        frac = _lattice_inside(cx, cy, ux, uy, vx, vy, disk_x, disk_y) / n_samples
         out[near[part]] = np.pi * sampled[part, 3] * sampled[part, 4] * frac
     return out.reshape(lead)
 
