@@ -34,6 +34,7 @@ __all__ = [
     "RobotModel",
     "Unicycle",
     "make_robot_model",
+    "model_defaults",
 ]
 
 
@@ -344,6 +345,13 @@ class Unicycle:
 ROBOT_MODELS: dict[str, type[Holonomic] | type[Kinematic] | type[Unicycle]] = {
     cls.name: cls for cls in (Holonomic, Kinematic, Unicycle)
 }
+
+
+def model_defaults(name: str) -> dict[str, float]:
+    """The parameters of the named model with their default values, in field order
+    (what a scenario starts from before its overrides)."""
+    cls = ROBOT_MODELS[validation.choice("robot_model", name, tuple(ROBOT_MODELS))]
+    return {f.name: f.default for f in fields(cls)}
 
 
 def make_robot_model(name: str, **kwargs: float) -> Holonomic | Kinematic | Unicycle:

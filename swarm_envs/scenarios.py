@@ -24,17 +24,12 @@ import numpy as np
 
 from swarm_envs import validation
 from swarm_envs.control import FlatGains, GroupGains, HierarchicalGains, RepulsionGains
+from swarm_envs.robots import ROBOT_MODELS, model_defaults
+from swarm_envs.world import CONTACT_MODELS
 
-ROBOT_MODELS = ("holonomic", "kinematic", "unicycle")
-CONTACT_MODELS = ("slide", "stall")
-
-#: Robot model parameters used when a scenario does not override them. The unicycle is
-#: P2DX-like (the paper's simulated robots); the kinematic model is the e-puck's.
-MODEL_DEFAULTS: dict[str, dict[str, float]] = {
-    "holonomic": {"max_speed": 1.0, "max_accel": 4.0},
-    "kinematic": {"max_speed": 1.0},
-    "unicycle": {"max_speed": 0.7, "max_omega": 2.5, "offset": 0.15, "max_accel": 4.0},
-}
+#: Robots start inside their group's abstraction by this many robot radii (the centre's
+#: radial distance), so that each starts clear of the wall's steepest part.
+ABSTRACTION_MARGIN_RADII = 2.2
 
 
 @dataclass(frozen=True)
@@ -155,7 +150,7 @@ def _common(n_robots: object, n_groups: object, robot_radius: object, robot_mode
         "n_robots": n,
         "n_groups": g,
         "robot_radius": validation.positive("robot_radius", robot_radius),
-        "robot_model": validation.choice("robot_model", robot_model, ROBOT_MODELS),
+        "robot_model": validation.choice("robot_model", robot_model, tuple(ROBOT_MODELS)),
         "contact": validation.choice("contact", contact, CONTACT_MODELS),
         "max_cycles": validation.integer("max_cycles", max_cycles, low=1),
         "dt": validation.positive("dt", dt, high=1.0),
@@ -163,7 +158,7 @@ def _common(n_robots: object, n_groups: object, robot_radius: object, robot_mode
 
 
 def _model_params(robot_model: str, max_speed: float | None) -> dict[str, float]:
-    params = dict(MODEL_DEFAULTS[robot_model])
+    params = model_defaults(robot_model)
     if max_speed is not None:
         params["max_speed"] = validation.positive("max_speed", max_speed)
     return params
@@ -319,7 +314,7 @@ def shared_goal(n_robots: int = 30, n_groups: int = 3, robot_radius: float = 0.2
     # the goal disk holds the groups' abstractions side by side around the centre, and
     # R_g is off inside it: otherwise the groups push each other out and circle
     group_radius = (3.0 * _default_spread(int(_split(common["n_robots"], g).max()), spacing)
-                    + 2.2 * common["robot_radius"])
+                    + ABSTRACTION_MARGIN_RADII * common["robot_radius"])
     goal_radius = group_radius * (1.0 + (1.0 / math.sin(math.pi / g) if g > 1 else 0.0))
     sc = _build("shared_goal", common, starts, np.zeros_like(starts), None, 1.0, spacing,
                 2.0, max_speed, True, goal_radius=goal_radius, checkpoint_fraction=0.5)

@@ -11,6 +11,7 @@ from swarm_envs.robots import (
     Kinematic,
     Unicycle,
     make_robot_model,
+    model_defaults,
 )
 
 DT = 0.05
@@ -194,6 +195,19 @@ def test_factory_builds_each_model(name, cls):
     model = make_robot_model(name, max_speed=0.5)
     assert type(model) is cls and model.name == name and model.max_speed == 0.5
     assert ROBOT_MODELS[name] is cls
+
+
+@pytest.mark.parametrize("name", sorted(ROBOT_MODELS))
+def test_model_defaults_are_the_models_own(name):
+    """The defaults a scenario starts from are the model's fields, in order: the P2DX-like
+    unicycle (0.7 m/s, 2.5 rad/s, offset 0.15 m) and 1 m/s holonomic and kinematic robots."""
+    defaults = model_defaults(name)
+    assert list(defaults) == [f.name for f in dataclasses.fields(ROBOT_MODELS[name])]
+    assert make_robot_model(name, **defaults) == make_robot_model(name)
+    assert model_defaults("unicycle") == {"max_speed": 0.7, "max_omega": 2.5, "offset": 0.15,
+                                          "max_accel": 4.0}
+    with pytest.raises(ValueError, match="robot_model"):
+        model_defaults("tank")
 
 
 def test_factory_passes_parameters():

@@ -249,6 +249,18 @@ def test_start_spread_roughly_matches_spreads(kwargs):
         assert np.mean(stds, axis=0)[1] > 3 * np.mean(stds, axis=0)[0]
 
 
+def test_model_names_and_contact_models_are_those_of_the_robots_and_the_world():
+    """One definition each: the scenarios validate against the robot models' registry and
+    the world's contact models, and size the shared goal with the sim's abstraction
+    margin."""
+    from swarm_envs import robots, scenarios, sim, world
+    assert scenarios.ROBOT_MODELS is robots.ROBOT_MODELS
+    assert scenarios.CONTACT_MODELS is world.CONTACT_MODELS
+    assert sim.ABSTRACTION_MARGIN_RADII == scenarios.ABSTRACTION_MARGIN_RADII
+    sc = make_scenario("headon", robot_model="unicycle")
+    assert sc.model_params == robots.model_defaults("unicycle")
+
+
 def test_placement_with_unicycles_and_stall_is_valid_for_the_world():
     """Every robot model and contact builds and resets (the world accepts the placement)."""
     for model in ROBOT_MODELS:
