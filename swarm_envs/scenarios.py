@@ -2,10 +2,18 @@
 
 A scenario is data (``Scenario``): where each group starts and how spread out, where it
 goes, its checkpoint line, the arena and its obstacles, the robot model, the contact model
-and the controllers' default gains. Each named scenario is a small function with validated
-keyword arguments (in the style of VMAS scenario files); ``make_scenario(name, **kwargs)``
-looks one up. Keyword names shared by every scenario: ``n_robots``, ``n_groups``,
-``robot_radius``, ``robot_model``, ``contact``, ``max_cycles``, ``dt``.
+and the controllers' default gains. A named scenario is one registered definition
+(``register_scenario``, in the style of VMAS scenario files): a keyword-only builder
+function with validated keyword arguments, a one-line summary, the part of the paper it
+stands for, and the small size the tests run it at. ``make_scenario(name, **kwargs)``
+looks one up; ``SCENARIOS`` maps each name to its ``ScenarioDefinition``; every scenario
+test, the README's scenario table and the PettingZoo registration read that mapping.
+
+Every builder takes the keyword arguments ``COMMON_PARAMETERS`` (``n_robots``,
+``n_groups``, ``robot_radius``, ``robot_model``, ``contact``, ``max_cycles``, ``dt``),
+validated by ``common_parameters``, plus its own extras, and assembles the ``Scenario``
+with ``build_scenario`` (group sizes, start spreads, arena, model parameters, default
+gains). A new scenario is one such definition (see the README's "Extending" section).
 
 Robot placement (``place_robots``) draws each group from a normal distribution over its
 start area without overlaps: it samples sites of a hexagonal lattice with probabilities
@@ -17,8 +25,10 @@ from __future__ import annotations
 
 import inspect
 import math
-from collections.abc import Callable
+import re
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
+from types import MappingProxyType
 
 import numpy as np
 
@@ -27,9 +37,29 @@ from swarm_envs.control import FlatGains, GroupGains, HierarchicalGains, Repulsi
 from swarm_envs.robots import ROBOT_MODELS, model_defaults
 from swarm_envs.world import CONTACT_MODELS
 
+__all__ = [
+    "ABSTRACTION_MARGIN_RADII",
+    "COMMON_PARAMETERS",
+    "CONTACT_MODELS",
+    "ROBOT_MODELS",
+    "SCENARIOS",
+    "Scenario",
+    "ScenarioDefinition",
+    "build_scenario",
+    "common_parameters",
+    "make_scenario",
+    "place_robots",
+    "register_scenario",
+    "scenario_table",
+]
+
 #: Robots start inside their group's abstraction by this many robot radii (the centre's
 #: radial distance), so that each starts clear of the wall's steepest part.
 ABSTRACTION_MARGIN_RADII = 2.2
+
+#: The keyword arguments every scenario builder takes.
+COMMON_PARAMETERS: tuple[str, ...] = ("n_robots", "n_groups", "robot_radius", "robot_model",
+                                      "contact", "max_cycles", "dt")
 
 
 @dataclass(frozen=True)
@@ -94,6 +124,115 @@ class Scenario:
         return float(self.model_params["max_speed"])
 
 
+# ----------------------------------------------------------------------------- registry
+
+
+@dataclass(frozen=True)
+class ScenarioDefinition:
+    """One registered scenario.
+
+    Attributes
+    ----------
+    name : the registry name (``make_scenario(name)``, ``swarm_envs/<name>-v0``).
+    build : the keyword-only builder; it returns the ``Scenario``.
+    summary : what the scenario is, in one line (the README's scenario table).
+    paper : the part of the paper it stands for ("" for none).
+    test_size : keyword arguments of a small instance that the scripted baselines finish
+        within its ``max_cycles``: every scenario test runs the scenario at this size.
+    """
+
+    name: str
+    build: Callable[..., Scenario]
+    summary: str
+    paper: str
+    test_size: Mapping[str, object]
+
+    @property
+    def defaults(self) -> dict[str, object]:
+        """The builder's keyword arguments and their defaults."""
+        return {k: p.default for k, p in inspect.signature(self.build).parameters.items()}
+
+    def make(self, **kwargs: object) -> Scenario:
+        """The scenario for these keyword arguments; an unknown one is a ValueError naming
+        it and listing the valid ones."""
+        valid = set(inspect.signature(self.build).parameters)
+        unknown = sorted(set(kwargs) - valid)
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {unknown} for scenario {self.name!r}; "
+                             f"valid: {sorted(valid)}")
+        scenario = self.build(**kwargs)
+        if not isinstance(scenario, Scenario) or scenario.name != self.name:
+            raise TypeError(f"the builder of scenario {self.name!r} must return a Scenario "
+                            f"named {self.name!r}, got {scenario!r:.80}")
+        return scenario
+
+
+#: The registered scenarios by name, in registration order.
+SCENARIOS: dict[str, ScenarioDefinition] = {}
+
+_NAME = re.compile(r"[a-z][a-z0-9_]*")
+
+
+def register_scenario(name: str, *, summary: str, paper: str = "",
+                      test_size: Mapping[str, object] | None = None
+                      ) -> Callable[[Callable[..., Scenario]], Callable[..., Scenario]]:
+    """Register the decorated builder as the scenario ``name``.
+
+    The builder must take only keyword arguments, each with a default, among them every
+    one of ``COMMON_PARAMETERS``; it validates them (``common_parameters``) and returns
+    ``build_scenario(name, ...)``. ``test_size`` (keyword arguments of the builder, e.g.
+    ``{"n_robots": 6}``) is the small instance every scenario test runs.
+
+    Raises
+    ------
+    ValueError
+        For a name that is taken or not lower-case letters, digits and underscores, a
+        builder that breaks the rules above, an empty summary, or a ``test_size`` with a
+        keyword the builder does not take.
+    """
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise ValueError(f"scenario name must be lower-case letters, digits and "
+                         f"underscores, starting with a letter, got {name!r}")
+    if name in SCENARIOS:
+        raise ValueError(f"scenario name must be new, got {name!r}, which is registered")
+    if not isinstance(summary, str) or not summary.strip():
+        raise ValueError(f"summary of scenario {name!r} must be a non-empty str, "
+                         f"got {summary!r}")
+    size = dict(test_size or {})
+
+    def decorator(build: Callable[..., Scenario]) -> Callable[..., Scenario]:
+        params = inspect.signature(build).parameters
+        bad = [k for k, p in params.items() if p.kind is not inspect.Parameter.KEYWORD_ONLY
+               or p.default is inspect.Parameter.empty]
+        if bad:
+            raise ValueError(f"builder of scenario {name!r} must take keyword-only "
+                             f"arguments with defaults, got {bad}")
+        missing = [k for k in COMMON_PARAMETERS if k not in params]
+        if missing:
+            raise ValueError(f"builder of scenario {name!r} must take {missing}")
+        unknown = sorted(set(size) - set(params))
+        if unknown:
+            raise ValueError(f"test_size of scenario {name!r} must hold keyword arguments "
+                             f"of its builder, got {unknown}")
+        SCENARIOS[name] = ScenarioDefinition(name, build, summary, paper,
+                                             MappingProxyType(size))
+        return build
+
+    return decorator
+
+
+def make_scenario(name: str, **kwargs: object) -> Scenario:
+    """Build the named scenario; unknown names or keyword arguments raise ValueError."""
+    return SCENARIOS[validation.choice("scenario", name, tuple(SCENARIOS))].make(**kwargs)
+
+
+def scenario_table() -> str:
+    """The registered scenarios as a markdown table (name, what, paper): the README's."""
+    lines = ["| name | what | paper |", "|---|---|---|"]
+    lines += [f"| `{d.name}` | {d.summary} | {d.paper or '-'} |" for d in SCENARIOS.values()]
+    return "\n".join(lines)
+
+
 # ------------------------------------------------------------------------- building
 
 
@@ -140,12 +279,17 @@ def _gains_for(robot_model: str, contact: str, crossing: bool = False
     return hier, group, flat
 
 
-def _common(n_robots: object, n_groups: object, robot_radius: object, robot_model: object,
-            contact: object, max_cycles: object, dt: object) -> dict:
+def common_parameters(*, n_robots: object, n_groups: object, robot_radius: object,
+                      robot_model: object, contact: object, max_cycles: object,
+                      dt: object) -> dict:
+    """The validated ``COMMON_PARAMETERS`` of a builder, as a dict for ``build_scenario``.
+
+    Raises ValueError (``validation.ParameterTypeError`` for a wrong type) naming the
+    parameter."""
     n = validation.integer("n_robots", n_robots, low=1)
     g = validation.integer("n_groups", n_groups, low=1)
     if g > n:
-        raise ValueError(f"n_groups ({g}) must not exceed n_robots ({n})")
+        raise ValueError(f"n_groups must be <= n_robots ({n}), got {g}")
     return {
         "n_robots": n,
         "n_groups": g,
@@ -188,16 +332,39 @@ def _check_start_areas_apart(starts: np.ndarray, reach: np.ndarray, param: str) 
             f"{-gap[k]:.2f} m; place the groups further apart or shrink start_spread")
 
 
-def _build(name: str, common: dict, starts: np.ndarray, goals: np.ndarray,
-           spread: float | None, aspect: float, spacing: float | None, margin: float,
-           max_speed: float | None, crossing: bool, **extra) -> Scenario:
+def build_scenario(name: str, common: dict, starts: np.ndarray, goals: np.ndarray, *,
+                   margin: float, spread: float | None = None, aspect: float = 1.0,
+                   spacing: float | None = None, max_speed: float | None = None,
+                   crossing: bool = False, arena: tuple[float, float, float, float] | None = None,
+                   apart_param: str = "distance", **extra: object) -> Scenario:
+    """The ``Scenario`` of a builder from its validated ``common_parameters``.
+
+    Parameters
+    ----------
+    name : the registry name.
+    common : ``common_parameters(...)``.
+    starts, goals : (G, 2) start centres and goals of the groups.
+    margin : room around the start areas and goals when ``arena`` is None (m).
+    spread : standard deviation of the start areas (m); None sizes each from its group
+        (its 2.5-sigma disk holds the group at 45 % of the lattice).
+    aspect : > 1 stretches the start areas across the direction of travel.
+    spacing : lattice spacing of the placement (m); None gives ``2 r + 0.3``.
+    max_speed : the robots' top speed (m/s); None keeps the model's default.
+    crossing : take the unicycle repulsion gains tuned for crossing groups.
+    arena : (xmin, ymin, xmax, ymax), or None for the box around starts and goals.
+    apart_param : the builder's argument named when two start areas could overlap.
+    **extra : further ``Scenario`` fields (``obstacles``, ``checkpoint_fraction``,
+        ``goal_radius``, ``circular_groups``).
+
+    Raises ValueError naming the parameter at fault.
+    """
     sizes = _split(common["n_robots"], common["n_groups"])
     if len(starts) != len(sizes):
         raise ValueError(f"{name}: {len(starts)} start areas for {len(sizes)} groups")
     r = common["robot_radius"]
     spacing = validation.positive("spacing", spacing) if spacing is not None else 2.0 * r + 0.3
     if spacing < 2.0 * r:
-        raise ValueError(f"spacing ({spacing}) must be at least the robot diameter ({2 * r})")
+        raise ValueError(f"spacing must be >= the robot diameter {2 * r}, got {spacing}")
     aspect = validation.positive("start_aspect", aspect)
     if spread is None:
         base = np.array([_default_spread(int(s), spacing) for s in sizes])
@@ -205,10 +372,9 @@ def _build(name: str, common: dict, starts: np.ndarray, goals: np.ndarray,
         base = np.full(len(sizes), validation.positive("start_spread", spread))
     # aspect > 1 stretches the start area across the direction of travel
     spreads = np.stack([base / np.sqrt(aspect), base * np.sqrt(aspect)], axis=1)
-    _check_start_areas_apart(starts, 3.0 * spreads.max(axis=1) + r + spacing,
-                             extra.pop("apart_param", "distance"))
+    _check_start_areas_apart(starts, 3.0 * spreads.max(axis=1) + r + spacing, apart_param)
     reach = 3.0 * spreads.max() + margin
-    arena = extra.pop("arena", None) or _arena_around(np.vstack([starts, goals]), reach)
+    arena = arena or _arena_around(np.vstack([starts, goals]), reach)
     hier, group, flat = _gains_for(common["robot_model"], common["contact"], crossing)
     return Scenario(
         name=name, group_sizes=sizes, starts=np.asarray(starts, float),
@@ -223,7 +389,9 @@ def _build(name: str, common: dict, starts: np.ndarray, goals: np.ndarray,
 # ----------------------------------------------------------------------------- scenarios
 
 
-def headon(n_robots: int = 48, n_groups: int = 2, robot_radius: float = 0.25,
+@register_scenario("headon", summary="two groups swap places, moving in opposite directions",
+                   paper="Fig. 3-5", test_size={"n_robots": 6})
+def headon(*, n_robots: int = 48, n_groups: int = 2, robot_radius: float = 0.25,
            robot_model: str = "holonomic", contact: str = "slide", max_cycles: int = 1500,
            dt: float = 0.05, distance: float = 24.0, start_spread: float | None = None,
            start_aspect: float = 1.0, spacing: float | None = None,
@@ -235,19 +403,25 @@ def headon(n_robots: int = 48, n_groups: int = 2, robot_radius: float = 0.25,
     (> 1 stretches the start areas across the direction of travel), ``spacing`` (lattice
     spacing of the placement), ``max_speed``, ``checkpoint_fraction``.
     """
-    common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
+    common = common_parameters(n_robots=n_robots, n_groups=n_groups, robot_radius=robot_radius,
+                               robot_model=robot_model, contact=contact,
+                               max_cycles=max_cycles, dt=dt)
     if common["n_groups"] != 2:
         raise ValueError(f"n_groups must be 2 for headon, got {common['n_groups']}")
     d = validation.positive("distance", distance)
     starts = np.array([[-d / 2, 0.0], [d / 2, 0.0]])
     # room to swerve: the arena reaches a third of the distance to each side
-    return _build("headon", common, starts, starts[::-1].copy(), start_spread, start_aspect,
-                  spacing, d / 3.0, max_speed, False,
-                  checkpoint_fraction=validation.positive(
-                      "checkpoint_fraction", checkpoint_fraction, high=1.0))
+    return build_scenario(
+        "headon", common, starts, starts[::-1].copy(), spread=start_spread,
+        aspect=start_aspect, spacing=spacing, margin=d / 3.0, max_speed=max_speed,
+        checkpoint_fraction=validation.positive("checkpoint_fraction", checkpoint_fraction,
+                                                high=1.0))
 
 
-def crossing(n_robots: int = 40, n_groups: int = 4, robot_radius: float = 0.25,
+@register_scenario("crossing", summary="K groups on a circle swap to antipodal points, "
+                   "circular abstractions", paper="Fig. 6",
+                   test_size={"n_robots": 8, "n_groups": 4})
+def crossing(*, n_robots: int = 40, n_groups: int = 4, robot_radius: float = 0.25,
              robot_model: str = "holonomic", contact: str = "slide", max_cycles: int = 1500,
              dt: float = 0.05, radius: float = 12.0, start_spread: float | None = None,
              spacing: float | None = None, max_speed: float | None = None,
@@ -258,17 +432,22 @@ def crossing(n_robots: int = 40, n_groups: int = 4, robot_radius: float = 0.25,
     the paper found best. Extras: ``radius`` of the start circle (m), ``start_spread``,
     ``spacing``, ``max_speed``, ``checkpoint_fraction``.
     """
-    common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
+    common = common_parameters(n_robots=n_robots, n_groups=n_groups, robot_radius=robot_radius,
+                               robot_model=robot_model, contact=contact,
+                               max_cycles=max_cycles, dt=dt)
     if common["n_groups"] < 2:
         raise ValueError(f"n_groups must be >= 2 for crossing, got {common['n_groups']}")
     starts = _ring(common["n_groups"], validation.positive("radius", radius))
-    return _build("crossing", common, starts, -starts, start_spread, 1.0, spacing, 4.0,
-                  max_speed, True, circular_groups=True, apart_param="radius",
-                  checkpoint_fraction=validation.positive(
-                      "checkpoint_fraction", checkpoint_fraction, high=1.0))
+    return build_scenario(
+        "crossing", common, starts, -starts, spread=start_spread, spacing=spacing, margin=4.0,
+        max_speed=max_speed, crossing=True, circular_groups=True, apart_param="radius",
+        checkpoint_fraction=validation.positive("checkpoint_fraction", checkpoint_fraction,
+                                                high=1.0))
 
 
-def epuck(n_robots: int = 12, n_groups: int = 2, robot_radius: float = 0.035,
+@register_scenario("epuck", summary="12 e-pucks (7 cm, 0.13 m/s, kinematic), 2 or 4 groups",
+                   paper="Fig. 8, 9", test_size={"n_robots": 8, "n_groups": 4})
+def epuck(*, n_robots: int = 12, n_groups: int = 2, robot_radius: float = 0.035,
           robot_model: str = "kinematic", contact: str = "slide", max_cycles: int = 1200,
           dt: float = 0.05, radius: float = 0.8, max_speed: float | None = 0.13) -> Scenario:
     """The paper's real-robot experiments (Fig. 8, 9): 12 e-pucks (7 cm, about 0.13 m/s,
@@ -276,12 +455,15 @@ def epuck(n_robots: int = 12, n_groups: int = 2, robot_radius: float = 0.035,
 
     Extras: ``radius`` of the start circle (m), ``max_speed`` (m/s).
     """
-    common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
+    common = common_parameters(n_robots=n_robots, n_groups=n_groups, robot_radius=robot_radius,
+                               robot_model=robot_model, contact=contact,
+                               max_cycles=max_cycles, dt=dt)
     if common["n_groups"] not in (2, 4):
         raise ValueError(f"n_groups must be 2 or 4 for epuck, got {common['n_groups']}")
     starts = _ring(common["n_groups"], validation.positive("radius", radius))
-    sc = _build("epuck", common, starts, -starts, None, 1.0, 2.0 * common["robot_radius"]
-                + 0.03, 0.3, max_speed, common["n_groups"] > 2)
+    sc = build_scenario("epuck", common, starts, -starts,
+                        spacing=2.0 * common["robot_radius"] + 0.03, margin=0.3,
+                        max_speed=max_speed, crossing=common["n_groups"] > 2)
     # The defaults are for 0.5 m robots at 1 m/s; the e-puck is 7 cm at 0.13 m/s, and
     # for the kinematic model the controllers' outputs are velocities (the paper drops
     # eq. (4)'s damping). Lengths and speeds scale with the robot; the group keeps some
@@ -297,7 +479,9 @@ def epuck(n_robots: int = 12, n_groups: int = 2, robot_radius: float = 0.035,
     )
 
 
-def shared_goal(n_robots: int = 30, n_groups: int = 3, robot_radius: float = 0.25,
+@register_scenario("shared_goal", summary="groups that must all stop in one goal region",
+                   paper="the circular-motion remark", test_size={"n_robots": 6, "n_groups": 3})
+def shared_goal(*, n_robots: int = 30, n_groups: int = 3, robot_radius: float = 0.25,
                 robot_model: str = "holonomic", contact: str = "slide",
                 max_cycles: int = 1200, dt: float = 0.05, radius: float = 10.0,
                 max_speed: float | None = None) -> Scenario:
@@ -307,7 +491,9 @@ def shared_goal(n_robots: int = 30, n_groups: int = 3, robot_radius: float = 0.2
     A robot is at its goal inside a disk around the centre large enough to hold every
     robot. Extras: ``radius`` of the start circle (m), ``max_speed``.
     """
-    common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
+    common = common_parameters(n_robots=n_robots, n_groups=n_groups, robot_radius=robot_radius,
+                               robot_model=robot_model, contact=contact,
+                               max_cycles=max_cycles, dt=dt)
     g = common["n_groups"]
     starts = _ring(g, validation.positive("radius", radius), phase=np.pi / 2)
     spacing = 2.0 * common["robot_radius"] + 0.3
@@ -316,12 +502,15 @@ def shared_goal(n_robots: int = 30, n_groups: int = 3, robot_radius: float = 0.2
     group_radius = (3.0 * _default_spread(int(_split(common["n_robots"], g).max()), spacing)
                     + ABSTRACTION_MARGIN_RADII * common["robot_radius"])
     goal_radius = group_radius * (1.0 + (1.0 / math.sin(math.pi / g) if g > 1 else 0.0))
-    sc = _build("shared_goal", common, starts, np.zeros_like(starts), None, 1.0, spacing,
-                2.0, max_speed, True, goal_radius=goal_radius, checkpoint_fraction=0.5)
+    sc = build_scenario("shared_goal", common, starts, np.zeros_like(starts), spacing=spacing,
+                        margin=2.0, max_speed=max_speed, crossing=True,
+                        goal_radius=goal_radius, checkpoint_fraction=0.5)
     return replace(sc, group=replace(sc.group, r_goal=goal_radius))
 
 
-def bottleneck(n_robots: int = 40, n_groups: int = 2, robot_radius: float = 0.25,
+@register_scenario("bottleneck", summary="two groups swap sides through a doorway in a wall",
+                   paper="future work: obstacles", test_size={"n_robots": 6})
+def bottleneck(*, n_robots: int = 40, n_groups: int = 2, robot_radius: float = 0.25,
                robot_model: str = "holonomic", contact: str = "slide",
                max_cycles: int = 2000, dt: float = 0.05, distance: float = 24.0,
                door_width: float = 6.0, wall_thickness: float = 0.5,
@@ -332,14 +521,17 @@ def bottleneck(n_robots: int = 40, n_groups: int = 2, robot_radius: float = 0.25
     Extras: ``distance`` between the start centres, ``door_width`` (m),
     ``wall_thickness`` (m), ``max_speed``.
     """
-    common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
+    common = common_parameters(n_robots=n_robots, n_groups=n_groups, robot_radius=robot_radius,
+                               robot_model=robot_model, contact=contact,
+                               max_cycles=max_cycles, dt=dt)
     if common["n_groups"] != 2:
         raise ValueError(f"n_groups must be 2 for bottleneck, got {common['n_groups']}")
     d = validation.positive("distance", distance)
     w = validation.positive("door_width", door_width)
     th = validation.positive("wall_thickness", wall_thickness)
     if w <= 2.0 * common["robot_radius"]:
-        raise ValueError(f"door_width ({w}) must exceed the robot diameter")
+        raise ValueError(f"door_width must be > the robot diameter "
+                         f"{2.0 * common['robot_radius']}, got {w}")
     starts = np.array([[-d / 2, 0.0], [d / 2, 0.0]])
     sizes = _split(common["n_robots"], 2)
     spacing = 2.0 * common["robot_radius"] + 0.3
@@ -350,17 +542,21 @@ def bottleneck(n_robots: int = 40, n_groups: int = 2, robot_radius: float = 0.25
         return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float)
 
     walls = (box(-th / 2, -half_height, th / 2, -w / 2), box(-th / 2, w / 2, th / 2, half_height))
-    return _build("bottleneck", common, starts, starts[::-1].copy(), None, 1.0, spacing,
-                  2.0, max_speed, False, arena=arena, obstacles=walls,
-                  checkpoint_fraction=0.5 + (th / 2 + 2.0 * common["robot_radius"]) / d)
+    return build_scenario("bottleneck", common, starts, starts[::-1].copy(), spacing=spacing,
+                          margin=2.0, max_speed=max_speed, arena=arena, obstacles=walls,
+                          checkpoint_fraction=0.5 + (th / 2 + 2.0 * common["robot_radius"]) / d)
 
 
-def scale(n_robots: int = 1000, n_groups: int = 8, robot_radius: float = 0.25,
+@register_scenario("scale", summary="1,000 to 10,000 robots in 8 or more groups",
+                   paper="large swarms", test_size={"n_robots": 64, "n_groups": 8})
+def scale(*, n_robots: int = 1000, n_groups: int = 8, robot_radius: float = 0.25,
           robot_model: str = "holonomic", contact: str = "slide", max_cycles: int = 3000,
           dt: float = 0.05, max_speed: float | None = None) -> Scenario:
     """Large swarms: 1,000 to 10,000 robots in 8 or more groups crossing to antipodal
     points on a circle sized so that the groups start well apart."""
-    common = _common(n_robots, n_groups, robot_radius, robot_model, contact, max_cycles, dt)
+    common = common_parameters(n_robots=n_robots, n_groups=n_groups, robot_radius=robot_radius,
+                               robot_model=robot_model, contact=contact,
+                               max_cycles=max_cycles, dt=dt)
     if common["n_groups"] < 2:
         raise ValueError(f"n_groups must be >= 2 for scale, got {common['n_groups']}")
     sizes = _split(common["n_robots"], common["n_groups"])
@@ -369,31 +565,8 @@ def scale(n_robots: int = 1000, n_groups: int = 8, robot_radius: float = 0.25,
     # neighbouring start areas must not touch: chord between centres > two reaches
     ring = max(4.0 * reach, 1.2 * reach / math.sin(math.pi / len(sizes)))
     starts = _ring(common["n_groups"], ring)
-    return _build("scale", common, starts, -starts, None, 1.0, spacing, 2.0, max_speed, True,
-                  circular_groups=True)
-
-
-SCENARIOS: dict[str, Callable[..., Scenario]] = {
-    "headon": headon,
-    "crossing": crossing,
-    "epuck": epuck,
-    "shared_goal": shared_goal,
-    "bottleneck": bottleneck,
-    "scale": scale,
-}
-
-
-def make_scenario(name: str, **kwargs: object) -> Scenario:
-    """Build the named scenario; unknown names or keyword arguments raise ValueError."""
-    if name not in SCENARIOS:
-        raise ValueError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}")
-    factory = SCENARIOS[name]
-    valid = set(inspect.signature(factory).parameters)
-    unknown = sorted(set(kwargs) - valid)
-    if unknown:
-        raise ValueError(f"unknown parameter(s) {unknown} for scenario {name!r}; "
-                         f"valid: {sorted(valid)}")
-    return factory(**kwargs)
+    return build_scenario("scale", common, starts, -starts, spacing=spacing, margin=2.0,
+                          max_speed=max_speed, crossing=True, circular_groups=True)
 
 
 # ----------------------------------------------------------------------------- placement

@@ -33,20 +33,6 @@ from swarm_envs.scenarios import SCENARIOS, make_scenario  # noqa: E402
 from swarm_envs.sim import SwarmSim  # noqa: E402
 
 CONTROLS = ("robots", "groups", "both")
-#: Small versions of every scenario, to keep the API tests fast.
-SMALL: dict[str, dict] = {
-    "headon": {"n_robots": 6},
-    "crossing": {"n_robots": 8, "n_groups": 4},
-    "epuck": {"n_robots": 8, "n_groups": 4},
-    "shared_goal": {"n_robots": 6, "n_groups": 3},
-    "bottleneck": {"n_robots": 6},
-    "scale": {"n_robots": 64, "n_groups": 8},
-}
-CASES = [(s, c) for s in SCENARIOS for c in CONTROLS]
-
-
-def test_every_scenario_has_a_small_case() -> None:
-    assert set(SMALL) == set(SCENARIOS)
 
 
 def _random_actions(e, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -74,9 +60,11 @@ def _assert_same(a: dict, b: dict) -> None:
 
 
 # --------------------------------------------------------------------- PettingZoo tests
-@pytest.mark.parametrize(("scenario", "control"), CASES)
-def test_pettingzoo_api(scenario: str, control: str) -> None:
-    kwargs = {**SMALL[scenario], "max_cycles": 25}
+# every registered scenario at its test size (the scenario_name and scenario_size fixtures)
+@pytest.mark.parametrize("control", CONTROLS)
+def test_pettingzoo_api(scenario_name: str, scenario_size: dict, control: str) -> None:
+    scenario = scenario_name
+    kwargs = {**scenario_size, "max_cycles": 25}
     with warnings.catch_warnings():
         # "both" has two kinds of agent with different observation sizes, by design
         warnings.filterwarnings("ignore", "Agents have different observation space sizes")
@@ -84,16 +72,16 @@ def test_pettingzoo_api(scenario: str, control: str) -> None:
         parallel_api_test(parallel_env(scenario, control, **kwargs), num_cycles=25)
         api_test(env(scenario, control, **kwargs), num_cycles=25)
     shim = types.SimpleNamespace(
-        parallel_env=functools.partial(parallel_env, scenario, control, **SMALL[scenario]),
-        env=functools.partial(env, scenario, control, **SMALL[scenario]))
+        parallel_env=functools.partial(parallel_env, scenario, control, **scenario_size),
+        env=functools.partial(env, scenario, control, **scenario_size))
     max_cycles_test(shim)
     parallel_seed_test(functools.partial(parallel_env, scenario, control, **kwargs))
 
 
-@pytest.mark.parametrize(("scenario", "control"), CASES)
-def test_render(scenario: str, control: str) -> None:
+@pytest.mark.parametrize("control", CONTROLS)
+def test_render(scenario_name: str, scenario_size: dict, control: str) -> None:
     pytest.importorskip("pygame")
-    render_test(functools.partial(env, scenario, control, **SMALL[scenario]))
+    render_test(functools.partial(env, scenario_name, control, **scenario_size))
 
 
 def test_render_without_mode_warns_and_returns_none() -> None:

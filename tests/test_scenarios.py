@@ -1,50 +1,50 @@
 """Scenario registry, validation of scenario parameters, and start placement."""
 
 import dataclasses
-import inspect
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.spatial.distance import cdist, pdist
 from shapely.geometry import Point, Polygon
 
+from swarm_envs import scenarios
 from swarm_envs.scenarios import (
     CONTACT_MODELS,
     ROBOT_MODELS,
     SCENARIOS,
     Scenario,
+    build_scenario,
+    common_parameters,
     make_scenario,
     place_robots,
+    register_scenario,
+    scenario_table,
 )
 from swarm_envs.sim import SwarmSim
 
-# small but non-trivial placements of every scenario (scale's default is 1,000 robots)
-SMALL = {"headon": {}, "crossing": {}, "epuck": {}, "shared_goal": {}, "bottleneck": {},
-         "scale": {"n_robots": 200}}
-
-
-def defaults(name):
-    sig = inspect.signature(SCENARIOS[name])
-    return {k: p.default for k, p in sig.parameters.items()}
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def placement(name, seed=0, **kw):
-    sc = make_scenario(name, **{**SMALL[name], **kw})
+    sc = make_scenario(name, **kw)
     return sc, place_robots(sc, np.random.default_rng(seed))
 
 
 # ------------------------------------------------------------------------------ registry
-def test_registry_names():
-    """The six scenarios of DESIGN 4 are registered."""
-    assert set(SCENARIOS) == {"headon", "crossing", "epuck", "shared_goal", "bottleneck",
-                              "scale"}
-
-
-@pytest.mark.parametrize("name", sorted(SCENARIOS))
-def test_every_scenario_builds_with_consistent_defaults(name):
-    """Defaults build; robot and group counts agree with the signature and each other."""
+def test_every_scenario_builds_with_consistent_defaults(scenario_name, scenario_size):
+    """Defaults and the test size build; robot and group counts agree with the signature
+    and each other."""
+    name = scenario_name
+    small = make_scenario(name, **scenario_size)
+    assert small.n_robots == scenario_size.get("n_robots", small.n_robots)
     sc = make_scenario(name)
-    d = defaults(name)
+    d = SCENARIOS[name].defaults
     assert isinstance(sc, Scenario) and sc.name == name
     assert sc.n_robots == d["n_robots"] == int(sc.group_sizes.sum())
     assert sc.n_groups == d["n_groups"] == len(sc.group_sizes)
@@ -60,6 +60,151 @@ def test_every_scenario_builds_with_consistent_defaults(name):
     xmin, ymin, xmax, ymax = sc.arena
     for p in np.vstack([sc.starts, sc.goals]):
         assert xmin < p[0] < xmax and ymin < p[1] < ymax
+
+
+@pytest.fixture
+def registry(monkeypatch):
+    """The registry, restored after the test (registrations go to a copy)."""
+    copy = dict(SCENARIOS)
+    monkeypatch.setattr(scenarios, "SCENARIOS", copy)
+    return copy
+
+
+def _lane(*, n_robots=4, n_groups=2, robot_radius=0.25, robot_model="holonomic",
+          contact="slide", max_cycles=100, dt=0.05, name="lane"):
+    common = common_parameters(n_robots=n_robots, n_groups=n_groups,
+                               robot_radius=robot_radius, robot_model=robot_model,
+                               contact=contact, max_cycles=max_cycles, dt=dt)
+    starts = np.array([[-8.0, 0.0], [8.0, 0.0]])
+    return build_scenario(name, common, starts, starts[::-1].copy(), margin=2.0)
+
+
+def test_a_registered_definition_is_made_listed_and_tabled(registry):
+    """One decorated builder is the whole scenario: make_scenario builds it (validating
+    its keywords), SCENARIOS lists it with its test size, the table has its row."""
+    register_scenario("lane", summary="two groups swap ends of a lane",
+                      test_size={"n_robots": 2})(_lane)
+    assert list(registry)[-1] == "lane"
+    definition = registry["lane"]
+    assert definition.build is _lane and definition.test_size == {"n_robots": 2}
+    assert definition.defaults["max_cycles"] == 100
+    sc = make_scenario("lane", n_robots=6)
+    assert sc.name == "lane" and sc.n_robots == 6 and sc.n_groups == 2
+    assert scenario_table().splitlines()[-1] == "| `lane` | two groups swap ends of a lane | - |"
+    with pytest.raises(ValueError, match="speed"):
+        make_scenario("lane", speed=2.0)
+    with pytest.raises(ValueError, match="^dt must be in"):
+        make_scenario("lane", dt=2.0)
+
+
+@pytest.mark.parametrize(("name", "kwargs", "match"), [
+    ("headon", {"summary": "again"}, "scenario name must be new, got 'headon'"),
+    ("Lane", {"summary": "x"}, "scenario name must be lower-case"),
+    ("lane", {"summary": " "}, "summary of scenario 'lane' must be a non-empty str"),
+    ("lane", {"summary": "x", "test_size": {"n_robot": 2}}, r"test_size .*\['n_robot'\]"),
+])
+def test_registering_a_bad_definition_names_the_fault(registry, name, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        register_scenario(name, **kwargs)(_lane)
+    assert "lane" not in registry
+
+
+def test_a_builder_must_be_keyword_only_with_the_common_parameters(registry):
+    def positional(n_robots=4, n_groups=2, robot_radius=0.25, robot_model="holonomic",
+                   contact="slide", max_cycles=100, dt=0.05):
+        return _lane()
+
+    def no_dt(*, n_robots=4, n_groups=2, robot_radius=0.25, robot_model="holonomic",
+              contact="slide", max_cycles=100):
+        return _lane()
+
+    with pytest.raises(ValueError, match="keyword-only"):
+        register_scenario("lane", summary="x")(positional)
+    with pytest.raises(ValueError, match=r"must take \['dt'\]"):
+        register_scenario("lane", summary="x")(no_dt)
+    assert "lane" not in registry
+
+
+def test_a_builder_must_return_its_own_scenario(registry):
+    def misnamed(*, n_robots=4, n_groups=2, robot_radius=0.25, robot_model="holonomic",
+                 contact="slide", max_cycles=100, dt=0.05):
+        return _lane(name="other")
+
+    register_scenario("lane", summary="x")(misnamed)
+    with pytest.raises(TypeError, match="Scenario named 'lane'"):
+        make_scenario("lane")
+
+
+# A scenario added in one definition: a corridor between two walls. The plugin registers
+# it before the tests are collected, as a package that ships a scenario would on import,
+# and records which tests take the scenario fixtures.
+CORRIDOR_PLUGIN = textwrap.dedent('''
+    import json
+    import os
+
+    import numpy as np
+    import pytest
+
+    import swarm_envs
+    from swarm_envs import validation
+    from swarm_envs.scenarios import build_scenario, common_parameters, register_scenario
+
+
+    @register_scenario("corridor", summary="two groups swap ends of a walled corridor",
+                       test_size={"n_robots": 6})
+    def corridor(*, n_robots=20, n_groups=2, robot_radius=0.25, robot_model="holonomic",
+                 contact="slide", max_cycles=2000, dt=0.05, length=24.0, width=5.0):
+        common = common_parameters(n_robots=n_robots, n_groups=n_groups,
+                                   robot_radius=robot_radius, robot_model=robot_model,
+                                   contact=contact, max_cycles=max_cycles, dt=dt)
+        if common["n_groups"] != 2:
+            raise ValueError(f"n_groups must be 2 for corridor, got {common['n_groups']}")
+        half = validation.positive("length", length) / 2
+        width = validation.positive("width", width)
+        starts = np.array([[-half, 0.0], [half, 0.0]])
+        walls = tuple(np.array([[-half / 2, y], [half / 2, y], [half / 2, y + 0.5],
+                                [-half / 2, y + 0.5]]) for y in (width / 2, -width / 2 - 0.5))
+        return build_scenario("corridor", common, starts, starts[::-1].copy(), margin=3.0,
+                              obstacles=walls)
+
+
+    swarm_envs.register_environments()
+
+
+    @pytest.hookimpl(tryfirst=True)
+    def pytest_collection_modifyitems(items):
+        uses = {}
+        for item in items:
+            if "scenario_name" in item.fixturenames:
+                name = item.callspec.params["scenario_name"]
+                uses.setdefault(item.nodeid.split("[")[0], []).append(name)
+        with open(os.environ["CORRIDOR_USES"], "w") as f:
+            json.dump(uses, f)
+''')
+
+
+def test_a_scenario_in_one_definition_runs_in_every_scenario_test(tmp_path):
+    """Registering the corridor (a plugin module, nothing else changed) gives every
+    scenario test of the scenario, sim and env files a corridor case, and the corridor
+    passes them all: placement, end-to-end runs with both baselines, the PettingZoo API,
+    seed and render tests."""
+    (tmp_path / "corridor_plugin.py").write_text(CORRIDOR_PLUGIN)
+    uses_file = tmp_path / "uses.json"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(tmp_path), os.environ.get("PYTHONPATH", "")]), "CORRIDOR_USES": str(uses_file),
+        "SDL_VIDEODRIVER": "dummy"}
+    files = ["tests/test_scenarios.py", "tests/test_sim.py", "tests/test_env.py"]
+    run = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "corridor_plugin", "-p",
+         "no:cacheprovider", "-k", "corridor", *files],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    uses = json.loads(uses_file.read_text())
+    assert {nodeid.split("::")[0] for nodeid in uses} == set(files)
+    for nodeid, names in uses.items():
+        assert set(names) == {*SCENARIOS, "corridor"}, nodeid
+    ran = sum(len(names) // len(set(names)) for names in uses.values())
+    assert f"{ran} passed" in run.stdout
 
 
 @pytest.mark.parametrize("n_robots,n_groups,sizes", [(11, 4, [3, 3, 3, 2]), (8, 8, [1] * 8),
@@ -154,7 +299,8 @@ def test_invalid_parameters_raise_value_error_naming_them(name, kwargs, match):
 
 def test_unknown_scenario_name_is_value_error_listing_valid_ones():
     """An unknown scenario name is a ValueError naming it and the valid ones."""
-    with pytest.raises(ValueError, match="no_such_scenario.*headon"):
+    with pytest.raises(ValueError, match="scenario must be one of 'headon'.*got "
+                                         "'no_such_scenario'"):
         make_scenario("no_such_scenario")
 
 
@@ -173,12 +319,14 @@ def test_spawn_area_too_small_raises_naming_start_spread(name, kwargs):
 
 
 # ----------------------------------------------------------------------------- placement
-@pytest.mark.parametrize("name", sorted(SMALL))
-def test_placement_is_non_overlapping_inside_arena_and_clear_of_obstacles(name):
-    """Start positions: centre distances >= 2r, discs inside the arena and clear of every
-    obstacle (shapely distances)."""
+@pytest.mark.parametrize("size", ["test", "default"])
+def test_placement_is_non_overlapping_inside_arena_and_clear_of_obstacles(
+        scenario_name, scenario_size, size):
+    """Start positions at the test size and the defaults: centre distances >= 2r, discs
+    inside the arena and clear of every obstacle (shapely distances)."""
+    kwargs = scenario_size if size == "test" else {}
     for seed in range(3):
-        sc, pos = placement(name, seed)
+        sc, pos = placement(scenario_name, seed, **kwargs)
         r = sc.robot_radius
         assert pos.shape == (sc.n_robots, 2) and np.all(np.isfinite(pos))
         assert pdist(pos).min() >= 2 * r
@@ -204,12 +352,11 @@ def test_placement_near_the_bottleneck_wall_avoids_it():
         assert np.any(np.abs(pos[:, 0]) < 1.0)  # the wall region is populated
 
 
-@pytest.mark.parametrize("name", sorted(SMALL))
-def test_placement_is_deterministic_per_seed(name):
+def test_placement_is_deterministic_per_seed(scenario_name):
     """Same seed, same positions (bit for bit); different seeds, different positions."""
-    _, a = placement(name, 7)
-    _, b = placement(name, 7)
-    _, c = placement(name, 8)
+    _, a = placement(scenario_name, 7)
+    _, b = placement(scenario_name, 7)
+    _, c = placement(scenario_name, 8)
     assert np.array_equal(a, b)
     assert not np.allclose(a, c)
 

@@ -15,16 +15,6 @@ from swarm_envs.metrics import STEP_KEYS, SUMMARY_KEYS
 from swarm_envs.scenarios import make_scenario
 from swarm_envs.sim import ABSTRACTION_MARGIN_RADII, SimStep, SwarmSim, run_episode
 
-# small instances of every scenario, to keep the end-to-end runs short
-SMALL = {
-    "headon": {"n_robots": 4},
-    "crossing": {"n_robots": 8, "n_groups": 4},
-    "epuck": {"n_robots": 4},
-    "shared_goal": {"n_robots": 6, "n_groups": 3},
-    "bottleneck": {"n_robots": 4},
-    "scale": {"n_robots": 16, "n_groups": 8},
-}
-
 
 def make(name="headon", seed=0, **kw):
     sim = SwarmSim(name, **kw)
@@ -307,11 +297,11 @@ def _finite_summary(s):
 
 
 @pytest.mark.parametrize("policy", [HierarchicalPolicy, LocalRepulsionPolicy])
-@pytest.mark.parametrize("name", sorted(SMALL))
-def test_every_scenario_runs_to_its_end(name, policy):
-    """until="end": each small scenario ends before max_cycles with every robot at its
-    goal and every robot past its checkpoint; the summary is finite and consistent."""
-    sim = policy().make_sim(name, **SMALL[name])
+def test_every_scenario_runs_to_its_end(scenario_name, scenario_size, policy):
+    """until="end": each registered scenario at its test size ends before max_cycles with
+    every robot at its goal and every robot past its checkpoint; the summary is finite
+    and consistent."""
+    sim = policy().make_sim(scenario_name, **scenario_size)
     s = run_episode(sim, seed=0, until="end")
     _finite_summary(s)
     assert 0 < s["steps"] < sim.scenario.max_cycles
