@@ -295,113 +295,95 @@ def test_flat_controller_from_observations_alone() -> None:
     assert np.abs(force).max() > 0  # the scene has neighbours within range
 
 
-# ------------------------------------------------ fast paths vs the reference implementation
-def _ref_nearest_groups(distance, m):
-    a, g = distance.shape
-    take = min(m, g)
-    if take == 0:
-        return np.zeros((a, m), dtype=np.intp), np.zeros((a, m), dtype=bool)
-    order = np.argsort(distance, axis=1, kind="stable")[:, :take]
-    valid = np.isfinite(np.take_along_axis(distance, order, axis=1))
-    if take < m:
-        order = np.concatenate([order, np.zeros((a, m - take), dtype=order.dtype)], axis=1)
-        valid = np.concatenate([valid, np.zeros((a, m - take), dtype=bool)], axis=1)
-    return order, valid
+# ------------------------------------------------------ the definition, robot by robot
+#
+# The references below compute each observation from the field definitions of the module
+# docstring with a plain Python loop over robots and groups (scalar maths, no spatial
+# index, no shared code with ``observations``): slow and obvious.
 
 
-def _ref_group_entries(index, valid, origin, ellipses, group_velocities):
-    e = ellipses[index]
-    out = np.empty(index.shape + (9,))
-    out[..., 0:2] = e[..., 0:2] - origin[:, None, :]
-    out[..., 2] = np.cos(e[..., 2])
-    out[..., 3] = np.sin(e[..., 2])
-    out[..., 4:6] = e[..., 3:5]
-    out[..., 6:8] = group_velocities[index]
-    out[..., 8] = 1.0
-    out *= valid[..., None]
-    return out
+def _phi(px, py, ellipse):
+    """The signed radial distance of eq. (2): ``r (1 - 1/rho)`` in the ellipse's frame,
+    ``-min(s, t)`` at its centre."""
+    cx, cy, theta, s, t = (float(v) for v in ellipse)
+    c, sn = math.cos(theta), math.sin(theta)
+    x = c * (px - cx) + sn * (py - cy)
+    y = -sn * (px - cx) + c * (py - cy)
+    r = math.sqrt(x * x + y * y)
+    rho = math.sqrt((x / s) ** 2 + (y / t) ** 2)
+    return -min(s, t) if rho == 0.0 else r - r / rho
 
 
-def _ref_robot_observations(points, velocities, headings, group_of, ellipses,
-                            group_velocities, robot_goals, group_goals, *, n_neighbors=8,
-                            n_nearby_groups=3, sensing_radius=np.inf, low=None, high=None):
-    """robot_observations as it was before the speed work (a fresh KD-tree, per-robot
-    trig, fancy-index gathers)."""
-    from scipy.spatial import cKDTree
+def _group_entry(ellipses, group_velocities, j, ox, oy):
+    """One other-group entry (GROUP_COLUMNS) seen from ``(ox, oy)``."""
+    cx, cy, theta, s, t = (float(v) for v in ellipses[j])
+    vx, vy = (float(v) for v in group_velocities[j])
+    return [cx - ox, cy - oy, math.cos(theta), math.sin(theta), s, t, vx, vy, 1.0]
 
+
+def _loop_robot_observations(points, velocities, headings, group_of, ellipses,
+                             group_velocities, robot_goals, group_goals, *, n_neighbors=8,
+                             n_nearby_groups=3, sensing_radius=np.inf, low=None, high=None):
     n, g = len(points), len(ellipses)
     k, m = n_neighbors, n_nearby_groups
-    own = ellipses[group_of]
-    out = np.empty((n, 16 + 6 * k + 9 * m), dtype=np.float32)
-    out[:, 0:2] = velocities
-    out[:, 2:4] = points - own[:, 0:2]
-    out[:, 4] = np.cos(own[:, 2])
-    out[:, 5] = np.sin(own[:, 2])
-    out[:, 6:8] = own[:, 3:5]
-    out[:, 8:10] = group_velocities[group_of]
-    out[:, 10:12] = robot_goals - points
-    out[:, 12:14] = group_goals[group_of] - points
-    out[:, 14] = np.cos(headings)
-    out[:, 15] = np.sin(headings)
-    if k > 0:
-        if n > 1:
-            dist, idx = cKDTree(points).query(points, k=k + 1,
-                                              distance_upper_bound=sensing_radius)
-            idx = idx.reshape(n, k + 1)
-            rows = np.arange(n)
-            if np.array_equal(idx[:, 0], rows):
-                idx = idx[:, 1:]
-            else:
-                keep = np.argsort(idx == rows[:, None], axis=1, kind="stable")[:, :k]
-                idx = np.take_along_axis(idx, keep, axis=1)
-            valid = idx < n
-            state = np.empty((n, 6))
-            state[:, 0:2] = points
-            state[:, 2:4] = velocities
-            state[:, 4] = group_of
-            state[:, 5] = 0.0
-            nb = state[np.where(valid, idx, 0)]
-            nb -= state[:, None, :]
-            nb[..., 4] = nb[..., 4] == 0.0
-            nb[..., 5] = 1.0
-            nb *= valid[..., None]
-            out[:, 16:16 + 6 * k] = nb.reshape(n, 6 * k)
-        else:
-            out[:, 16:16 + 6 * k] = 0.0
-    if m > 0:
-        phi = geometry.radial_distance(points[:, None, :], ellipses[None, :, :])
-        phi[np.arange(n), group_of] = np.inf
-        index, valid = _ref_nearest_groups(phi, m) if g > 1 else (
-            np.zeros((n, m), dtype=np.intp), np.zeros((n, m), dtype=bool))
-        out[:, 16 + 6 * k:] = _ref_group_entries(index, valid, points, ellipses,
-                                                 group_velocities).reshape(n, 9 * m)
+    rows = []
+    for i in range(n):
+        px, py = (float(v) for v in points[i])
+        vx, vy = (float(v) for v in velocities[i])
+        j = int(group_of[i])
+        cx, cy, theta, s, t = (float(v) for v in ellipses[j])
+        row = [vx, vy, px - cx, py - cy, math.cos(theta), math.sin(theta), s, t,
+               float(group_velocities[j][0]), float(group_velocities[j][1]),
+               float(robot_goals[i][0]) - px, float(robot_goals[i][1]) - py,
+               float(group_goals[j][0]) - px, float(group_goals[j][1]) - py,
+               math.cos(float(headings[i])), math.sin(float(headings[i]))]
+        # the K nearest other robots closer than the sensing radius, nearest first
+        near = []
+        for q in range(n):
+            dx, dy = float(points[q][0]) - px, float(points[q][1]) - py
+            d = math.sqrt(dx * dx + dy * dy)
+            if q != i and d < sensing_radius:
+                near.append((d, q))
+        near.sort()
+        for _, q in near[:k]:
+            row += [float(points[q][0]) - px, float(points[q][1]) - py,
+                    float(velocities[q][0]) - vx, float(velocities[q][1]) - vy,
+                    float(group_of[q] == group_of[i]), 1.0]
+        row += [0.0] * 6 * (k - min(k, len(near)))
+        # the M other groups with the nearest borders (smallest phi), nearest first
+        others = sorted((_phi(px, py, ellipses[h]), h) for h in range(g) if h != j)
+        for _, h in others[:m]:
+            row += _group_entry(ellipses, group_velocities, h, px, py)
+        row += [0.0] * 9 * (m - min(m, len(others)))
+        rows.append(row)
+    out = np.array(rows, dtype=np.float32).reshape(n, 16 + 6 * k + 9 * m)
     if low is not None and high is not None:
-        np.clip(out, low, high, out=out)
+        out = np.minimum(np.maximum(out, low), high)
     return out
 
 
-def _ref_group_observations(ellipses, group_velocities, group_goals, group_of,
-                            robot_positions, at_goal, *, n_nearby_groups=3):
+def _loop_group_observations(ellipses, group_velocities, group_goals, group_of,
+                             robot_positions, at_goal, *, n_nearby_groups=3):
     g, m = len(ellipses), n_nearby_groups
-    out = np.empty((g, 11 + 9 * m), dtype=np.float32)
-    centres = ellipses[:, 0:2]
-    out[:, 0:2] = group_goals - centres
-    out[:, 2:4] = group_velocities
-    out[:, 4:8] = np.column_stack([np.cos(ellipses[:, 2]), np.sin(ellipses[:, 2]),
-                                   ellipses[:, 3], ellipses[:, 4]])
-    if m > 0:
-        diff = centres[None, :, :] - centres[:, None, :]
-        dist = np.hypot(diff[..., 0], diff[..., 1])
-        np.fill_diagonal(dist, np.inf)
-        index, valid = _ref_nearest_groups(dist, m)
-        out[:, 8:8 + 9 * m] = _ref_group_entries(index, valid, centres, ellipses,
-                                                 group_velocities).reshape(g, 9 * m)
-    sizes = np.bincount(group_of, minlength=g).astype(float)
-    phi = geometry.radial_distance(robot_positions, ellipses[group_of])
-    out[:, -3] = np.bincount(group_of, weights=phi < 0, minlength=g) / sizes
-    out[:, -2] = np.bincount(group_of, weights=phi, minlength=g) / sizes
-    out[:, -1] = np.bincount(group_of, weights=at_goal, minlength=g) / sizes
-    return out
+    rows = []
+    for j in range(g):
+        cx, cy, theta, s, t = (float(v) for v in ellipses[j])
+        row = [float(group_goals[j][0]) - cx, float(group_goals[j][1]) - cy,
+               float(group_velocities[j][0]), float(group_velocities[j][1]),
+               math.cos(theta), math.sin(theta), s, t]
+        # the M other groups with the nearest centres, nearest first
+        others = sorted((math.hypot(float(ellipses[h][0]) - cx, float(ellipses[h][1]) - cy), h)
+                        for h in range(g) if h != j)
+        for _, h in others[:m]:
+            row += _group_entry(ellipses, group_velocities, h, cx, cy)
+        row += [0.0] * 9 * (m - min(m, len(others)))
+        mine = [i for i in range(len(group_of)) if group_of[i] == j]
+        phis = [_phi(float(robot_positions[i][0]), float(robot_positions[i][1]), ellipses[j])
+                for i in mine]
+        row += [sum(p < 0 for p in phis) / len(mine), sum(phis) / len(mine),
+                sum(bool(at_goal[i]) for i in mine) / len(mine)]
+        rows.append(row)
+    return np.array(rows, dtype=np.float32)
 
 
 def _random_scene(rng, n, g, coincident=False):
@@ -449,7 +431,7 @@ def test_robot_observations_match_the_reference(seed, n, g, k, m) -> None:
     scene = _random_scene(rng, n, g, coincident=seed % 2 == 1)
     points = scene[0]
     for radius in (1.5, 4.0, np.inf):
-        want = _ref_robot_observations(*scene, n_neighbors=k, n_nearby_groups=m,
+        want = _loop_robot_observations(*scene, n_neighbors=k, n_nearby_groups=m,
                                        sensing_radius=radius)
         got = robot_observations(*scene, n_neighbors=k, n_nearby_groups=m,
                                  sensing_radius=radius)
@@ -469,7 +451,7 @@ def test_group_observations_match_the_reference(seed) -> None:
     points, _, _, group_of, ellipses, gvel, _, ggoals = scene
     at_goal = rng.random(50) < 0.3
     for m in (0, 2, 3, 8):
-        want = _ref_group_observations(ellipses, gvel, ggoals, group_of, points, at_goal,
+        want = _loop_group_observations(ellipses, gvel, ggoals, group_of, points, at_goal,
                                        n_nearby_groups=m)
         got = group_observations(ellipses, gvel, ggoals, group_of, points, at_goal,
                                  n_nearby_groups=m)
@@ -486,7 +468,7 @@ def test_builder_matches_the_reference_on_a_running_sim(model) -> None:
         e.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in e.agents})
         points, velocities = e.sim.control_points()
         s = e.sim
-        want = _ref_robot_observations(
+        want = _loop_robot_observations(
             points, velocities, s.headings, s.group_of, s.ellipses, s.group_velocities,
             s.robot_goals, s.group_goals, n_neighbors=ob.n_neighbors,
             n_nearby_groups=ob.n_nearby_groups, sensing_radius=ob.sensing_radius,
@@ -498,54 +480,29 @@ def test_builder_matches_the_reference_on_a_running_sim(model) -> None:
 
 
 # ----------------------------------------------------------- neighbours from pair lists
-def _dense_neighbor_indices_from_pairs(pairs: np.ndarray, points: np.ndarray, k: int,
-                                 sensing_radius: float) -> np.ndarray:
-    """The previous pair-list neighbour search (a dense table per robot), kept as the
-    reference of ``_neighbor_block_from_pairs``: (N, k) indices, ``N`` for padding.
-
-    Each pair is entered in both of its robots' rows of a dense (N, D) table of squared
-    distances (D the largest degree; the pairs are grouped by ``i`` already, a stable
-    sort groups them by ``k``), and a row-wise stable argsort picks the nearest ``k``.
-    The cut ``d^2 < R^2`` on ``(x_i - x_k)^2 + (y_i - y_k)^2`` is the KD-tree query's own.
-    """
+def _loop_block_from_pairs(pairs, points, velocities, group_of, k, sensing_radius):
+    """The neighbour entries of a pair list by definition, robot by robot: every pair
+    ``(i, j)`` closer than the radius (``(x_i - x_j)^2 + (y_i - y_j)^2 < R^2``) is an entry
+    of both rows; a row's entries are ordered by squared distance, then the pairs where
+    the row is ``i`` before those where it is ``j``, then list order, and the first ``k``
+    fill its slots (dx, dy, dvx, dvy, same_group, mask), the rest zero."""
     n = len(points)
-    out = np.full((n, k), n, dtype=np.intp)
-    if len(pairs) == 0:
-        return out
-    i, j = pairs[:, 0], pairs[:, 1]
-    x, y = points[:, 0], points[:, 1]
-    d2 = x[i] - x[j]
-    dy = y[i] - y[j]
-    d2 *= d2
-    dy *= dy
-    d2 += dy
-    if sensing_radius != math.inf:
-        near = d2 < sensing_radius * sensing_radius
-        if not near.all():
-            i, j, d2 = i[near], j[near], d2[near]
-            if len(i) == 0:
-                return out
-    m = len(i)
-    deg_i = np.bincount(i, minlength=n)
-    deg_j = np.bincount(j, minlength=n)
-    width = int((deg_i + deg_j).max())
-    dist = np.full((n, width), np.inf)
-    index = np.full((n, width), n, dtype=np.intp)
-    # slots 0 .. deg_i - 1 of row r: the pairs (r, j); then those (i, r)
-    at = np.arange(m)
-    slot_i = at - (np.cumsum(deg_i) - deg_i)[i]
-    dist[i, slot_i] = d2
-    index[i, slot_i] = j
-    by_j = np.argsort(j, kind="stable")
-    js = j[by_j]
-    slot_j = at - (np.cumsum(deg_j) - deg_j)[js] + deg_i[js]
-    dist[js, slot_j] = d2[by_j]
-    index[js, slot_j] = i[by_j]
-    take = min(k, width)
-    order = np.argsort(dist, axis=1, kind="stable")[:, :take]
-    # take_along_axis as one flat take (cheaper)
-    order += (np.arange(n) * width)[:, None]
-    out[:, :take] = np.take(index, order)
+    entries = [[] for _ in range(n)]
+    for at, (i, j) in enumerate(pairs.tolist()):
+        dx = float(points[i][0]) - float(points[j][0])
+        dy = float(points[i][1]) - float(points[j][1])
+        d2 = dx * dx + dy * dy
+        if d2 < sensing_radius * sensing_radius:
+            entries[i].append((d2, 0, at, j))
+            entries[j].append((d2, 1, at, i))
+    out = np.zeros((n, k, 6), dtype=np.float32)
+    for r in range(n):
+        for slot, (_, _, _, q) in enumerate(sorted(entries[r])[:k]):
+            out[r, slot] = [float(points[q][0]) - float(points[r][0]),
+                            float(points[q][1]) - float(points[r][1]),
+                            float(velocities[q][0]) - float(velocities[r][0]),
+                            float(velocities[q][1]) - float(velocities[r][1]),
+                            float(group_of[q] == group_of[r]), 1.0]
     return out
 
 
@@ -556,21 +513,13 @@ def _block_of_pairs(pairs, points, velocities, group_of, k, radius):
     return dest
 
 
-def _dense_block(pairs, points, velocities, group_of, k, radius):
-    n = len(points)
-    dest = np.empty((n, k, 6), dtype=np.float32)
-    idx = _dense_neighbor_indices_from_pairs(pairs, points, k, radius)
-    obs_mod._neighbor_entries_into(dest, idx, points, velocities, group_of)
-    return dest
-
-
 @pytest.mark.parametrize("seed", range(6))
 @pytest.mark.parametrize(("n", "spread", "k"), [
     (2, 1.0, 4), (12, 2.0, 3), (40, 4.0, 8), (60, 3.0, 2), (150, 6.0, 8), (300, 8.0, 5),
 ])
-def test_neighbor_block_matches_the_dense_version(seed, n, spread, k) -> None:
-    """Exactly the entries of the previous dense-table search, ties included (coincident
-    robots, a lattice of equal distances), on both sort paths (few and many pairs)."""
+def test_neighbor_block_matches_the_definition(seed, n, spread, k) -> None:
+    """Exactly the entries of the definition, ties included (coincident robots, a
+    lattice of equal distances), on both sort paths (few and many pairs)."""
     rng = np.random.default_rng(seed)
     points = rng.uniform(-spread, spread, (n, 2))
     if seed % 3 == 1 and n > 3:
@@ -585,7 +534,7 @@ def test_neighbor_block_matches_the_dense_version(seed, n, spread, k) -> None:
         reach = 3.0 if np.isinf(radius) else radius * 1.3
         pairs = _pairs_within(points, reach)
         got = _block_of_pairs(pairs, points, velocities, group_of, k, radius)
-        want = _dense_block(pairs, points, velocities, group_of, k, radius)
+        want = _loop_block_from_pairs(pairs, points, velocities, group_of, k, radius)
         np.testing.assert_array_equal(got, want)
 
 
@@ -600,7 +549,7 @@ def test_neighbor_block_sort_paths_agree() -> None:
     group_of = rng.integers(0, 4, len(points))
     pairs = _pairs_within(points, 1.2)
     assert len(pairs) > 320
-    want = _dense_block(pairs, points, velocities, group_of, 8, 1.1)
+    want = _loop_block_from_pairs(pairs, points, velocities, group_of, 8, 1.1)
     np.testing.assert_array_equal(
         _block_of_pairs(pairs, points, velocities, group_of, 8, 1.1), want)
     # the same rows from a shorter list (the few-pairs path) of the first robots
@@ -608,7 +557,7 @@ def test_neighbor_block_sort_paths_agree() -> None:
     assert 45 < len(few) <= 320
     np.testing.assert_array_equal(
         _block_of_pairs(few, points[:40], velocities[:40], group_of[:40], 8, 1.1),
-        _dense_block(few, points[:40], velocities[:40], group_of[:40], 8, 1.1))
+        _loop_block_from_pairs(few, points[:40], velocities[:40], group_of[:40], 8, 1.1))
 
 
 def test_neighbor_block_edge_cases() -> None:
