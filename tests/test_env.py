@@ -246,13 +246,22 @@ def test_out_of_range_actions_are_clipped(control: str) -> None:
 
 
 def test_actions_accept_lists_ints_and_float64() -> None:
-    e = parallel_env("headon", "both", n_robots=4)
+    """Lists, tuples, int and float16 arrays act as the float32 arrays of their values."""
+    e, ref = parallel_env("headon", "both", n_robots=4), parallel_env("headon", "both",
+                                                                      n_robots=4)
     e.reset(seed=0)
+    ref.reset(seed=0)
     acts = {a: [0, 1] for a in e.agents}
     acts["robot_0"] = np.array([1, 0], np.int64)
     acts["robot_1"] = (0.5, 0.5)
     acts["group_0"] = np.zeros(2, np.float16)
-    e.step(acts)
+    obs, rewards, *_ = e.step(acts)
+    want_obs, want_rewards, *_ = ref.step({a: np.asarray(v, np.float32)
+                                          for a, v in acts.items()})
+    for a in e.agents:
+        np.testing.assert_array_equal(obs[a], want_obs[a], err_msg=a)
+        assert rewards[a] == want_rewards[a], a
+    assert e.sim.velocities[0, 0] > 0 and e.sim.velocities[1, 0] > 0  # the actions acted
 
 
 # ------------------------------------------------------------------------- bad input
