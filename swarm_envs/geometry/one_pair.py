@@ -122,18 +122,24 @@ def _ferrari(b3: complex, b2: complex, b1: complex, b0: complex) -> list[complex
     if _rebuilds(roots, b3, b2, b1, b0):
         return roots
     # clustered or disparate roots: Newton on the quartic, then the same check
-    for k, w in enumerate(roots):
-        for _ in range(3):
-            f = (((w + b3) * w + b2) * w + b1) * w + b0
-            df = ((4.0 * w + 3.0 * b3) * w + 2.0 * b2) * w + b1
-            if df == 0:
-                break
-            moved = w - f / df
-            if abs((((moved + b3) * moved + b2) * moved + b1) * moved + b0) >= abs(f):
-                break
-            w = moved
-        roots[k] = w
+    roots = [_newton_on_quartic(w, b3, b2, b1, b0) for w in roots]
     return roots if _rebuilds(roots, b3, b2, b1, b0) else None
+
+
+def _newton_on_quartic(w: complex, b3: complex, b2: complex, b1: complex, b0: complex
+                       ) -> complex:
+    """Up to 3 Newton steps from ``w`` on ``w^4 + b3 w^3 + b2 w^2 + b1 w + b0``, each taken
+    only where it lowers the residual."""
+    for _ in range(3):
+        f = (((w + b3) * w + b2) * w + b1) * w + b0
+        df = ((4.0 * w + 3.0 * b3) * w + 2.0 * b2) * w + b1
+        if df == 0:
+            break
+        moved = w - f / df
+        if abs((((moved + b3) * moved + b2) * moved + b1) * moved + b0) >= abs(f):
+            break
+        w = moved
+    return w
 
 
 def _rebuilds(roots: list[complex], b3: complex, b2: complex, b1: complex, b0: complex) -> bool:
