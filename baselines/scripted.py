@@ -2,15 +2,15 @@
 
 Each policy has two faces.
 
-- The observation face (DESIGN 6: the scripted policies "act from these observations
-  alone, so they compete with learned policies on equal terms"): ``act_robots(obs)`` and
-  ``act_groups(obs)`` map batches of PettingZoo observations, (N, D) robot rows or (G, D)
-  group rows, to env actions in [-1, 1]; ``policy(observations)`` does the same for the
-  leaderboard's dict protocol (agent name to observation, agent name to action). A
-  policy bound to an environment (``HierarchicalPolicy.for_env(env)``) or to a scenario
-  (``HierarchicalPolicy("headon", n_robots=20)``) knows the configuration that is not
-  observed: the gains, the robot radius, the robot model's limits and the observation
-  layouts.
+- The observation face (docs/design.md section 11: the scripted policies "act from these
+  observations alone, so they compete with learned policies on equal terms"):
+  ``act_robots(obs)`` and ``act_groups(obs)`` map batches of PettingZoo observations,
+  (N, D) robot rows or (G, D) group rows, to env actions in [-1, 1]; ``policy(observations)``
+  does the same for the leaderboard's dict protocol (agent name to observation, agent name
+  to action). A policy bound to an environment (``HierarchicalPolicy.for_env(env)``) or to
+  a scenario (``HierarchicalPolicy("headon", n_robots=20)``) knows the configuration that
+  is not observed: the gains, the robot radius, the robot model's limits and the
+  observation layouts.
 - The simulation face: ``act(sim)`` returns the robot commands (N, 2) and the group
   accelerations (G, 2) computed from a ``SwarmSim``'s full state with the policy's gains;
   ``make_sim`` builds a simulation whose scripted levels are the policy's controllers,
@@ -78,7 +78,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from baselines.orca import ORCAPolicy  # noqa: F401  (re-exported, DESIGN layout)
+from baselines.orca import ORCAPolicy  # noqa: F401  (re-exported: every baseline here)
 from swarm_envs import control
 from swarm_envs.control import (
     FlatGains,

@@ -9,7 +9,8 @@ robots in 4 and 8 groups (crossing, circular groups as in Fig. 6).
 Defaults follow the paper's simulated setup: differential-drive P2DX-like robots
 (``--robot-model unicycle``) and the contact rule of its simulator, Player/Stage
 (``--contact stall``: a robot whose next pose would collide does not move). Both methods
-get the scenario's default gains, tuned with the same effort (DESIGN.md section 3).
+get the scenario's default gains, tuned with the same effort (docs/design.md
+section 9.3).
 
     python examples/reproduce_paper.py --out results/paper           # the fair comparison
     python examples/reproduce_paper.py --quick --out results/quick   # about 6 s

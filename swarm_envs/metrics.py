@@ -1,4 +1,4 @@
-"""Per-step and per-episode congestion metrics (DESIGN.md section 5).
+"""Per-step and per-episode congestion metrics (docs/design.md section 10).
 
 The simulation gathers per-robot arrays after each step and hands them to
 :class:`MetricsTracker.update`, which returns that step's metrics (for ``infos``) and

@@ -1,4 +1,5 @@
-"""Fixed-size local observations of robots and groups (DESIGN 6), as array functions.
+"""Fixed-size local observations of robots and groups (docs/design.md section 11), as
+array functions.
 
 What a robot of the paper knows: its own motion, its group's abstraction ``a_j`` and its
 place in it, its goals, its K nearest neighbours within a sensing radius and the

@@ -1,7 +1,8 @@
 """The paper's controllers as pure array functions, on small hand-checked cases.
 
 Ellipses are (G, 5) arrays [x, y, theta, s, t]. Every expected value below is computed
-by hand from the formulas of eq. (2)-(7) (DESIGN 3), not by calling the code under test.
+by hand from the formulas of eq. (2)-(7) (docs/design.md sections 3-5), not by calling
+the code under test.
 """
 
 import math
@@ -41,7 +42,7 @@ def rot(angle):
 
 
 def khatib(gap, gains=REP):
-    """F_r magnitude of DESIGN 3, by hand, before the cap."""
+    """F_r magnitude of docs/design.md section 4.3, by hand, before the cap."""
     return gains.k_r * (1.0 / gap - 1.0 / gains.delta) / gap**2
 
 
@@ -198,7 +199,7 @@ def test_own_group_centre_feels_nothing():
 @pytest.mark.parametrize("offset", [1e-3, 0.1, 0.5, 3.0, 40.0])
 def test_own_group_outside_gets_constant_inward_pull(offset):
     """Outside the own border (any distance): exactly k1 along -grad phi (one-sided
-    wall, DESIGN 3), not the bowl's outward slope."""
+    wall, docs/design.md section 13.5), not the bowl's outward slope."""
     e = np.array([[0.5, 0.5, 0.4, 3.0, 1.5]])
     ang = 1.1
     border = e[0, :2] + rot(0.4) @ np.array([3.0 * math.cos(ang), 1.5 * math.sin(ang)])
@@ -312,8 +313,8 @@ def _own_force_norms(ellipse, gamma, points):
 
 def test_own_group_force_near_the_centre_is_bounded_with_fixed_gamma():
     """Near the centre of an elongated own ellipse the force stays below k1 (the wall's
-    peak force), also with a fixed small gamma (0.5, DESIGN 3), where grad phi's angular
-    part grows like 1/r."""
+    peak force), also with a fixed small gamma (0.5, docs/design.md section 4.1), where
+    grad phi's angular part grows like 1/r."""
     ang = np.linspace(0, 2 * np.pi, 73)
     ring = np.vstack([r * np.stack([np.cos(ang), np.sin(ang)], 1)
                       for r in (1e-1, 1e-2, 1e-3, 1e-6)])

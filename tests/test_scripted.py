@@ -1,4 +1,5 @@
-"""The scripted baselines act from the PettingZoo observations alone (DESIGN 6).
+"""The scripted baselines act from the PettingZoo observations alone (docs/design.md
+section 11).
 
 Driven through the env, the observation-based policies reproduce the simulation's own
 scripted levels (eq. (4) and eq. (5)-(7), or the flat comparison) as long as the

@@ -1,5 +1,5 @@
 """Ellipse geometry of the group abstractions (Santos & Chaimowicz 2011; docs/design.md
-section 2).
+sections 2, 3 and 5.1).
 
 Conventions
 -----------
