@@ -257,11 +257,11 @@ def _default_spread(group_size: int, spacing: float, fill: float = 0.45) -> floa
 def _gains_for(robot_model: str, contact: str, crossing: bool = False
                ) -> tuple[HierarchicalGains, GroupGains, FlatGains]:
     """Default gains per robot and contact model, tuned with the same effort for both
-    methods (the README's "Reproducing the paper" lists how).
+    methods (docs/design.md section 9.3; docs/results/reproduction.md says how).
 
     Both methods share the local repulsion F_r. Under ``stall`` contacts it is strong and
     long-ranged (k_r 1, delta 2 m, cap 16, four times the flat baseline's goal
-    attraction of 4, the baseline's best cap in the README's sweep): robots keep their
+    attraction of 4, the baseline's best cap in the reproduction's sweep): robots keep their
     distance instead of pushing into the frozen wall that a weaker repulsion produces.
     Groups move at the robots' top speed; the wall's peak force k1 is 12 m/s^2.
     """

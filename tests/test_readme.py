@@ -1,10 +1,13 @@
-"""The README's quickstart is a specification: every python block in it runs."""
+"""The README is a specification: every python block in it runs, its scenario table is the
+registry's, and its links lead to files."""
 
 import os
 import re
 from pathlib import Path
 
 import pytest
+
+from swarm_envs.scenarios import scenario_table
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
@@ -28,3 +31,20 @@ def test_readme_blocks_run(tmp_path, monkeypatch):
     namespace: dict = {}
     for block in BLOCKS:
         exec(compile(block, str(README), "exec"), namespace)  # noqa: S102
+
+
+def test_readme_scenario_table_is_the_registry():
+    """The table is ``scenario_table()`` verbatim: a registered scenario is listed, with
+    the summary and paper reference of its definition."""
+    assert scenario_table() in README.read_text()
+
+
+def test_readme_and_results_links_lead_to_files():
+    """Every relative link of the README, docs/design.md and docs/results/*.md names a
+    file."""
+    docs = [README, README.parent / "docs" / "design.md",
+            *sorted((README.parent / "docs" / "results").glob("*.md"))]
+    for doc in docs:
+        for target in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", doc.read_text()):
+            if "://" not in target:
+                assert (doc.parent / target).exists(), (doc.name, target)
