@@ -118,6 +118,16 @@ def _ellipse_array(ellipses: ArrayLike) -> FloatArray:
     return e
 
 
+def _flat_pairs(a: ArrayLike, b: ArrayLike) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
+    """Two ellipse arrays broadcast against each other, as flat (P, 5) rows of the pairs
+    ``(a[i], b[i])``, and the leading shape to give the results back."""
+    a_arr, b_arr = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a_arr.shape != b_arr.shape:
+        a_arr, b_arr = np.broadcast_arrays(a_arr, b_arr)
+    _ellipse_array(a_arr)
+    return a_arr.reshape(-1, 5), b_arr.reshape(-1, 5), a_arr.shape[:-1]
+
+
 def _local_of(points: ArrayLike, e: FloatArray) -> tuple[FloatArray, ...]:
     """``_local_components`` of points against a checked ellipse array."""
     return _local_components(points, e[..., 0], e[..., 1], e[..., 2])

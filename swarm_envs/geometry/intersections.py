@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike
 from swarm_envs.geometry.frames import (
     BoolArray,
     FloatArray,
-    _ellipse_array,
+    _flat_pairs,
     bounding_circles_overlap,
 )
 from swarm_envs.geometry.one_pair import _FLOAT_PAIRS, _intersect_pair
@@ -62,12 +62,7 @@ def intersect_batched(
     coincident : ndarray of bool, shape (...)
         Borders that are the same curve (z = infinity); their ``valid`` is all False.
     """
-    a_arr, b_arr = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    if a_arr.shape != b_arr.shape:
-        a_arr, b_arr = np.broadcast_arrays(a_arr, b_arr)
-    _ellipse_array(a_arr)
-    lead = a_arr.shape[:-1]
-    a_flat, b_flat = a_arr.reshape(-1, 5), b_arr.reshape(-1, 5)
+    a_flat, b_flat, lead = _flat_pairs(a, b)
     n = len(a_flat)
     if n <= _FLOAT_PAIRS:
         return _intersect_few(a_flat, b_flat, tol, lead)

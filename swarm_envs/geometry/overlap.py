@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike
 from swarm_envs import validation
 from swarm_envs.geometry.frames import (
     FloatArray,
-    _ellipse_array,
+    _flat_pairs,
     _local_components,
     bounding_circles_overlap,
 )
@@ -77,12 +77,7 @@ def overlap_area_batched(a: ArrayLike, b: ArrayLike, n_samples: int = 1024) -> F
     ndarray, shape (...)
     """
     n_samples = validation.integer("n_samples", n_samples, low=1)
-    a_arr, b_arr = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    if a_arr.shape != b_arr.shape:
-        a_arr, b_arr = np.broadcast_arrays(a_arr, b_arr)
-    _ellipse_array(a_arr)
-    lead = a_arr.shape[:-1]
-    a_flat, b_flat = a_arr.reshape(-1, 5), b_arr.reshape(-1, 5)
+    a_flat, b_flat, lead = _flat_pairs(a, b)
     if len(a_flat) <= _FLOAT_PAIRS:
         return np.array([_overlap_pair(ea, eb, n_samples) for ea, eb in
                          zip(a_flat.tolist(), b_flat.tolist(), strict=True)]).reshape(lead)
