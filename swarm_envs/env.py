@@ -244,7 +244,7 @@ class SwarmEnv(pettingzoo.ParallelEnv):
     Each group's robots are drawn from a normal distribution over its start area without
     overlaps (``scenarios.place_robots``), at rest, facing their group's goal; each
     group's ellipse is computed from its robots (Belta & Kumar), so that every robot
-    starts inside by ``sim.ABSTRACTION_MARGIN_RADII`` (2.2) robot radii. ``reset(seed=s)``
+    starts inside by ``scenarios.ABSTRACTION_MARGIN_RADII`` (2.2) robot radii. ``reset(seed=s)``
     places the robots exactly as ``SwarmSim.reset(s)``; ``reset()`` without a seed
     continues the chain of episode seeds from the last seed (``batched.episode_seed``:
     episode k after ``reset(seed=s)`` uses ``episode_seed(s, k)``).

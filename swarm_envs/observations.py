@@ -1,4 +1,5 @@
-"""Fixed-size local observations of robots and groups (DESIGN 6), as array functions.
+"""Fixed-size local observations of robots and groups (docs/design.md section 11), as
+array functions.
 
 What a robot of the paper knows: its own motion, its group's abstraction ``a_j`` and its
 place in it, its goals, its K nearest neighbours within a sensing radius and the
@@ -79,6 +80,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
+from swarm_envs import validation
 from swarm_envs.geometry import local_from_columns, squared_pair_distances
 
 if TYPE_CHECKING:
@@ -593,53 +595,63 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
         else:
             block[:] = 0.0
 
-    # M other groups of its world with the nearest borders (radial distance phi), own
-    # group excluded; group indices are the world's first group plus a local index
+    # M other groups of its world with the nearest borders (radial distance phi)
     if m > 0:
-        block = out[:, 16 + 6 * k:].reshape(n, m, 9)
-        local = group_of if g == g_all else group_of % g
-        base = 0 if g == g_all else group_of - local
-        if g == 2 and _radial_distance_is_finite(points, table):
-            # one other group: nothing to rank. phi (finite here) would put it first and
-            # the own group (inf) second, then padding, as the general branch does
-            index = np.zeros((n, max(m, 2)), dtype=np.intp)
-            np.subtract(1, local, out=index[:, 0])
-            index[:, 1] = local
-            index = index[:, :m] + (base if np.ndim(base) == 0 else base[:, None])
-            valid = np.zeros((n, m), dtype=bool)
-            valid[:, 0] = True
-            _padded_group_entries_into(block, index, valid, points, table)
-        elif g > 1:
-            if g == g_all:
-                cols = tuple(table[:, c] for c in range(6))
-            else:
-                # each robot against the groups of its own world
-                idx = base[:, None] + np.arange(g)
-                cols = tuple(table[:, c].take(idx) for c in range(6))
-            phi = _radial_distance_parts(points[:, 0, None], points[:, 1, None], cols)
-            finite = bool(np.isfinite(phi).all())
-            phi[np.arange(n), local] = np.inf
-            if finite:
-                # only the own group is inf and it sorts last: the first min(m, G - 1)
-                # slots are real groups, the rest padding
-                take = min(m, g)
-                index = np.argsort(phi, axis=1, kind="stable")[:, :take]
-                valid = np.zeros((n, m), dtype=bool)
-                valid[:, :min(m, g - 1)] = True
-                if take < m:
-                    index = np.concatenate(
-                        [index, np.zeros((n, m - take), dtype=index.dtype)], axis=1)
-            else:
-                index, valid = _nearest_groups(phi, m)
-            if g != g_all:
-                index = index + base[:, None]
-            _padded_group_entries_into(block, index, valid, points, table)
-        else:
-            block[:] = 0.0
+        _nearby_groups_into(out[:, 16 + 6 * k:].reshape(n, m, 9), points, group_of, table, g)
 
     if low is not None and high is not None:
         _clip_into(out, low, high)
     return out
+
+
+def _nearby_groups_into(block: np.ndarray, points: np.ndarray, group_of: np.ndarray,
+                        table: np.ndarray, g: int) -> None:
+    """Write each robot's (M, 9) entries of the M other groups of its world whose borders
+    are nearest (radial distance phi; own group excluded, padding zero) into ``block``
+    (N, M, 9). ``table`` holds every group's row (``_robot_observations``'), ``g`` the
+    groups per world: a robot's groups are its world's first group plus 0 ... g - 1."""
+    n, m = block.shape[:2]
+    g_all = len(table)
+    local = group_of if g == g_all else group_of % g
+    base = 0 if g == g_all else group_of - local
+    if g == 2 and _radial_distance_is_finite(points, table):
+        # one other group: nothing to rank. phi (finite here) would put it first and
+        # the own group (inf) second, then padding, as the general branch does
+        index = np.zeros((n, max(m, 2)), dtype=np.intp)
+        np.subtract(1, local, out=index[:, 0])
+        index[:, 1] = local
+        index = index[:, :m] + (base if np.ndim(base) == 0 else base[:, None])
+        valid = np.zeros((n, m), dtype=bool)
+        valid[:, 0] = True
+        _padded_group_entries_into(block, index, valid, points, table)
+        return
+    if g < 2:
+        block[:] = 0.0
+        return
+    if g == g_all:
+        cols = tuple(table[:, c] for c in range(6))
+    else:
+        # each robot against the groups of its own world
+        idx = base[:, None] + np.arange(g)
+        cols = tuple(table[:, c].take(idx) for c in range(6))
+    phi = _radial_distance_parts(points[:, 0, None], points[:, 1, None], cols)
+    finite = bool(np.isfinite(phi).all())
+    phi[np.arange(n), local] = np.inf
+    if finite:
+        # only the own group is inf and it sorts last: the first min(m, G - 1) slots are
+        # real groups, the rest padding
+        take = min(m, g)
+        index = np.argsort(phi, axis=1, kind="stable")[:, :take]
+        valid = np.zeros((n, m), dtype=bool)
+        valid[:, :min(m, g - 1)] = True
+        if take < m:
+            index = np.concatenate([index, np.zeros((n, m - take), dtype=index.dtype)],
+                                   axis=1)
+    else:
+        index, valid = _nearest_groups(phi, m)
+    if g != g_all:
+        index = index + base[:, None]
+    _padded_group_entries_into(block, index, valid, points, table)
 
 
 def _clip_into(out: np.ndarray, low: np.ndarray, high: np.ndarray) -> None:
@@ -740,14 +752,14 @@ class ObservationBuilder:
                 raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
         if sensing_radius is None:
             sensing_radius = sim.sensing_range
-        sensing_radius = _positive("sensing_radius", sensing_radius, allow_inf=True)
+        sensing_radius = validation.positive("sensing_radius", sensing_radius, allow_inf=True)
         xmin, ymin, xmax, ymax = sim.scenario.arena
         if length_bound is None:
             length_bound = 2.0 * math.hypot(xmax - xmin, ymax - ymin)
         if speed_bound is None:
             speed_bound = 4.0 * sim.scenario.max_speed
-        self.length_bound = _positive("length_bound", length_bound)
-        self.speed_bound = _positive("speed_bound", speed_bound)
+        self.length_bound = validation.positive("length_bound", length_bound)
+        self.speed_bound = validation.positive("speed_bound", speed_bound)
         self.n_neighbors = int(n_neighbors)
         self.n_nearby_groups = int(n_nearby_groups)
         self.sensing_radius = sensing_radius
@@ -787,16 +799,3 @@ class ObservationBuilder:
             sim.ellipses, sim.group_velocities, sim.group_goals, sim.group_of,
             sim.positions, at_goal, n_nearby_groups=self.n_nearby_groups,
             low=self.group_low, high=self.group_high, groups_per_world=sim.n_groups)
-
-
-def _positive(name: str, value: object, allow_inf: bool = False) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
-    if math.isnan(v) or v <= 0 or (math.isinf(v) and not allow_inf):
-        raise ValueError(f"{name} must be a positive {'' if allow_inf else 'finite '}"
-                         f"number, got {value!r}")
-    return v

@@ -36,15 +36,12 @@ import numpy as np
 from swarm_envs import control, geometry
 from swarm_envs.metrics import MetricsTracker, RobotEvents
 from swarm_envs.robots import make_robot_model
-from swarm_envs.scenarios import Scenario, make_scenario, place_robots
+from swarm_envs.scenarios import ABSTRACTION_MARGIN_RADII, Scenario, make_scenario, place_robots
 from swarm_envs.world import World, WorldStep
 
 ROBOT_CONTROLLERS = ("hierarchical", "flat")
 GROUP_CONTROLLERS = ("avoidance", "straight")
 
-#: Robots start inside their group's abstraction by this many robot radii (the centre's
-#: radial distance), so that each starts clear of the wall's steepest part.
-ABSTRACTION_MARGIN_RADII = 2.2
 
 
 @dataclass(frozen=True)
