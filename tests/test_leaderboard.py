@@ -19,67 +19,23 @@ import swarm_envs.leaderboard as lb
 
 TINY = lb.TEST_SUITE
 #: One config, one seed: one episode per policy.
-MINI = lb.Suite("_mini", 0, (TINY.configs[0],), dev_seeds=(0,), hidden=True)
-CLI_FAST = ["--suite", "_test", "--progress", "none", "--no-plots"]
-
-
-# ------------------------------------------------------------- policies defined here
-# (loaded by the leaderboard as module:callable, e.g. "test_leaderboard:make_zero")
-
-
-class _Zero:
-    """Batched act() policy: zero actions for the agents of one kind."""
-
-    def __init__(self, dim: int) -> None:
-        self.dim = dim
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        return np.zeros((len(obs), self.dim), np.float32)
-
-
-def make_zero(env):
-    """Factory: a batched act() policy (robots or groups track)."""
-    return _Zero(2)
-
-
-def make_split(env):
-    """Factory for the both track: a dict of per-kind policies (one callable, one act)."""
-    def robots(observations):
-        return {a: np.full(2, 0.1, np.float32) for a in observations}
-    return {"robot": robots, "group": _Zero(2)}
-
-
-class _Raising:
-    def __init__(self) -> None:
-        self.t = 0
-
-    def reset(self, seed=None) -> None:
-        self.t = 0
-
-    def __call__(self, observations):
-        self.t += 1
-        if self.t > 3:
-            raise RuntimeError("boom at step 4")
-        return {a: np.zeros(2, np.float32) for a in observations}
-
-
-def make_raising(env):
-    """Factory: a policy that raises at its fourth step."""
-    return _Raising()
-
-
-not_a_factory = 42
+MINI = lb.SUITES["_smoke"]
+#: The test policies (leaderboard_policies.py, hostile_policies/) live here.
+TESTS = str(Path(__file__).resolve().parent)
+CLI_FAST = ["--suite", "_test", "--progress", "none", "--module-path", TESTS, "--no-plots"]
 
 
 # ------------------------------------------------------------------------- helpers
 
 
 def _comparable(records):
-    """Records keyed by their identity, without the wall time."""
+    """Records keyed by their identity, without the wall time (and the checksum, which
+    covers it)."""
     out = {}
     for r in records:
         r = dict(r)
         r.pop("wall_time", None)
+        r.pop("checksum", None)
         out[lb.record_key(r)] = r
     return out
 
@@ -178,11 +134,11 @@ def test_test_seeds_differ_from_dev_and_depend_on_the_salt():
     assert lb.test_seeds(lb.SUITES["v0"], "alpha")[:2] != a[:2]  # per suite
     with pytest.raises(lb.LeaderboardError, match="salt"):
         lb.test_seeds(suite, "")
-    _, _, seeds, tasks = lb.plan(TINY, "robots", ["random"], seeds="test", salt="s3cret")
-    assert seeds == lb.test_seeds(TINY, "s3cret")
-    assert {t.seed_set for t in tasks} == {"test"}
-    assert all(t.salt_id == lb.salt_id("s3cret") for t in tasks)
-    assert "s3cret" not in json.dumps([t.salt_id for t in tasks])
+    the_plan = lb.plan(TINY, "robots", ["random"], seeds="test", salt="s3cret")
+    assert the_plan.seeds == lb.test_seeds(TINY, "s3cret")
+    assert {t.seed_set for t in the_plan.tasks} == {"test"}
+    assert all(t.salt_id == lb.salt_id("s3cret") for t in the_plan.tasks)
+    assert "s3cret" not in repr(the_plan.tasks)
 
 
 # ----------------------------------------------------------------------- statistics
@@ -253,9 +209,14 @@ def test_compute_leaderboard_score_and_ranking():
     (["--policy", "not_a_policy"], "unknown policy 'not_a_policy'"),
     (["--policy", "mod:"], "module:callable"),
     (["--policy", "no_such_module_xyz:make"], "cannot import module"),
-    (["--policy", "test_leaderboard:missing"], "has no attribute"),
-    (["--policy", "test_leaderboard:not_a_factory"], "not callable"),
+    (["--policy", "leaderboard_policies:missing"], "has no attribute"),
+    (["--policy", "leaderboard_policies:not_a_factory"], "not callable"),
     (["--policy", "sb3:/no/such/checkpoint.zip"], "does not exist"),
+    (["--policy", "sb3:/dev/null"], "'/dev/null' is not a regular file"),
+    (["--policy", "sb3:/"], "'/' is a directory"),
+    (["--policy", "hierarchical=random"], "names the reference baseline"),
+    (["--step-timeout", "0"], "--step-timeout must be a positive number"),
+    (["--module-path", "/no/such/dir"], "is not a directory"),
     (["--policy", "straight_groups"], "not defined on the 'robots' track"),
     (["--seeds", "test"], "salt"),
     (["--seeds", "holdout"], "unknown seed set"),
@@ -323,7 +284,7 @@ def test_rerunning_a_finished_plan_shows_it_again(reference, tmp_path, capsys):
 
 
 def test_parse_policy():
-    assert lb.parse_policy("hierarchical") == lb.PolicySpec("hierarchical", "builtin",
+    assert lb.parse_policy("hierarchical") == lb.PolicySpec("hierarchical", "registered",
                                                             "hierarchical")
     spec = lb.parse_policy("mine=pkg.mod:make_policy")
     assert (spec.label, spec.kind, spec.target) == ("mine", "module", "pkg.mod:make_policy")
@@ -333,14 +294,16 @@ def test_parse_policy():
 
 
 def test_module_callable_policies(tmp_path):
-    res = lb.run(MINI, "robots", ["zero=test_leaderboard:make_zero"], out=tmp_path / "r",
-                 workers=1, progress="none", plots=False)
+    res = lb.run(MINI, "robots", ["zero=leaderboard_policies:make_zero"],
+                 out=tmp_path / "r", workers=1, progress="none", plots=False,
+                 module_path=[TESTS])
     assert res.complete
     assert {(r["policy"], r["status"]) for r in res.records} == {("zero", "ok"),
                                                                   ("hierarchical", "ok")}
     assert res.board["ranking"][0]["policy"] in ("zero", "hierarchical")
-    res = lb.run(MINI, "both", ["test_leaderboard:make_split", "hierarchical"],
-                 out=tmp_path / "b", workers=1, progress="none", plots=False)
+    res = lb.run(MINI, "both", ["leaderboard_policies:make_split", "hierarchical"],
+                 out=tmp_path / "b", workers=1, progress="none", plots=False,
+                 module_path=[TESTS])
     assert all(r["status"] == "ok" for r in res.records), [r["error"] for r in res.records]
     assert all(r["metrics"]["reward_group"] is not None for r in res.records)
     with pytest.raises(lb.LeaderboardError, match="not defined"):
@@ -348,9 +311,9 @@ def test_module_callable_policies(tmp_path):
 
 
 def test_raising_policy_is_recorded_and_others_continue(tmp_path):
-    res = lb.run(TINY, "robots", ["boom=test_leaderboard:make_raising", "random"],
-                 out=tmp_path, workers=2, progress="none", plots=False)
-    assert res.complete and not res.lost
+    res = lb.run(TINY, "robots", ["boom=leaderboard_policies:make_raising", "random"],
+                 out=tmp_path, workers=2, progress="none", plots=False, module_path=[TESTS])
+    assert res.complete and res.n_failed == len(TINY.configs) * len(TINY.dev_seeds)
     failed = [r for r in res.records if r["policy"] == "boom"]
     assert len(failed) == len(TINY.configs) * len(TINY.dev_seeds)
     assert all(r["status"] == "failed" and r["metrics"] is None for r in failed)
@@ -367,23 +330,22 @@ def test_raising_policy_is_recorded_and_others_continue(tmp_path):
 # ---------------------------------------------------------------- records and resume
 
 
-def test_record_store_appends_whole_lines_and_skips_a_truncated_one(tmp_path):
+def test_record_store_appends_whole_checked_lines_and_skips_a_truncated_one(tmp_path):
     store = lb.RecordStore(tmp_path / "records.jsonl")
-    base = {"suite": "s", "suite_version": 0, "config_hash": "h", "track": "robots",
-            "policy": "p", "metrics": {"x": float("nan"), "y": float("inf")}}
+    base = {"suite": "s", "suite_version": 0, "config_hash": "h", "config_id": "c",
+            "track": "robots", "policy": "p", "package_version": "0", "status": "ok",
+            "metrics": {"paper_time": 5, "x": float("nan"), "y": float("inf")}}
     for seed in range(3):
-        store.append({**base, "seed": seed})
+        written = store.append({**base, "seed": seed})
+        assert written["checksum"] == lb.record_checksum(written)
     store.close()
     data = store.path.read_bytes()
     assert data.count(b"\n") == 3 and b"NaN" not in data and b"Infinity" not in data
     store.path.write_bytes(data + b'{"suite": "s", "seed": 3, "polic')
     records, problems = store.load()
     assert [r["seed"] for r in records] == [0, 1, 2]
-    assert records[0]["metrics"] == {"x": None, "y": None}
+    assert records[0]["metrics"] == {"paper_time": 5, "x": None, "y": None}
     assert len(problems) == 1 and "line 4 is truncated" in problems[0]
-    assert "truncated" in store.repair()
-    assert store.path.read_bytes() == data
-    assert (tmp_path / "records.jsonl.partial").exists()
 
 
 def test_cli_workers_1_and_2_give_the_same_records(reference, tmp_path):
@@ -393,7 +355,7 @@ def test_cli_workers_1_and_2_give_the_same_records(reference, tmp_path):
     assert not problems
     assert _comparable(records) == _comparable(ref_records)
     n_tasks = len(TINY.configs) * len(TINY.dev_seeds) * len(
-        [p for p, b in lb.BUILTIN_POLICIES.items() if "robots" in b.tracks and b.available()])
+        [p for p, b in lb.BUILTIN_POLICIES.items() if "robots" in b.tracks and b.available])
     assert len(records) == n_tasks
     for d in (ref_dir, tmp_path):
         md = (d / "leaderboard.md").read_text()
