@@ -180,37 +180,49 @@ def _check(request: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def serve_probe(sock: socket.socket) -> None:
-    """The probe's side: announce readiness, answer one JSON request (``catalog`` or
-    ``check``), exit."""
+    """The probe's side: announce readiness, then answer JSON requests (``catalog``, or
+    ``check`` one policy) one reply each, until the parent closes the socket."""
     processes.send_frame(sock, b'{"ready": true}')
-    request = json.loads(processes.recv_frame(sock))
-    try:
-        reply = {"entries": _catalog()} if request["op"] == "catalog" else _check(request)
-    except BaseException as exc:  # noqa: B036 - a module that calls sys.exit at import
-        reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"[:2000]}
-    processes.send_frame(sock, json.dumps(reply).encode())
+    while True:
+        try:
+            request = json.loads(processes.recv_frame(sock))
+        except (EOFError, OSError):
+            return
+        try:
+            reply = {"entries": _catalog()} if request["op"] == "catalog" else _check(request)
+        except BaseException as exc:  # noqa: B036 - a module that calls sys.exit at import
+            reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"[:2000]}
+        processes.send_frame(sock, json.dumps(reply).encode())
 
 
-def probe(request: Mapping[str, Any], timeout: float, what: str) -> dict[str, Any]:
-    """Run one request in a probe process; its JSON reply.
+class Probe:
+    """A probe process (a clean interpreter) that answers requests one at a time.
 
     Raises
     ------
     LeaderboardError
-        If the probe does not start, answer within ``timeout`` seconds, or gives no
-        JSON object (``what`` names the job in the message).
+        From ``ask``, if the probe does not start, does not answer within the timeout,
+        dies, or gives no JSON object (naming the job).
     """
-    proc, sock = processes.spawn("probe")
-    try:
+
+    def __init__(self) -> None:
+        self.proc, self.sock = processes.spawn("probe")
+        self.started = False
+
+    def ask(self, request: Mapping[str, Any], timeout: float, what: str) -> dict[str, Any]:
         try:
-            processes.recv_frame(sock, time.monotonic() + PROBE_STARTUP, 1 << 10)
-            processes.send_frame(sock, json.dumps(request).encode())
-            raw = processes.recv_frame(sock, time.monotonic() + timeout, 1 << 24)
+            if not self.started:
+                processes.recv_frame(self.sock, time.monotonic() + PROBE_STARTUP, 1 << 10)
+                self.started = True
+            processes.send_frame(self.sock, json.dumps(request).encode())
+            raw = processes.recv_frame(self.sock, time.monotonic() + timeout, 1 << 24)
         except TimeoutError:
+            self.close()
             raise LeaderboardError(f"{what} did not finish within {timeout:g} s "
                                    "(--step-timeout)") from None
         except (EOFError, OSError, processes.ProtocolError):
-            status = processes.stop(proc)
+            self.sock.close()
+            status = processes.stop(self.proc)
             raise LeaderboardError(f"{what}: the process that loads it "
                                    f"{processes.describe_status(status)}") from None
         try:
@@ -218,12 +230,14 @@ def probe(request: Mapping[str, Any], timeout: float, what: str) -> dict[str, An
         except ValueError:
             reply = None
         if not isinstance(reply, dict):
+            self.close()
             raise LeaderboardError(f"{what}: the process that loads it gave a malformed "
                                    "answer")
         return reply
-    finally:
-        sock.close()
-        processes.stop(proc)
+
+    def close(self) -> None:
+        self.sock.close()
+        processes.stop(self.proc)
 
 
 # ------------------------------------------------------------------- the catalog
@@ -231,7 +245,12 @@ def probe(request: Mapping[str, Any], timeout: float, what: str) -> dict[str, An
 
 @lru_cache(maxsize=8)
 def _load_catalog(key: tuple[str, ...]) -> dict[str, RegisteredPolicy]:
-    reply = probe({"op": "catalog"}, 60.0, f"reading the {ENTRY_POINT_GROUP!r} entry points")
+    probe = Probe()
+    try:
+        reply = probe.ask({"op": "catalog"}, 60.0,
+                          f"reading the {ENTRY_POINT_GROUP!r} entry points")
+    finally:
+        probe.close()
     entries = reply.get("entries")
     if not isinstance(entries, list):
         raise LeaderboardError(f"reading the {ENTRY_POINT_GROUP!r} entry points failed: "
@@ -306,8 +325,7 @@ def default_policies(track: str, notes: list[str]) -> list[PolicySpec]:
 # ------------------------------------------------------------------- resolution
 
 
-def _resolve_registered(spec: PolicySpec, track: str, module_path: Sequence[str],
-                        timeout: float) -> ResolvedPolicy:
+def _registered(spec: PolicySpec, track: str) -> RegisteredPolicy:
     catalog = registered_policies()
     entry = catalog.get(spec.target)
     if entry is None:
@@ -327,26 +345,10 @@ def _resolve_registered(spec: PolicySpec, track: str, module_path: Sequence[str]
     if not entry.available:
         raise LeaderboardError(f"policy {spec.target!r} is not available: "
                                f"{entry.missing_hint}")
-    if not entry.builtin:
-        _check_module(spec, entry.factory, module_path, timeout)
-    return ResolvedPolicy(spec, entry.factory, entry.builtin, entry.sha256, entry.source)
+    return entry
 
 
-def _check_module(spec: PolicySpec, factory: str, module_path: Sequence[str],
-                  timeout: float) -> str | None:
-    reply = probe({"op": "check", "kind": "module", "target": factory,
-                   "module_path": list(module_path)}, timeout, f"loading policy {spec.spec!r}")
-    if not reply.get("ok"):
-        hint = ""
-        error = str(reply.get("error", "?"))
-        if "No module named" in error and not module_path:
-            hint = ("; the current directory is not searched: add it with --module-path . "
-                    "(searched after the installed packages)")
-        raise LeaderboardError(f"policy {spec.spec!r}: {error}{hint}")
-    return reply.get("file")
-
-
-def _resolve_sb3(spec: PolicySpec, track: str, timeout: float) -> ResolvedPolicy:
+def _check_sb3_path(spec: PolicySpec, track: str) -> Path:
     path = Path(spec.target)
     if not path.exists():
         raise LeaderboardError(f"SB3 checkpoint {spec.target!r} does not exist; expected a "
@@ -362,40 +364,77 @@ def _resolve_sb3(spec: PolicySpec, track: str, timeout: float) -> ResolvedPolicy
     if importlib.util.find_spec("stable_baselines3") is None:
         raise LeaderboardError("sb3 policies need stable-baselines3 (pip install "
                                "'swarm_envs[train]')")
-    reply = probe({"op": "check", "kind": "sb3", "target": spec.target}, timeout,
-                  f"loading SB3 checkpoint {spec.target!r}")
-    if not reply.get("ok"):
-        raise LeaderboardError(f"cannot load SB3 checkpoint {spec.target!r}: "
-                               f"{reply.get('error', '?')}")
-    expected = {"robots": "robot", "groups": "group"}[track]
-    kind = reply.get("kind")
-    if kind is not None and kind != expected:
-        raise LeaderboardError(f"SB3 checkpoint {spec.target!r} acts for {kind} agents; "
-                               f"the {track!r} track needs {expected} agents")
-    return ResolvedPolicy(spec, None, False, file_sha256(path), f"sb3:{path.name}")
+    return path
 
 
-def resolve_policy(spec: PolicySpec, track: str, module_path: Sequence[str] = (),
-                   timeout: float = 60.0) -> ResolvedPolicy:
-    """Check, before any episode, that a policy exists, loads and fits the track.
+def _checked(spec: PolicySpec, reply: Mapping[str, Any], track: str,
+             module_path: Sequence[str]) -> None:
+    """Raise for a failed check of a sandboxed policy."""
+    if spec.kind == "sb3":
+        if not reply.get("ok"):
+            raise LeaderboardError(f"cannot load SB3 checkpoint {spec.target!r}: "
+                                   f"{reply.get('error', '?')}")
+        expected = {"robots": "robot", "groups": "group"}[track]
+        kind = reply.get("kind")
+        if kind is not None and kind != expected:
+            raise LeaderboardError(f"SB3 checkpoint {spec.target!r} acts for {kind} agents; "
+                                   f"the {track!r} track needs {expected} agents")
+    elif not reply.get("ok"):
+        error = str(reply.get("error", "?"))
+        hint = ""
+        if "No module named" in error and not module_path:
+            hint = ("; the current directory is not searched: add it with --module-path . "
+                    "(searched after the installed packages)")
+        raise LeaderboardError(f"policy {spec.spec!r}: {error}{hint}")
+
+
+def resolve_policies(specs: Sequence[PolicySpec], track: str, module_path: Sequence[str] = (),
+                     timeout: float = 60.0) -> list[ResolvedPolicy]:
+    """Check, before any episode, that each policy exists, loads and fits the track.
 
     Registered names: known, read, installed, defined on the track. ``module:callable``
-    and other distributions' entries: importable and callable in a probe process (which
-    runs the module's import-time code, not in this process). ``sb3:PATH``: a regular
-    file that loads in a probe (which runs its pickled code) and acts for the track's
-    kind of agent.
+    and other distributions' entries: importable and callable; ``sb3:PATH``: a regular
+    file that loads and acts for the track's kind of agent. Those are loaded in one probe
+    process (which runs the modules' import-time code and the checkpoints' pickled code,
+    never this process), each within ``timeout`` seconds.
 
     Raises
     ------
     LeaderboardError
         Naming the policy and what is wrong.
     """
-    if spec.kind == "registered":
-        return _resolve_registered(spec, track, module_path, timeout)
-    if spec.kind == "sb3":
-        return _resolve_sb3(spec, track, timeout)
-    if spec.kind == "module":
-        file = _check_module(spec, spec.target, module_path, timeout)
-        sha = file_sha256(file) if file and os.path.isfile(file) else None
-        return ResolvedPolicy(spec, spec.target, False, sha, spec.target.partition(":")[0])
-    raise LeaderboardError(f"unknown policy kind {spec.kind!r}")
+    plans: list[tuple[PolicySpec, str | None, bool, str | None, str, dict | None]] = []
+    for spec in specs:
+        if spec.kind == "registered":
+            entry = _registered(spec, track)
+            request = None if entry.builtin else {"op": "check", "kind": "module",
+                                                   "target": entry.factory}
+            plans.append((spec, entry.factory, entry.builtin, entry.sha256, entry.source,
+                          request))
+        elif spec.kind == "sb3":
+            path = _check_sb3_path(spec, track)
+            plans.append((spec, None, False, file_sha256(path), f"sb3:{path.name}",
+                          {"op": "check", "kind": "sb3", "target": spec.target}))
+        elif spec.kind == "module":
+            plans.append((spec, spec.target, False, None, spec.target.partition(":")[0],
+                          {"op": "check", "kind": "module", "target": spec.target}))
+        else:
+            raise LeaderboardError(f"unknown policy kind {spec.kind!r}")
+    out = []
+    probe = Probe() if any(p[-1] for p in plans) else None
+    try:
+        for spec, factory, builtin, sha, source, request in plans:
+            if request is not None:
+                what = (f"loading SB3 checkpoint {spec.target!r}" if spec.kind == "sb3"
+                        else f"loading policy {spec.spec!r}")
+                reply = probe.ask({**request, "module_path": list(module_path)}, timeout,
+                                  what)
+                _checked(spec, reply, track, module_path)
+                file = reply.get("file")
+                if spec.kind == "module":
+                    sha = file_sha256(file) if file and os.path.isfile(file) else None
+            out.append(ResolvedPolicy(spec, factory, builtin, sha, source))
+    finally:
+        if probe is not None:
+            probe.close()
+    return out

@@ -37,7 +37,7 @@ from swarm_envs.leaderboard.registry import (
     BUILTIN_POLICIES,
     ResolvedPolicy,
     default_policies,
-    resolve_policy,
+    resolve_policies,
 )
 from swarm_envs.leaderboard.sandbox import Limits
 from swarm_envs.leaderboard.seeds import select_seeds
@@ -121,7 +121,7 @@ def plan(suite: str | Suite = "quick", track: str = "robots",
         raise LeaderboardError(f"the label {REFERENCE_POLICY!r} names the reference baseline "
                                "that scores are normalised by; give this policy another "
                                "label (LABEL=SPEC)")
-    resolved = [resolve_policy(s, track, paths, limits.step_timeout) for s in specs]
+    resolved = resolve_policies(specs, track, paths, limits.step_timeout)
     if not BUILTIN_POLICIES.get(REFERENCE_POLICY):  # pragma: no cover - a broken install
         raise LeaderboardError(f"the reference {REFERENCE_POLICY!r} is not registered by "
                                "swarm_envs: reinstall the package")
