@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -449,9 +450,22 @@ def test_sb3_checkpoint_policy(tmp_path):
                  progress="none", plots=False)
     assert {r["policy"]: r["status"] for r in res.records} == {"ppo": "ok",
                                                                 "hierarchical": "ok"}
-    assert next(r for r in res.records if r["policy"] == "ppo")["policy_spec"] == "sb3:ppo.zip"
+    ppo = next(r for r in res.records if r["policy"] == "ppo")
+    assert ppo["policy_spec"] == "sb3:ppo.zip" and ppo["policy_source"] == "sb3:ppo.zip"
+    assert ppo["policy_sha256"] == lb.registry.file_sha256(path)
     with pytest.raises(lb.LeaderboardError, match="acts for group agents"):
         lb.run(MINI, "robots", [f"sb3:{path}"], out=tmp_path / "r", progress="none")
+    # another checkpoint at the same path: --resume plays its episodes again
+    model.learn(64)
+    save(model, path)
+    log = io.StringIO()
+    again = lb.run(MINI, "groups", [f"ppo=sb3:{path}"], out=tmp_path / "out", workers=1,
+                   progress="none", plots=False, resume=True, log=log)
+    assert (again.n_new, again.n_skipped) == (1, 1)
+    assert "policy 'ppo': its checkpoint, module or spec changed" in log.getvalue()
+    new = next(r for r in again.records if r["policy"] == "ppo")
+    assert new["status"] == "ok" and new["policy_sha256"] == lb.registry.file_sha256(path)
+    assert new["policy_sha256"] != ppo["policy_sha256"]
 
 
 def test_ray_backend_gives_the_same_records(reference, tmp_path):

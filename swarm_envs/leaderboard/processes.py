@@ -189,18 +189,23 @@ def wait_status(pid: int, timeout: float = 2.0) -> int | None:
 # -------------------------------------------------------------------------- frames
 
 
+def _set_deadline(sock: socket.socket, deadline: float | None) -> None:
+    """Block on ``sock`` until ``deadline`` (a ``time.monotonic()`` value) at most."""
+    if deadline is None:
+        sock.settimeout(None)
+        return
+    remaining = deadline - time.monotonic()
+    if remaining <= 0:
+        raise TimeoutError
+    sock.settimeout(remaining)
+
+
 def _recv_exact(sock: socket.socket, n: int, deadline: float | None) -> bytearray:
     buf = bytearray(n)
     view = memoryview(buf)
     got = 0
     while got < n:
-        if deadline is not None:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise TimeoutError
-            sock.settimeout(remaining)
-        else:
-            sock.settimeout(None)
+        _set_deadline(sock, deadline)
         k = sock.recv_into(view[got:])
         if k == 0:
             raise EOFError
@@ -211,13 +216,7 @@ def _recv_exact(sock: socket.socket, n: int, deadline: float | None) -> bytearra
 def send_frame(sock: socket.socket, data: bytes, deadline: float | None = None) -> None:
     """Send one frame; TimeoutError if the peer does not take it before ``deadline``
     (a ``time.monotonic()`` value)."""
-    if deadline is not None:
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
-            raise TimeoutError
-        sock.settimeout(remaining)
-    else:
-        sock.settimeout(None)
+    _set_deadline(sock, deadline)
     sock.sendall(_LENGTH.pack(len(data)) + data)
 
 

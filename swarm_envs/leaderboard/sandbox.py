@@ -153,7 +153,15 @@ def encode_actions(actions: object, keys: Sequence[str],
         missing = [a for a in keys if a not in actions]
         raise ValueError(f"actions missing for agent(s) {missing[:5]!r}; every live agent "
                          "must act every step")
-    rows = [_action_array(k, actions[k], shapes[k.partition("_")[0]]) for k in keys]
+    values = [actions[k] for k in keys]
+    if len(shapes) == 1 and {type(v) for v in values} == {np.ndarray} and {
+            v.dtype for v in values} == {np.dtype(np.float32)}:
+        # the usual case, one kind of float32 actions: one stacking call
+        shape = next(iter(shapes.values()))
+        if all(v.shape == shape for v in values):
+            return b"A4" + np.array(values).tobytes()
+    rows = [_action_array(k, v, shapes[k.partition("_")[0]])
+            for k, v in zip(keys, values, strict=True)]
     single = all(r.dtype == np.float32 for r in rows)
     dtype = np.float32 if single else np.float64
     data = np.concatenate([np.asarray(r, dtype=dtype).ravel() for r in rows])
