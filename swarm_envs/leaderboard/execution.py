@@ -114,8 +114,14 @@ class LocalPool:
         try:
             while queue or busy:
                 while idle and queue:
-                    worker = idle.pop()
-                    worker.submit(queue.popleft(), self.limits)
+                    worker, task = idle.pop(), queue.popleft()
+                    try:
+                        worker.submit(task, self.limits)
+                    except OSError:  # it died while idle: replace it
+                        self.live.remove(worker)
+                        worker.stop()
+                        worker = self._start(1)[0]
+                        worker.submit(task, self.limits)
                     busy[worker.sock.fileno()] = worker
                 now = time.monotonic()
                 wait = min([w.started + backstop - now for w in busy.values()] + [1.0])

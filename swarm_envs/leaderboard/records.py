@@ -69,6 +69,38 @@ def _is_real(value: Any) -> bool:
 _TEXT_FIELDS = ("suite", "config_hash", "config_id", "policy", "package_version")
 
 
+def _identity_problem(record: Mapping[str, Any]) -> str | None:
+    for name in _TEXT_FIELDS:
+        if not isinstance(record.get(name), str):
+            return f"has no text {name!r}"
+    if not _is_int(record.get("suite_version")):
+        return "has no integer 'suite_version'"
+    if not _is_int(record.get("seed")) or record["seed"] < 0:
+        return f"has a bad 'seed' ({record.get('seed')!r})"
+    if record.get("track") not in TRACKS:
+        return f"has a bad 'track' ({record.get('track')!r})"
+    return None
+
+
+def _outcome_problem(record: Mapping[str, Any]) -> str | None:
+    status = record.get("status")
+    if status == "failed":
+        return None if isinstance(record.get("error"), str) else \
+            "has status failed but no error message"
+    if status != "ok":
+        return f"has a bad 'status' ({status!r})"
+    metrics = record.get("metrics")
+    if not isinstance(metrics, dict):
+        return "has status ok but no metrics"
+    if not _is_real(metrics.get(PRIMARY_METRIC)):
+        return f"has status ok but no number {PRIMARY_METRIC!r}"
+    for name in METRICS:
+        value = metrics.get(name)
+        if value is not None and not _is_real(value):
+            return f"has a bad metric {name!r} ({value!r})"
+    return None
+
+
 def record_problem(record: Any) -> str | None:
     """Why ``record`` (a parsed line) is not a usable record, or None.
 
@@ -83,32 +115,7 @@ def record_problem(record: Any) -> str | None:
         return "has no checksum"
     if checksum != record_checksum(record):
         return "does not match its checksum (edited or damaged)"
-    for name in _TEXT_FIELDS:
-        if not isinstance(record.get(name), str):
-            return f"has no text {name!r}"
-    if not _is_int(record.get("suite_version")):
-        return "has no integer 'suite_version'"
-    if not _is_int(record.get("seed")) or record["seed"] < 0:
-        return f"has a bad 'seed' ({record.get('seed')!r})"
-    if record.get("track") not in TRACKS:
-        return f"has a bad 'track' ({record.get('track')!r})"
-    status = record.get("status")
-    if status == "ok":
-        metrics = record.get("metrics")
-        if not isinstance(metrics, dict):
-            return "has status ok but no metrics"
-        if not _is_real(metrics.get(PRIMARY_METRIC)):
-            return f"has status ok but no number {PRIMARY_METRIC!r}"
-        for name in METRICS:
-            value = metrics.get(name)
-            if value is not None and not _is_real(value):
-                return f"has a bad metric {name!r} ({value!r})"
-    elif status == "failed":
-        if not isinstance(record.get("error"), str):
-            return "has status failed but no error message"
-    else:
-        return f"has a bad 'status' ({status!r})"
-    return None
+    return _identity_problem(record) or _outcome_problem(record)
 
 
 def _fsync_dir(path: Path) -> None:

@@ -121,20 +121,10 @@ def _metric_stats(values: list[float]) -> dict[str, Any]:
             "iqm": iqm(x), "iqm_ci": list(bootstrap_ci(x, "iqm"))}
 
 
-def compute_leaderboard(records: Iterable[Mapping[str, Any]], suite: Suite, track: str,
-                        policies: Sequence[str], seeds: Sequence[int],
-                        seed_set: str = "dev") -> dict[str, Any]:
-    """Statistics and ranking from the records of one (suite, track, seeds) evaluation.
-
-    Per configuration and policy: every metric's mean and IQM with 95 % bootstrap
-    intervals over the successful episodes, the counts of episodes and failures, and the
-    normalised score ``IQM(reference paper_time) / IQM(policy paper_time)`` (above 1:
-    faster than the hierarchical baseline to get every robot past its checkpoint), in
-    which a failed episode counts as never finishing (``paper_time`` = the horizon).
-    Overall: policies ranked by the geometric mean of their scores over the
-    configurations (ties: fewer failed episodes, then the better mean rank), with their
-    mean rank (by the IQM of ``paper_time``, failures counted as the horizon) beside it.
-    """
+def _cells(records: Iterable[Mapping[str, Any]], suite: Suite, track: str,
+           policies: Sequence[str], seeds: Sequence[int]
+           ) -> dict[tuple[str, str], list[Mapping[str, Any]]]:
+    """The records of the evaluation by (config id, policy)."""
     wanted = set(seeds)
     by_cell: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
     hashes = {c.hash: c for c in suite.configs}
@@ -145,37 +135,46 @@ def compute_leaderboard(records: Iterable[Mapping[str, Any]], suite: Suite, trac
             continue
         config = hashes[rec["config_hash"]]
         by_cell.setdefault((config.id, rec["policy"]), []).append(rec)
+    return by_cell
 
-    results: dict[str, dict[str, Any]] = {}
-    primary: dict[str, dict[str, list[float]]] = {}
-    for config in suite.configs:
-        horizon = config.horizon
-        results[config.id] = {}
-        primary[config.id] = {}
-        for policy in policies:
-            recs = sorted(by_cell.get((config.id, policy), []), key=lambda r: r["seed"])
-            ok = [r for r in recs if r.get("status") == "ok"]
-            failed = [r for r in recs if r.get("status") != "ok"]
-            metrics = {m: _metric_stats([r["metrics"].get(m) for r in ok]) for m in METRICS}
-            imputed = [float(r["metrics"][PRIMARY_METRIC]) for r in ok] + \
-                [float(horizon)] * len(failed)
-            primary[config.id][policy] = imputed
-            results[config.id][policy] = {
-                "n": len(recs), "n_ok": len(ok), "n_failed": len(failed),
-                "errors": sorted({r.get("error") or "" for r in failed})[:3],
-                "metrics": metrics,
-            }
-        ref = primary[config.id].get(REFERENCE_POLICY, [])
-        for policy in policies:
-            vals = primary[config.id][policy]
-            cell = results[config.id][policy]
-            if ref and vals:
-                cell["score"] = iqm(ref) / iqm(vals)
-                cell["score_ci"] = list(ratio_ci(ref, vals))
-            else:
-                cell["score"], cell["score_ci"] = None, [None, None]
-            cell["primary_iqm"] = iqm(vals) if vals else None
 
+def _config_results(config: Any, policies: Sequence[str],
+                    by_cell: Mapping[tuple[str, str], list[Mapping[str, Any]]]
+                    ) -> dict[str, Any]:
+    """Per policy on one config: counts, metric statistics, score and primary IQM (a
+    failed episode counted as the horizon in the last two)."""
+    horizon = config.horizon
+    results: dict[str, Any] = {}
+    primary: dict[str, list[float]] = {}
+    for policy in policies:
+        recs = sorted(by_cell.get((config.id, policy), []), key=lambda r: r["seed"])
+        ok = [r for r in recs if r.get("status") == "ok"]
+        failed = [r for r in recs if r.get("status") != "ok"]
+        metrics = {m: _metric_stats([r["metrics"].get(m) for r in ok]) for m in METRICS}
+        primary[policy] = [float(r["metrics"][PRIMARY_METRIC]) for r in ok] + \
+            [float(horizon)] * len(failed)
+        results[policy] = {
+            "n": len(recs), "n_ok": len(ok), "n_failed": len(failed),
+            "errors": sorted({r.get("error") or "" for r in failed})[:3],
+            "metrics": metrics,
+        }
+    ref = primary.get(REFERENCE_POLICY, [])
+    for policy in policies:
+        vals = primary[policy]
+        cell = results[policy]
+        if ref and vals:
+            cell["score"] = iqm(ref) / iqm(vals)
+            cell["score_ci"] = list(ratio_ci(ref, vals))
+        else:
+            cell["score"], cell["score_ci"] = None, [None, None]
+        cell["primary_iqm"] = iqm(vals) if vals else None
+    return results
+
+
+def _ranking(results: Mapping[str, Mapping[str, Any]], suite: Suite,
+             policies: Sequence[str]) -> list[dict[str, Any]]:
+    """Policies by the geometric mean of their scores (ties: fewer failures, then the
+    better mean rank by primary IQM)."""
     from scipy.stats import rankdata
 
     ranks: dict[str, list[float]] = {p: [] for p in policies}
@@ -204,6 +203,26 @@ def compute_leaderboard(records: Iterable[Mapping[str, Any]], suite: Suite, trac
                                 e["policy"]))
     for i, entry in enumerate(ranking, start=1):
         entry["rank"] = i
+    return ranking
+
+
+def compute_leaderboard(records: Iterable[Mapping[str, Any]], suite: Suite, track: str,
+                        policies: Sequence[str], seeds: Sequence[int],
+                        seed_set: str = "dev") -> dict[str, Any]:
+    """Statistics and ranking from the records of one (suite, track, seeds) evaluation.
+
+    Per configuration and policy: every metric's mean and IQM with 95 % bootstrap
+    intervals over the successful episodes, the counts of episodes and failures, and the
+    normalised score ``IQM(reference paper_time) / IQM(policy paper_time)`` (above 1:
+    faster than the hierarchical baseline to get every robot past its checkpoint), in
+    which a failed episode counts as never finishing (``paper_time`` = the horizon).
+    Overall: policies ranked by the geometric mean of their scores over the
+    configurations (ties: fewer failed episodes, then the better mean rank), with their
+    mean rank (by the IQM of ``paper_time``, failures counted as the horizon) beside it.
+    """
+    by_cell = _cells(records, suite, track, policies, seeds)
+    results = {c.id: _config_results(c, policies, by_cell) for c in suite.configs}
+    ranking = _ranking(results, suite, policies)
     import swarm_envs
 
     return json_safe({
