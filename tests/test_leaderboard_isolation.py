@@ -26,7 +26,8 @@ TESTS = str(Path(__file__).resolve().parent)
 SMOKE = lb.SUITES["_smoke"]
 BASELINES = [name for name, entry in lb.BUILTIN_POLICIES.items()
              if "robots" in entry.tracks and entry.available]
-CLI = [str(Path(sys.executable).with_name("swarm-leaderboard"))]
+_SCRIPT = Path(sys.executable).with_name("swarm-leaderboard")
+CLI = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "swarm_envs.leaderboard"]
 #: the test seeds of the salt the hostile read_salt looks for (given on standard input)
 FLAGS = ["--suite", "_smoke", "--seeds", "test", "--salt", "-", "--module-path", TESTS,
          "--no-plots"]

@@ -162,3 +162,12 @@ def test_the_envinfo_holds_configuration_and_spaces_only():
     for state in ("world", "positions", "step", "reset", "robot_goals"):
         assert not hasattr(info.sim, state)
     assert not hasattr(info, "step") and not hasattr(info, "reset")
+
+
+def test_a_missing_registration_says_how_to_fix_it(monkeypatch):
+    """Without the package's entry points (a copy that was never pip-installed)."""
+    monkeypatch.setattr(lb.registry, "registered_policies", lambda: {})
+    with pytest.raises(lb.LeaderboardError, match=r"swarm_envs registers no policy in the "
+                                                  r"'swarm_envs.policies' entry points; "
+                                                  r"install the package \(pip install -e"):
+        lb.plan(SMOKE, "robots", ["random"])

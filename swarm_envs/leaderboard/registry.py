@@ -328,10 +328,13 @@ def default_policies(track: str, notes: list[str]) -> list[PolicySpec]:
 def _registered(spec: PolicySpec, track: str) -> RegisteredPolicy:
     catalog = registered_policies()
     entry = catalog.get(spec.target)
+    if entry is None and not any(p.builtin for p in catalog.values()):
+        raise LeaderboardError(f"unknown policy {spec.target!r}: swarm_envs registers no "
+                               f"policy in the {ENTRY_POINT_GROUP!r} entry points; install "
+                               "the package (pip install -e .) so that its baselines are")
     if entry is None:
-        names = ", ".join(catalog) or "none registered: is swarm_envs installed?"
         raise LeaderboardError(f"unknown policy {spec.target!r}: expected a registered name "
-                               f"({names}), module:callable or sb3:PATH")
+                               f"({', '.join(catalog)}), module:callable or sb3:PATH")
     if entry.conflicts:
         raise LeaderboardError(f"policy {spec.target!r} is registered by several "
                                f"distributions ({', '.join(entry.conflicts)}); uninstall "
