@@ -697,7 +697,7 @@ def deviation_forces(
         if (math.hypot(a[0] - b[0], a[1] - b[1])
                 > (max(a[3], a[4]) + max(b[3], b[4])) * (1.0 + 1e-9)):
             return fg, fg.copy()
-        crossings, coincident = geometry._intersect_pair(a, b)
+        crossings, coincident = geometry.intersect_pair(a, b)
         goals = np.asarray(goals, dtype=float)
         fa, fb = _pair_deviation(a, b, goals[m].tolist(), goals[n].tolist(), crossings,
                                  coincident)

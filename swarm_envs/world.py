@@ -189,20 +189,22 @@ def _space_steps(space: pymunk.Space, h: float, count: int) -> None:
     the same calls with the same ``h``, so the state is bit for bit that of ``step``.
     Anything else (a user's handler on ``ROBOT_COLLISION_TYPE``, say) takes ``step``.
     """
-    if (not _DIRECT_STEP or space._handlers or space._post_step_callbacks
-            or space._add_later or space._remove_later or space._bodies_to_check
-            or space.threaded):
+    # pymunk's own bookkeeping of Space.step, read and kept as it does (probed at import
+    # by _direct_step_supported): private to pymunk, hence the noqa
+    if (not _DIRECT_STEP or space._handlers or space._post_step_callbacks  # noqa: SLF001
+            or space._add_later or space._remove_later  # noqa: SLF001
+            or space._bodies_to_check or space.threaded):  # noqa: SLF001
         for _ in range(count):
             space.step(h)
         return
-    ptr, step = space._space, _cp.cpSpaceStep
-    space._locked = True
+    ptr, step = space._space, _cp.cpSpaceStep  # noqa: SLF001
+    space._locked = True  # noqa: SLF001
     try:
         for _ in range(count):
             step(ptr, h)
     finally:
-        space._locked = False
-    space._removed_shapes.clear()
+        space._locked = False  # noqa: SLF001
+    space._removed_shapes.clear()  # noqa: SLF001
 
 
 def _arena(arena: object, radius: float) -> tuple[float, float, float, float]:
@@ -226,39 +228,41 @@ def _obstacles(obstacles: object) -> tuple[np.ndarray, ...]:
         items = list(obstacles)  # type: ignore[call-overload]
     except TypeError:
         raise TypeError("obstacles must be a sequence of (k, 2) vertex arrays") from None
-    polygons = []
-    for j, item in enumerate(items):
-        name = f"obstacles[{j}]"
-        verts = np.asarray(item)
-        if verts.dtype.kind not in "iuf":
-            raise TypeError(f"{name} must hold real numbers, got dtype {verts.dtype}")
-        if verts.ndim != 2 or verts.shape[1] != 2 or verts.shape[0] < 3:
-            raise ValueError(f"{name} must have shape (k, 2) with k >= 3, got {verts.shape}")
-        verts = verts.astype(np.float64)
-        if not np.isfinite(verts).all():
-            raise ValueError(f"{name} must be finite")
+    return tuple(_convex_polygon(f"obstacles[{j}]", item) for j, item in enumerate(items))
+
+
+def _convex_polygon(name: str, item: object) -> np.ndarray:
+    """``item`` as a read-only (k, 2) float64 array of a convex polygon's vertices,
+    counter-clockwise; a TypeError or ValueError naming ``name`` otherwise."""
+    verts = np.asarray(item)
+    if verts.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must hold real numbers, got dtype {verts.dtype}")
+    if verts.ndim != 2 or verts.shape[1] != 2 or verts.shape[0] < 3:
+        raise ValueError(f"{name} must have shape (k, 2) with k >= 3, got {verts.shape}")
+    verts = verts.astype(np.float64)
+    if not np.isfinite(verts).all():
+        raise ValueError(f"{name} must be finite")
+    edges = np.roll(verts, -1, axis=0) - verts
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    scale = float(lengths.max())
+    if lengths.min() <= 1e-12 * scale:
+        raise ValueError(f"{name} has a repeated vertex")
+    area = 0.5 * float(np.sum(verts[:, 0] * np.roll(verts[:, 1], -1)
+                              - np.roll(verts[:, 0], -1) * verts[:, 1]))
+    if abs(area) <= 1e-12 * scale * scale:
+        raise ValueError(f"{name} has zero area")
+    if area < 0:
+        verts = verts[::-1].copy()
         edges = np.roll(verts, -1, axis=0) - verts
-        lengths = np.hypot(edges[:, 0], edges[:, 1])
-        scale = float(lengths.max())
-        if lengths.min() <= 1e-12 * scale:
-            raise ValueError(f"{name} has a repeated vertex")
-        area = 0.5 * float(np.sum(verts[:, 0] * np.roll(verts[:, 1], -1)
-                                  - np.roll(verts[:, 0], -1) * verts[:, 1]))
-        if abs(area) <= 1e-12 * scale * scale:
-            raise ValueError(f"{name} has zero area")
-        if area < 0:
-            verts = verts[::-1].copy()
-            edges = np.roll(verts, -1, axis=0) - verts
-        nxt = np.roll(edges, -1, axis=0)
-        cross = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
-        turning = np.arctan2(cross, np.sum(edges * nxt, axis=1))
-        # All left turns adding up to one full turn: convex and simple (a pentagram turns
-        # left everywhere too, but twice around).
-        if (cross < -1e-9 * scale * scale).any() or abs(turning.sum() - 2 * np.pi) > 1e-6:
-            raise ValueError(f"{name} must be a convex polygon")
-        verts.flags.writeable = False
-        polygons.append(verts)
-    return tuple(polygons)
+    nxt = np.roll(edges, -1, axis=0)
+    cross = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
+    turning = np.arctan2(cross, np.sum(edges * nxt, axis=1))
+    # All left turns adding up to one full turn: convex and simple (a pentagram turns
+    # left everywhere too, but twice around).
+    if (cross < -1e-9 * scale * scale).any() or abs(turning.sum() - 2 * np.pi) > 1e-6:
+        raise ValueError(f"{name} must be a convex polygon")
+    verts.flags.writeable = False
+    return verts
 
 
 def _readonly(arr: np.ndarray) -> np.ndarray:

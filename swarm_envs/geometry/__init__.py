@@ -66,6 +66,7 @@ from swarm_envs.geometry.one_pair import (  # noqa: F401  (used through the pack
     _apart,
     _ferrari,
     _intersect_pair,
+    intersect_pair,
 )
 from swarm_envs.geometry.overlap import overlap_area_batched
 from swarm_envs.geometry.potential_field import (
@@ -92,6 +93,7 @@ __all__ = [
     "inside",
     "intersect",
     "intersect_batched",
+    "intersect_pair",
     "local_from_columns",
     "overlap_area_batched",
     "potential",

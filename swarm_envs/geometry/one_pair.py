@@ -217,11 +217,12 @@ def _polish_one(terms: tuple[float, ...], scale: float, tau: float) -> tuple[flo
     return tau % (2 * math.pi), h[0]
 
 
-def _intersect_pair(
+def intersect_pair(
     a: list[float], b: list[float], tol: float = 1e-9
 ) -> tuple[list[tuple[float, float]], bool]:
     """``intersect_batched`` of one pair in floats: the valid points, in the order of a's
-    border parameter, and whether the borders coincide.
+    border parameter, and whether the borders coincide (the group controller's path for a
+    single close pair, which a batch of one costs more than).
 
     Parameters
     ----------
@@ -275,3 +276,6 @@ def _merge_floats(
         else:
             keep.append(taus[j])
     return keep
+
+
+_intersect_pair = intersect_pair  # the name the tests and the batched path use
