@@ -372,8 +372,8 @@ class BatchedSwarmEnv:
                 shape = group[:, 2:]
         out = sim.step(robot_u, group_u, shape, check=False)
         step_rewards = self.rewards.step(out)
-        terminated = np.atleast_1d(out.terminated)
-        truncated = ~terminated & (np.atleast_1d(sim.t) >= self._max_cycles)
+        terminated = out.world_terminated
+        truncated = ~terminated & (sim.steps >= self._max_cycles)
         obs = self._observations(out.events.at_goal)
         b = self.n_worlds
         per_kind = {"robots": (step_rewards.robot_rewards, step_rewards.robot_terms),
@@ -382,7 +382,7 @@ class BatchedSwarmEnv:
         terms = {k: per_kind[k][1].reshape(b, self.agents_per_world[k], -1)
                  for k in self.kinds}
         ended = terminated | truncated
-        info: dict[str, Any] = {"metrics": _per_world(out.metrics), "ended": ended,
+        info: dict[str, Any] = {"metrics": out.world_metrics, "ended": ended,
                                 "episode_seed": self.episode_seeds.copy()}
         summaries: list[dict | None] = [None] * b
         if ended.any():

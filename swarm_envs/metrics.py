@@ -548,10 +548,6 @@ class MetricsTracker:
         return self._record(velocities, passed, at_goal, inside_own, keys, stalled,
                             overlap_area, clearance)
 
-    def _world_counts(self, flags: NDArray[np.bool_]) -> NDArray[np.int64]:
-        """(B,) number of True flags among each world's rows."""
-        return np.count_nonzero(flags.reshape(self.n_worlds, self.n_robots), axis=1)
-
     def _record(self, vel: NDArray[np.float64], passed_now: NDArray[np.bool_],
                 goal_now: NDArray[np.bool_], inside: NDArray[np.bool_],
                 keys: NDArray[np.int64], blocked: NDArray[np.bool_],
@@ -567,7 +563,8 @@ class MetricsTracker:
         sq *= sq
         dv = np.add(sq[:, 0], sq[:, 1])
         np.sqrt(dv, out=dv)
-        accel = np.add.reduce(dv.reshape(b, n), axis=1) / n / self.dt
+        accel = (np.add.reduce(dv, keepdims=True) if b == 1
+                 else np.add.reduce(dv.reshape(b, n), axis=1)) / n / self.dt
         if not np.isfinite(accel).all() and not np.isfinite(vel).all():
             raise ValueError("velocities must be finite (no NaN or infinity)")
 
@@ -575,17 +572,32 @@ class MetricsTracker:
         self._steps += 1
         k = self._steps
 
-        # latched passes and arrivals: "now and not before" is a > b on booleans
-        newly = np.greater(passed_now, self._passed_ever)
-        if newly.any():
+        # every per-robot flag of the step in one array, counted per world in one call:
+        # newly passed, newly arrived ("now and not before" is a > b on booleans), at the
+        # goal, slow and not at the goal, blocked, inside the own ellipse
+        flags = np.empty((6, rows), dtype=bool)
+        newly, new_arrivals, at_goal, slow = flags[0], flags[1], flags[2], flags[3]
+        np.greater(passed_now, self._passed_ever, out=newly)
+        np.greater(goal_now, self._arrived_ever, out=new_arrivals)
+        at_goal[...] = goal_now
+        np.less(speed, self._slow_speed, out=slow)
+        np.greater(slow, goal_now, out=slow)
+        flags[4] = blocked
+        flags[5] = inside
+        if b == 1:
+            counts = np.count_nonzero(flags, axis=1)[:, None]
+        else:
+            counts = np.count_nonzero(flags.reshape(6, b, n), axis=2)
+        n_new, n_arrivals, n_at_goal, n_slow, n_blocked, n_inside = counts
+
+        # latched passes and arrivals
+        if n_new.any():
             at = newly.nonzero()[0]
             self._pass_iter[at] = k[at // n]
             self._passed_ever[at] = True
-            self._n_passed += self._world_counts(newly)
+            self._n_passed += n_new
             done = (self._n_passed == n) & (self._paper_time == 0)
             self._paper_time[done] = k[done]
-        new_arrivals = np.greater(goal_now, self._arrived_ever)
-        n_arrivals = self._world_counts(new_arrivals)
         if n_arrivals.any():
             at = new_arrivals.nonzero()[0]
             self._arrive_iter[at] = k[at // n]
@@ -593,7 +605,7 @@ class MetricsTracker:
             self._n_arrived += n_arrivals
             done = (self._n_arrived == n) & (self._makespan == 0)
             self._makespan[done] = k[done]
-        self._last_at_goal = goal_now.copy()
+        self._last_at_goal = at_goal
 
         begun = _new_keys(keys, self._prev_keys)
         per_robot = np.zeros(rows)
@@ -610,28 +622,28 @@ class MetricsTracker:
         self._prev_keys = keys
         self._collisions += n_begun
         self._intergroup += n_inter
-        n_contacts = (np.bincount(keys // rows // n, minlength=b) if keys.size
-                      else np.zeros(b, dtype=np.int64))
+        if not keys.size:
+            n_contacts = np.zeros(b, dtype=np.int64)
+        elif b == 1:
+            n_contacts = np.array([keys.size])
+        else:
+            n_contacts = np.bincount(keys // rows // n, minlength=b)
 
-        slow = np.less(speed, self._slow_speed)
-        np.greater(slow, goal_now, out=slow)  # slow and not at the goal
-        n_slow = self._world_counts(slow)
-        n_blocked = self._world_counts(blocked)
         self._stall_count += n_slow
         self._blocked_count += n_blocked
-        self.events = RobotEvents(per_robot, slow, new_arrivals, goal_now)
+        self.events = RobotEvents(per_robot, slow, new_arrivals, at_goal)
 
         self._prev_vel = vel.copy()
         self._accel_sum += accel
 
-        cohesion = self._world_counts(inside) / n
+        cohesion = n_inside / n
         self._cohesion_sum += cohesion
         self._overlap_integral += area * self.dt
         np.minimum(self._min_clearance, gap, out=self._min_clearance)
 
         values = {
             "passed_fraction": self._n_passed / n,
-            "at_goal_fraction": self._world_counts(goal_now) / n,
+            "at_goal_fraction": n_at_goal / n,
             "cohesion": cohesion,
             "contacts_begun": n_begun.astype(float),
             "intergroup_contacts_begun": n_inter.astype(float),

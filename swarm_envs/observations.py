@@ -325,6 +325,12 @@ def _radial_distance_is_finite(points: np.ndarray, table: np.ndarray) -> bool:
     lo, hi = float(points.min()), float(points.max())
     if not (-1e100 < lo and hi < 1e100):
         return False
+    if len(table) > 8:
+        # one pass of array comparisons (a few hundred groups of a batch of worlds)
+        cols = table[:, 0:6]
+        small, axes = np.abs(cols[:, 0:4]), cols[:, 4:6]
+        return bool((small[:, 0:2] < 1e100).all() and (small[:, 2:4] <= 1.0).all()
+                    and (axes >= 1e-100).all() and (axes <= 1e100).all())
     for x, y, c, s, a, b in table[:, 0:6].tolist():
         if not (abs(x) < 1e100 and abs(y) < 1e100 and abs(c) <= 1.0 and abs(s) <= 1.0
                 and 1e-100 <= a <= 1e100 and 1e-100 <= b <= 1e100):
@@ -359,11 +365,25 @@ def _padded_group_entries_into(dest: np.ndarray, index: np.ndarray, valid: np.nd
                                origin: np.ndarray, padded: np.ndarray) -> None:
     """``_group_entries_into`` from rows whose first 9 columns are ``_group_table``'s and
     the mask 1 (``padded`` may be a column slice of a wider table)."""
-    e = padded[:, 0:9].take(index, axis=0)  # (A, m, 9), float64 until the cast
-    e[..., 0:2] -= origin[:, None, :]
-    if not valid.all():
-        e *= valid[..., None]
-    dest[...] = e
+    m = index.shape[1]
+    # the real entries are usually the first slots of every row (the nearest groups,
+    # then padding): only those are gathered, the padding written as zeros
+    real = int(np.count_nonzero(valid[0])) if len(valid) else 0
+    prefix = bool(valid[:, :real].all()) and not valid[:, real:].any()
+    if prefix:
+        if real < m:
+            dest[:, real:] = 0.0
+        dest, index = dest[:, :real], index[:, :real]
+    # the columns gathered into the float32 block, the relative position subtracted in
+    # float64 on the way: the same values as a float64 (A, m, 9) block cast at the end
+    # (the mask's zeros and ones scale exactly in either width), without that block
+    dest[..., 2:9] = padded[:, 2:9].take(index, axis=0)
+    np.subtract(padded[:, 0].take(index), origin[:, 0, None], out=dest[..., 0],
+                casting="unsafe")
+    np.subtract(padded[:, 1].take(index), origin[:, 1, None], out=dest[..., 1],
+                casting="unsafe")
+    if not prefix:
+        dest *= valid[..., None]
 
 
 def _neighbor_indices(points: np.ndarray, k: int, sensing_radius: float,
@@ -703,13 +723,23 @@ def group_observations(
     out[:, 2:4] = group_velocities
     out[:, 4:8] = table[:, 2:6]
     if m > 0:
-        c = centres.reshape(g // per, per, 2)
-        diff = c[:, None, :, :] - c[:, :, None, :]
-        dist = np.hypot(diff[..., 0], diff[..., 1])  # (world, group, other)
-        dist[:, np.arange(per), np.arange(per)] = np.inf
-        index, valid = _nearest_groups(dist.reshape(g, per), m)
-        if per != g:
-            index = index + (np.arange(g) // per * per)[:, None]
+        if per == 2 and np.isfinite(centres).all():
+            # one other group per world: nothing to rank (the other first, then padding,
+            # as the general branch orders them)
+            index = np.zeros((g, max(m, 2)), dtype=np.intp)
+            index[:, 0] = np.arange(g) ^ 1
+            index[:, 1] = np.arange(g)
+            index = index[:, :m]
+            valid = np.zeros((g, m), dtype=bool)
+            valid[:, 0] = True
+        else:
+            c = centres.reshape(g // per, per, 2)
+            diff = c[:, None, :, :] - c[:, :, None, :]
+            dist = np.hypot(diff[..., 0], diff[..., 1])  # (world, group, other)
+            dist[:, np.arange(per), np.arange(per)] = np.inf
+            index, valid = _nearest_groups(dist.reshape(g, per), m)
+            if per != g:
+                index = index + (np.arange(g) // per * per)[:, None]
         _group_entries_into(out[:, 8:8 + 9 * m].reshape(g, m, 9), index, valid, centres,
                             table)
     # the robots' radial distance to their own group's border
@@ -720,7 +750,7 @@ def group_observations(
     out[:, -2] = np.bincount(group_of, weights=phi, minlength=g) / sizes
     out[:, -1] = np.bincount(group_of, weights=at_goal, minlength=g) / sizes
     if low is not None and high is not None:
-        np.clip(out, low, high, out=out)
+        _clip_into(out, low, high)
     return out
 
 

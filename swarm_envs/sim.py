@@ -27,6 +27,7 @@ dict); ``n_worlds=1`` is the same world with the batched API.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -50,22 +51,53 @@ class SimStep:
 
     Attributes
     ----------
-    metrics : the step's metrics (``metrics.STEP_KEYS``): floats for a single-world sim,
-        (B,) arrays with a world axis.
-    terminated, truncated : whether each world's episode ended (bool, or (B,) bool).
+    world_metrics : the step's metrics (``metrics.STEP_KEYS``), a (B,) array each.
+    world_terminated, world_truncated : (B,) bool, whether each world's episode ended by
+        termination (every robot at its goal) or at ``max_cycles``.
     events : what the metrics found per robot (contacts begun, slow, first arrivals, at
         goal), for the reward terms (``metrics.RobotEvents``, B n rows).
     world_step : the world's record of the step (contacts, stalls).
-    group_overlap : (B g,) each group's summed intersection area with the other groups
-        of its world after the step (m^2).
+    pair_areas : the intersection area of each pair of groups (``SwarmSim.group_pairs``).
+    batched : whether the sim has a world axis; a single-world sim's ``metrics``,
+        ``terminated`` and ``truncated`` are numbers and bools.
     """
 
-    metrics: dict
-    terminated: bool | np.ndarray
-    truncated: bool | np.ndarray
+    world_metrics: dict[str, np.ndarray]
+    world_terminated: np.ndarray
+    world_truncated: np.ndarray
     events: RobotEvents
     world_step: WorldStep
-    group_overlap: np.ndarray
+    pair_areas: np.ndarray
+    group_pairs: tuple[np.ndarray, np.ndarray]
+    n_group_rows: int
+    batched: bool
+
+    @functools.cached_property
+    def metrics(self) -> dict:
+        """The step's metrics: floats for a single-world sim, (B,) arrays with a world
+        axis."""
+        if self.batched:
+            return self.world_metrics
+        return {k: float(v[0]) for k, v in self.world_metrics.items()}
+
+    @property
+    def terminated(self) -> bool | np.ndarray:
+        return self.world_terminated if self.batched else bool(self.world_terminated[0])
+
+    @property
+    def truncated(self) -> bool | np.ndarray:
+        return self.world_truncated if self.batched else bool(self.world_truncated[0])
+
+    @functools.cached_property
+    def group_overlap(self) -> np.ndarray:
+        """(B g,) each group's summed intersection area with the other groups of its world
+        after the step (m^2)."""
+        i, j = self.group_pairs
+        m = self.n_group_rows
+        if not len(i):
+            return np.zeros(m)
+        return (np.bincount(i, weights=self.pair_areas, minlength=m)
+                + np.bincount(j, weights=self.pair_areas, minlength=m))
 
 
 def check_seed(seed: object) -> int:
@@ -279,6 +311,13 @@ class SwarmSim:
         """Steps since each world's reset: an int for a single-world sim, a (B,) array
         (a copy) with a world axis."""
         return self._steps.copy() if self.batched else int(self._steps[0])
+
+    @property
+    def steps(self) -> np.ndarray:
+        """(B,) steps since each world's reset (read-only; a sim of one world too)."""
+        out = self._steps.view()
+        out.flags.writeable = False
+        return out
 
     def control_points(self) -> tuple[np.ndarray, np.ndarray]:
         """The points the controllers steer and their velocities, (B n, 2) each: for the
@@ -539,36 +578,31 @@ class SwarmSim:
         self.last_world_step = result
         self._steps += 1
         self._state += 1
-        metrics, overlap = self._measure(result, pairs)
+        metrics, pair_areas = self._measure(result, pairs)
         terminated = metrics["at_goal_fraction"] >= 1.0
         truncated = ~terminated & (self._steps >= self.scenario.max_cycles)
-        if not self.batched:
-            metrics = {k: float(v[0]) for k, v in metrics.items()}
-            terminated, truncated = bool(terminated[0]), bool(truncated[0])
-        return SimStep(metrics, terminated, truncated, self.tracker.events, result, overlap)
+        return SimStep(metrics, terminated, truncated, self.tracker.events, result,
+                       pair_areas, self.group_pairs, b * self.n_groups, self.batched)
 
     # ---------------------------------------------------------------- metrics
     def _overlap(self) -> tuple[np.ndarray, np.ndarray]:
-        """(B,) summed pairwise intersection area of each world's ellipses now, and (B g,)
-        each group's share of it (its pairs' areas; ``overlap_area_batched`` itself skips
-        pairs whose bounding circles are apart)."""
+        """(B,) summed pairwise intersection area of each world's ellipses now, and the
+        area of each pair of ``group_pairs`` (``overlap_area_batched`` itself skips pairs
+        whose bounding circles are apart)."""
         e = self.ellipses
-        b, g = self.n_worlds, self.n_groups
-        if g < 2:
-            return np.zeros(b), np.zeros(b * g)
+        b = self.n_worlds
         i, j = self.group_pairs
+        if not len(i):
+            return np.zeros(b), np.zeros(0)
         area = geometry.overlap_area_batched(e[i], e[j])
-        per_group = (np.bincount(i, weights=area, minlength=b * g)
-                     + np.bincount(j, weights=area, minlength=b * g))
-        pairs_per_world = len(i) // b
         if b == 1:
-            return np.array([float(area.sum())]), per_group
-        return np.add.reduce(area.reshape(b, pairs_per_world), axis=1), per_group
+            return np.array([float(area.sum())]), area
+        return np.add.reduce(area.reshape(b, len(i) // b), axis=1), area
 
     def _measure(self, result: WorldStep, pairs: np.ndarray
                  ) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """The step's per-world metrics from the state after the step and the pre-step
-        neighbour ``pairs``, and each group's overlap area."""
+        neighbour ``pairs``, and the overlap area of each pair of groups."""
         w = self.world
         pos = w.positions
         inside, at_goal = self._inside_own_and_goal(pos)
@@ -581,12 +615,12 @@ class SwarmSim:
         rel = pos - self._checkpoint_origin
         rel *= self._checkpoint_direction
         passed = np.add(rel[:, 0], rel[:, 1]) >= self._checkpoint_distance
-        area, per_group = self._overlap()
+        area, pair_areas = self._overlap()
         metrics = self.tracker.update(
             velocities=w.velocities, passed=passed, at_goal=at_goal, inside_own=inside,
             contact_pairs=contacts, stalled=result.stalled, overlap_area=area,
             clearance=clearance, check=False)
-        return metrics, per_group
+        return metrics, pair_areas
 
     def _inside_own_and_goal(self, pos: np.ndarray) -> np.ndarray:
         """(2, B n): row 0 whether each robot is inside its own group's ellipse, row 1

@@ -56,6 +56,11 @@ STATIC_COLLISION_TYPE = 2
 _F = pbatch.BodyFields
 _STATE_FIELDS = _F.POSITION | _F.ANGLE | _F.VELOCITY | _F.ANGULAR_VELOCITY
 _POSE_FIELDS = _F.POSITION | _F.ANGLE
+# While no robot turns (holonomic and kinematic models), angles and angular velocities
+# stay as they are and only these fields are written and read: pymunk's angle setter
+# recomputes each body's rotation, about half the cost of a full state write.
+_LINEAR_FIELDS = _F.POSITION | _F.VELOCITY
+_POSITION_FIELDS = _F.POSITION
 
 
 def _batch_columns(fields: pbatch.BodyFields, n: int) -> dict[float, int]:
@@ -75,6 +80,7 @@ def _batch_columns(fields: pbatch.BodyFields, n: int) -> dict[float, int]:
 
 _SC = _batch_columns(_STATE_FIELDS, 6)
 _PC = _batch_columns(_POSE_FIELDS, 3)
+_LC = _batch_columns(_LINEAR_FIELDS, 4)
 # x and y are adjacent in every pymunk release (a Vec2d is two doubles), so each vector
 # field is a slice: numpy views of the rows, no fancy-index copies.
 if not (_SC[2.0] == _SC[1.0] + 1 and _SC[5.0] == _SC[4.0] + 1 and _PC[2.0] == _PC[1.0] + 1):
@@ -82,6 +88,9 @@ if not (_SC[2.0] == _SC[1.0] + 1 and _SC[5.0] == _SC[4.0] + 1 and _PC[2.0] == _P
 _S_POS, _S_ANGLE = slice(_SC[1.0], _SC[1.0] + 2), _SC[3.0]
 _S_VEL, _S_OMEGA = slice(_SC[4.0], _SC[4.0] + 2), _SC[6.0]
 _P_POS, _P_ANGLE = slice(_PC[1.0], _PC[1.0] + 2), _PC[3.0]
+if not (_LC[2.0] == _LC[1.0] + 1 and _LC[5.0] == _LC[4.0] + 1):
+    raise RuntimeError("pymunk.batch does not store vector components next to each other")
+_L_POS, _L_VEL = slice(_LC[1.0], _LC[1.0] + 2), slice(_LC[4.0], _LC[4.0] + 2)
 
 # Slide mode. pymunk moves bodies before it resolves contacts, so a velocity written
 # straight into a body pushes it into its contacts for one substep before the solver
@@ -689,6 +698,7 @@ class World:
         if not hasattr(self, "_get_buf"):
             self._get_buf = pbatch.Buffer()
             self._pose_buf, self._state_buf = pbatch.Buffer(), pbatch.Buffer()
+            self._linear_buf, self._position_buf = pbatch.Buffer(), pbatch.Buffer()
         buf = self._get_buf
         buf.clear()
         pbatch.get_space_bodies(self.space, _F.BODY_ID | _STATE_FIELDS, buf)
@@ -712,12 +722,23 @@ class World:
         self._set_pos, self._set_angle = robots[:, _S_POS], robots[:, _S_ANGLE]
         self._set_vel, self._set_omega = robots[:, _S_VEL], robots[:, _S_OMEGA]
         self._pose_pos, self._pose_angle = pose_rows[:n, _P_POS], pose_rows[:n, _P_ANGLE]
+        linear_rows = np.empty((len(rows), 4))
+        linear_rows[:, _L_POS] = rows[:, _S_POS]
+        linear_rows[:, _L_VEL] = rows[:, _S_VEL]
+        self._linear_buf.set_float_buf(linear_rows)
+        position_rows = rows[:, _S_POS].copy()
+        self._position_buf.set_float_buf(position_rows)
+        self._lin_pos, self._lin_vel = linear_rows[:n, _L_POS], linear_rows[:n, _L_VEL]
+        self._only_pos = position_rows[:n]
+        # whether a body may carry an angular velocity (then every field is written)
+        self._spin = bool(rows[:n, _S_OMEGA].any())
 
     # The batch buffers are C data (cffi) that cannot be pickled; they are views of the
     # space, rebuilt from it. The space itself pickles whole, its cached contact impulses
     # and time step included (pymunk >= 7), so a copy steps exactly like the original.
     _BUFFERS = ("_get_buf", "_pose_buf", "_state_buf", "_state_rows", "_set_pos",
-                "_set_angle", "_set_vel", "_set_omega", "_pose_pos", "_pose_angle")
+                "_set_angle", "_set_vel", "_set_omega", "_pose_pos", "_pose_angle",
+                "_linear_buf", "_position_buf", "_lin_pos", "_lin_vel", "_only_pos")
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -989,22 +1010,40 @@ class World:
             return self._step_slide(vel, omega)
         return self._step_stall(vel, omega)
 
-    def _read_state(self, n: int) -> np.ndarray:
+    def _read(self, n: int, fields: pbatch.BodyFields, width: int) -> np.ndarray:
         self._get_buf.clear()
-        pbatch.get_space_bodies(self.space, _STATE_FIELDS, self._get_buf)
-        return np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(-1, 6)[:n]
+        pbatch.get_space_bodies(self.space, fields, self._get_buf)
+        return np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(
+            -1, width)[:n]
 
     def _write_state(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray,
-                     omega: np.ndarray) -> None:
-        self._set_pos[...] = self._tiled(pos)
-        self._set_angle[...] = heading
-        self._set_vel[...] = vel
-        self._set_omega[...] = omega
-        pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
+                     omega: np.ndarray, spin: bool = True) -> None:
+        """Write the bodies' state: every field, or only positions and velocities when
+        no body turns (``spin`` False: the angles and the zero angular velocities pymunk
+        holds are then the world's)."""
+        if spin:
+            self._set_pos[...] = self._tiled(pos)
+            self._set_angle[...] = heading
+            self._set_vel[...] = vel
+            self._set_omega[...] = omega
+            pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
+        else:
+            self._lin_pos[...] = self._tiled(pos)
+            self._lin_vel[...] = vel
+            pbatch.set_space_bodies(self.space, _LINEAR_FIELDS, self._linear_buf)
+
+    def _spins(self, omega: np.ndarray) -> bool:
+        """Whether this step must write angles and angular velocities: some body turns
+        now, or carries the angular velocity of a step before (which must be zeroed)."""
+        was, self._spin = self._spin, bool(omega.any())
+        return was or self._spin
 
     def _substeps(self, vel: np.ndarray) -> int:
-        # np.max without its Python-level dispatch (the same reduction)
-        top = float(np.maximum.reduce(np.hypot(vel[:, 0], vel[:, 1])))
+        # the largest squared speed, one square root (a quarter of np.hypot's cost here;
+        # the count can only differ where a speed lies within an ulp of a count's edge,
+        # which the allowance below already keeps from mattering)
+        sq = vel * vel
+        top = math.sqrt(float(np.maximum.reduce(np.add(sq[:, 0], sq[:, 1], out=sq[:, 0]))))
         # The small allowance keeps a robot at exactly a multiple of the travel limit
         # (e.g. at its speed cap) from taking an extra substep through rounding.
         travel = top * self.dt / (_SUBSTEP_TRAVEL * self.radius)
@@ -1021,37 +1060,55 @@ class World:
         # (vel * -h + pos is bit for bit pos - vel * h, computed in the set-buffer itself.)
         pos, heading = self._pos, self._heading
         tiled = self._tiled(pos)
-        np.multiply(vel, -h, out=self._set_pos)
-        self._set_pos += tiled
-        np.multiply(omega, -h, out=self._set_angle)
-        self._set_angle += heading
-        self._set_vel[...] = vel
-        self._set_omega[...] = omega
-        pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
-        _space_steps(self.space, h, 1)
-        self._pose_pos[...] = tiled
-        self._pose_angle[...] = heading
-        pbatch.set_space_bodies(self.space, _POSE_FIELDS, self._pose_buf)
-        _space_steps(self.space, h, substeps)
-        state = self._read_state(n)
+        spin = self._spins(omega)
+        if spin:
+            np.multiply(vel, -h, out=self._set_pos)
+            self._set_pos += tiled
+            np.multiply(omega, -h, out=self._set_angle)
+            self._set_angle += heading
+            self._set_vel[...] = vel
+            self._set_omega[...] = omega
+            pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
+            _space_steps(self.space, h, 1)
+            self._pose_pos[...] = tiled
+            self._pose_angle[...] = heading
+            pbatch.set_space_bodies(self.space, _POSE_FIELDS, self._pose_buf)
+            _space_steps(self.space, h, substeps)
+            state = self._read(n, _STATE_FIELDS, 6)
+            raw_pos, raw_vel = state[:, _S_POS], state[:, _S_VEL]
+            heading, new_omega = state[:, _S_ANGLE].copy(), state[:, _S_OMEGA].copy()
+        else:
+            np.multiply(vel, -h, out=self._lin_pos)
+            self._lin_pos += tiled
+            self._lin_vel[...] = vel
+            pbatch.set_space_bodies(self.space, _LINEAR_FIELDS, self._linear_buf)
+            _space_steps(self.space, h, 1)
+            self._only_pos[...] = tiled
+            pbatch.set_space_bodies(self.space, _POSITION_FIELDS, self._position_buf)
+            _space_steps(self.space, h, substeps)
+            state = self._read(n, _LINEAR_FIELDS, 4)
+            raw_pos, raw_vel = state[:, _L_POS], state[:, _L_VEL]
+            new_omega = omega.copy()
         # Contiguous copies: the read buffer is reused, the arrays handed out must not be.
         if self._row_offsets is None:
-            pos = state[:, _S_POS].copy()
+            pos = raw_pos.copy()
         else:
             # each world's frame: the old positions plus pymunk's displacement (exact: the
             # tiled poses before and after are close), so a robot pymunk did not move
             # keeps its position bit for bit
-            pos = state[:, _S_POS] - tiled
+            pos = raw_pos - tiled
             pos += self._pos
-        heading = state[:, _S_ANGLE].copy()
-        new_vel, new_omega = state[:, _S_VEL].copy(), state[:, _S_OMEGA].copy()
+        new_vel = raw_vel.copy()
 
         xmin, ymin, xmax, ymax = self.arena
-        # Two column reductions settle the usual case (nobody outside) without an (N, 2)
+        # Column reductions settle the usual case (nobody outside) without an (N, 2)
         # comparison (ufunc reductions: pos.min/max without their Python-level dispatch;
         # a NaN compares False either way).
-        low_x, low_y = np.minimum.reduce(pos, axis=0).tolist()
-        high_x, high_y = np.maximum.reduce(pos, axis=0).tolist()
+        # (per column: a reduction along the long axis of an (N, 2) array runs an inner
+        # loop of length 2, several times slower)
+        x, y = pos[:, 0], pos[:, 1]
+        low_x, low_y = float(np.minimum.reduce(x)), float(np.minimum.reduce(y))
+        high_x, high_y = float(np.maximum.reduce(x)), float(np.maximum.reduce(y))
         if low_x < xmin or low_y < ymin or high_x > xmax or high_y > ymax:
             lo = np.array([xmin, ymin])
             hi = np.array([xmax, ymax])
@@ -1063,7 +1120,7 @@ class World:
             outward = (np.sign(push) * new_vel) < 0
             new_vel = np.where(escaped[:, None] & outward, 0.0, new_vel)
             pos = np.where(escaped[:, None], inner, pos)
-            self._write_state(pos, heading, new_vel, new_omega)
+            self._write_state(pos, heading, new_vel, new_omega, spin)
 
         self._commit(pos, new_vel, heading, new_omega)
         return WorldStep(stalled=_readonly(np.zeros(n, dtype=bool)),
@@ -1074,7 +1131,7 @@ class World:
         n, r, dt = self.n_robots, self.radius, self.dt
         pos = self._pos
         proposed = pos + vel * dt
-        movers = np.flatnonzero((vel != 0.0).any(axis=1))
+        movers = np.flatnonzero((vel[:, 0] != 0.0) | (vel[:, 1] != 0.0))
         moving = np.zeros(n, dtype=bool)
         moving[movers] = True
 
@@ -1147,9 +1204,10 @@ class World:
         # Stepping pymunk from the old poses with the effective velocities refreshes its
         # spatial index and arbiters; the exact state is written afterwards, so the space
         # mirrors the world (up to the offsets' rounding).
-        self._write_state(pos, self._heading, new_vel, omega)
+        spin = self._spins(omega)
+        self._write_state(pos, self._heading, new_vel, omega, spin)
         _space_steps(self.space, dt, 1)
-        self._write_state(new_pos, new_heading, new_vel, omega)
+        self._write_state(new_pos, new_heading, new_vel, omega, spin)
 
         self._commit(new_pos, new_vel, new_heading, omega.copy())
         contacts = self._contacts()

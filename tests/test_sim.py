@@ -645,9 +645,8 @@ def test_overlap_area_sums_the_pairs_whose_bounding_circles_meet():
         sim.ellipses = e
         close = bool(geometry.bounding_circles_overlap(e[0], e[1]))
         want = float(geometry.overlap_area_batched(e[:1], e[1:])[0]) if close else 0.0
-        total, per_group = sim._overlap()
-        assert total.tolist() == [want]
-        assert per_group.tolist() == [want, want]  # each group's share of its one pair
+        total, pair_areas = sim._overlap()
+        assert total.tolist() == [want] and pair_areas.tolist() == [want]
     # a NaN semi-axis counts as apart, as in bounding_circles_overlap
     e = np.array([[0.0, 0.0, 0.0, 1.0, np.nan], [0.5, 0.0, 0.0, 1.0, 1.0]])
     sim.ellipses = e

@@ -88,17 +88,39 @@ def overlap_area_batched(a: ArrayLike, b: ArrayLike, n_samples: int = 1024) -> F
     a_near, b_near = a_flat[near], b_flat[near]
     swap = (b_near[:, 3] * b_near[:, 4] < a_near[:, 3] * a_near[:, 4])[:, None]
     sampled, other = np.where(swap, b_near, a_near), np.where(swap, a_near, b_near)
+    coef = _affine_in_frame_of(sampled, other)
+    area = np.pi * sampled[:, 3] * sampled[:, 4]
+    # the cases that need no lattice, as _overlap_pair decides them: the lattice would
+    # count no sample or every sample inside, so its areas are these to the last bit
+    apart, inside = _apart_or_inside(*coef)
+    out[near[inside]] = area[inside]
+    rest = np.flatnonzero(~(apart | inside))
+    if not len(rest):
+        return out.reshape(lead)
     disk_x, disk_y = _sunflower(n_samples)
     chunk = max(1, (1 << 18) // n_samples)  # bounds memory at a few MB per chunk
-    for start in range(0, len(near), chunk):
-        part = slice(start, start + chunk)
-        cx, cy, ux, uy, vx, vy = (
-            v[:, None] for v in _affine_in_frame_of(sampled[part], other[part])
-        )
+    for start in range(0, len(rest), chunk):
+        part = rest[start:start + chunk]
+        cx, cy, ux, uy, vx, vy = (v[part, None] for v in coef)
         # the lattice in the other ellipse's normalised frame, in place: (P, n) buffers
         frac = _lattice_inside(cx, cy, ux, uy, vx, vy, disk_x, disk_y) / n_samples
-        out[near[part]] = np.pi * sampled[part, 3] * sampled[part, 4] * frac
+        out[near[part]] = area[part] * frac
     return out.reshape(lead)
+
+
+def _apart_or_inside(cx: FloatArray, cy: FloatArray, ux: FloatArray, uy: FloatArray,
+                     vx: FloatArray, vy: FloatArray) -> tuple[np.ndarray, np.ndarray]:
+    """(P,) whether the sampled ellipse ``c + U d_x + V d_y`` (d in the unit disk) lies
+    beyond the unit disk's tangent perpendicular to ``c`` (apart), or inside the unit
+    disk: ``_overlap_pair``'s two shortcuts, with its margins, on arrays."""
+    norm_c = np.sqrt(cx * cx + cy * cy)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nu = (cx * ux + cy * uy) / norm_c
+        nv = (cx * vx + cy * vy) / norm_c
+    apart = (norm_c > 0.0) & (norm_c - np.sqrt(nu * nu + nv * nv) > 1.0 + 1e-9)
+    uu, vv, uv = ux * ux + uy * uy, vx * vx + vy * vy, ux * vx + uy * vy
+    inside = norm_c + np.sqrt(0.5 * (uu + vv) + np.hypot(0.5 * (uu - vv), uv)) < 1.0 - 1e-9
+    return apart, inside & ~apart
 
 
 def _overlap_pair(a: list[float], b: list[float], n_samples: int) -> float:
