@@ -29,6 +29,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # off-screen drawing needs no
 
 from baselines.scripted import POLICIES  # noqa: E402
 from swarm_envs.render import Renderer  # noqa: E402
+from swarm_envs.robots import ROBOT_MODELS  # noqa: E402
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -41,7 +42,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--n-robots", type=int, default=None, help="robots (scenario default)")
     p.add_argument("--n-groups", type=int, default=None, help="groups (scenario default)")
     p.add_argument("--robot-model", default=None,
-                   choices=("holonomic", "kinematic", "unicycle"),
+                   choices=sorted(ROBOT_MODELS),
                    help="robot model (scenario default)")
     p.add_argument("--contact", default=None, choices=("slide", "stall"),
                    help="contact model (scenario default)")

@@ -34,6 +34,7 @@ import numpy as np
 
 from baselines.scripted import HierarchicalPolicy, LocalRepulsionPolicy
 from swarm_envs.control import replace_gains
+from swarm_envs.robots import ROBOT_MODELS
 
 PAPER_GAINS = {"headon_100": 0.67, "crossing4_40": 0.51, "crossing8_40": 0.30}
 POLICIES = {"hierarchical": HierarchicalPolicy, "local_repulsion": LocalRepulsionPolicy}
@@ -168,7 +169,7 @@ def run_jobs(jobs: list[dict], workers: int) -> list[dict]:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--robot-model", default="unicycle",
-                        choices=("unicycle", "holonomic", "kinematic"))
+                        choices=sorted(ROBOT_MODELS))
     parser.add_argument("--contact", default="stall", choices=("stall", "slide"))
     parser.add_argument("--sizes", default="20,40,60,80,100",
                         help="comma-separated total robot counts for headon")

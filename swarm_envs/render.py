@@ -32,6 +32,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from swarm_envs.robots import ROBOT_MODELS
+
 if TYPE_CHECKING:
     from swarm_envs.sim import SwarmSim
 
@@ -230,7 +232,8 @@ class Renderer:
     render_fps : frame rate the human window is held to (``None``: as fast as drawn).
     show_ellipses, show_goals, show_checkpoints, show_text : layers to draw.
     show_headings : draw a heading tick on each robot; ``None`` (default) draws them for
-        unicycle robots only (the other models' headings carry no meaning).
+        the robot models whose heading matters (``has_heading``: the unicycle; the
+        other models' headings carry no meaning).
     fast_threshold : above this many robots, robots are stamped as pixel discs into the
         frame's pixel array (vectorised) instead of drawn as circles one by one, and
         heading ticks are left out.
@@ -434,7 +437,7 @@ class Renderer:
                 circle(self.surface, _shade(col, 0.55), c, r_px, 1)
         headings = self.show_headings
         if headings is None:
-            headings = sim.scenario.robot_model == "unicycle"
+            headings = ROBOT_MODELS[sim.scenario.robot_model].has_heading
         if headings and r_px >= 3:
             h = np.asarray(sim.headings, dtype=np.float64)
             tips = centres + np.rint(r_px * np.stack([np.cos(h), -np.sin(h)], axis=1))

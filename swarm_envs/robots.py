@@ -12,30 +12,51 @@ world applies for the next step:
   distance ``offset`` ahead of the wheel axle is holonomic, so the holonomic controller
   steers that point and the model maps its velocity to forward and turning speeds.
 
-Every model has the same interface, so the simulation never branches on the model:
-``command(u, vel, heading, omega, dt)`` returns ``(vel_cmd, omega_cmd)``;
+Every model has the same interface, so nothing outside this module branches on a model's
+name: ``command(u, vel, heading, omega, dt)`` returns ``(vel_cmd, omega_cmd)``;
 ``control_points`` and ``control_velocities`` give the point the controllers steer and
-its velocity. All functions take arrays over N robots and have no Python loop over robots.
+its velocity, ``control_offset`` how far ahead of the body centre that point lies;
+``has_heading`` says whether the heading matters (the renderer draws it);
+``repulsion_defaults`` and ``crossing_repulsion_defaults`` are the local repulsion gains the
+scenarios start from under sliding contacts (docs/design.md section 9.3). All functions
+take arrays over N robots and have no Python loop over robots.
+
+A model is one frozen dataclass registered with :func:`register_robot_model`: its
+fields (with defaults) are its parameters, and every scenario then takes its name as
+``robot_model``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import ClassVar, Protocol
+from collections.abc import Mapping
+from dataclasses import MISSING, dataclass, fields, is_dataclass
+from types import MappingProxyType
+from typing import ClassVar, Protocol, TypeVar
 
 import numpy as np
 
 from swarm_envs import validation
 
 __all__ = [
+    "INPUT_KINDS",
     "ROBOT_MODELS",
+    "CentreSteered",
     "Holonomic",
     "Kinematic",
     "RobotModel",
     "Unicycle",
     "make_robot_model",
     "model_defaults",
+    "register_robot_model",
 ]
+
+#: What ``u`` can be for a model: an acceleration (the controllers keep their damping
+#: term) or a velocity (they drop it).
+INPUT_KINDS: tuple[str, ...] = ("acceleration", "velocity")
+
+#: The local repulsion gains (``control.RepulsionGains`` fields) of the scenarios under
+#: sliding contacts for a model that does not set its own.
+_REPULSION = MappingProxyType({"k_r": 0.05, "delta": 0.6, "cap": 4.0})
 
 
 class RobotModel(Protocol):
@@ -43,7 +64,13 @@ class RobotModel(Protocol):
 
     name: ClassVar[str]
     input_kind: ClassVar[str]
+    has_heading: ClassVar[bool]
+    repulsion_defaults: ClassVar[Mapping[str, float]]
+    crossing_repulsion_defaults: ClassVar[Mapping[str, float]]
     max_speed: float
+
+    @property
+    def control_offset(self) -> float: ...
 
     def command(self, u: np.ndarray, vel: np.ndarray, heading: np.ndarray,
                 omega: np.ndarray, dt: float, *, check: bool = True
@@ -109,9 +136,81 @@ def _centre_velocities(vel: object, heading: object, omega: object) -> np.ndarra
     return vel.copy()
 
 
+# ----------------------------------------------------------------------------- registry
+#: The models by name, as :func:`make_robot_model` knows them
+#: (:func:`register_robot_model` adds one).
+ROBOT_MODELS: dict[str, type] = {}
+
+_Model = TypeVar("_Model", bound=type)
+
+_MEMBERS = ("command", "control_points", "control_velocities", "control_offset",
+            "has_heading", "repulsion_defaults", "crossing_repulsion_defaults")
+
+
+def register_robot_model(cls: _Model) -> _Model:
+    """Register the frozen dataclass ``cls`` as the robot model ``cls.name`` (a class
+    decorator; see :class:`RobotModel` for what it must have). Its fields, each with a
+    default, are the model's parameters and must include ``max_speed``.
+
+    Raises
+    ------
+    ValueError
+        For a taken or empty name, an unknown ``input_kind``, a missing member or
+        field, a field without a default, or repulsion defaults other than
+        ``k_r``, ``delta``, ``cap``.
+    """
+    name = getattr(cls, "name", None)
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"robot model {cls!r} must have a str name")
+    if name in ROBOT_MODELS:
+        raise ValueError(f"robot model name must be new, got {name!r}, which is registered")
+    if not is_dataclass(cls) or not cls.__dataclass_params__.frozen:
+        raise ValueError(f"robot model {name!r} must be a frozen dataclass")
+    validation.choice(f"{name}.input_kind", getattr(cls, "input_kind", None), INPUT_KINDS)
+    missing = [m for m in _MEMBERS if not hasattr(cls, m)]
+    if missing:
+        raise ValueError(f"robot model {name!r} lacks {missing} (see RobotModel)")
+    params = {f.name: f.default for f in fields(cls)}
+    if "max_speed" not in params or any(v is MISSING for v in params.values()):
+        raise ValueError(f"robot model {name!r} must give every field a default, "
+                         f"max_speed among them, got {sorted(params)}")
+    for attr in ("repulsion_defaults", "crossing_repulsion_defaults"):
+        if set(getattr(cls, attr)) != set(_REPULSION):
+            raise ValueError(f"{name}.{attr} must set {sorted(_REPULSION)}, got "
+                             f"{sorted(getattr(cls, attr))}")
+    ROBOT_MODELS[name] = cls
+    return cls
+
+
 # ----------------------------------------------------------------------------- models
+class CentreSteered:
+    """What the models that steer their body centre share: the control points and their
+    velocities are copies of the centres' (``control_offset`` 0), the heading plays no
+    part (``has_heading`` False), and the slide repulsion defaults are the common ones.
+    A new model of that kind subclasses it and adds its fields and ``command``."""
+
+    has_heading: ClassVar[bool] = False
+    repulsion_defaults: ClassVar[Mapping[str, float]] = _REPULSION
+    crossing_repulsion_defaults: ClassVar[Mapping[str, float]] = _REPULSION
+
+    @property
+    def control_offset(self) -> float:
+        """0: the controllers steer the body centre."""
+        return 0.0
+
+    def control_points(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """The body centres, (N, 2) (a copy of ``pos``)."""
+        return _centres(pos, heading)
+
+    def control_velocities(self, vel: np.ndarray, heading: np.ndarray,
+                           omega: np.ndarray) -> np.ndarray:
+        """The body centres' velocities, (N, 2) (a copy of ``vel``)."""
+        return _centre_velocities(vel, heading, omega)
+
+
+@register_robot_model
 @dataclass(frozen=True)
-class Holonomic:
+class Holonomic(CentreSteered):
     """The paper's double integrator: ``qdot = v``, ``vdot = u``.
 
     Parameters
@@ -172,18 +271,10 @@ class Holonomic:
         accel += vel
         return _clip_rows(accel, self.max_speed), np.zeros(len(u))
 
-    def control_points(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
-        """The body centres, (N, 2) (a copy of ``pos``)."""
-        return _centres(pos, heading)
 
-    def control_velocities(self, vel: np.ndarray, heading: np.ndarray,
-                           omega: np.ndarray) -> np.ndarray:
-        """The body centres' velocities, (N, 2) (a copy of ``vel``)."""
-        return _centre_velocities(vel, heading, omega)
-
-
+@register_robot_model
 @dataclass(frozen=True)
-class Kinematic:
+class Kinematic(CentreSteered):
     """The e-puck model of the paper's real experiments: ``qdot = u``.
 
     Here ``u`` is a velocity, not an acceleration. The paper modified eq. (4) for this
@@ -228,16 +319,8 @@ class Kinematic:
             u, vel, heading, omega, dt = _inputs(u, vel, heading, omega, dt)
         return _clip_rows(u.copy(), self.max_speed), np.zeros(len(u))
 
-    def control_points(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
-        """The body centres, (N, 2) (a copy of ``pos``)."""
-        return _centres(pos, heading)
 
-    def control_velocities(self, vel: np.ndarray, heading: np.ndarray,
-                           omega: np.ndarray) -> np.ndarray:
-        """The body centres' velocities, (N, 2) (a copy of ``vel``)."""
-        return _centre_velocities(vel, heading, omega)
-
-
+@register_robot_model
 @dataclass(frozen=True)
 class Unicycle:
     """A differential-drive robot steered by the offset-point method.
@@ -277,6 +360,15 @@ class Unicycle:
     name: ClassVar[str] = "unicycle"
     #: ``u`` is an acceleration of the control point: the controller keeps its damping.
     input_kind: ClassVar[str] = "acceleration"
+    #: the heading decides where the robot can go
+    has_heading: ClassVar[bool] = True
+    #: a stronger repulsion: the offset points of two robots side by side are closer
+    #: than their bodies
+    repulsion_defaults: ClassVar[Mapping[str, float]] = MappingProxyType(
+        {"k_r": 0.2, "delta": 0.6, "cap": 4.0})
+    #: crossing groups meet at an angle: a weaker, longer-ranged repulsion
+    crossing_repulsion_defaults: ClassVar[Mapping[str, float]] = MappingProxyType(
+        {"k_r": 0.05, "delta": 1.2, "cap": 4.0})
 
     def __post_init__(self) -> None:
         for field in ("max_speed", "max_omega", "offset", "max_accel"):
@@ -318,6 +410,11 @@ class Unicycle:
         v, w = v / scale, w / scale
         return v[:, None] * np.stack([cos_h, sin_h], axis=1), w
 
+    @property
+    def control_offset(self) -> float:
+        """``offset``: the controllers steer the point this far ahead of the centre."""
+        return self.offset
+
     def control_points(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
         """The offset points ``pos + offset (cos h, sin h)``, (N, 2)."""
         pos = _array("pos", pos, (None, 2))
@@ -338,12 +435,6 @@ class Unicycle:
         return vel + (self.offset * omega)[:, None] * normal
 
 
-#: The models by name, as :func:`make_robot_model` knows them.
-ROBOT_MODELS: dict[str, type[Holonomic] | type[Kinematic] | type[Unicycle]] = {
-    cls.name: cls for cls in (Holonomic, Kinematic, Unicycle)
-}
-
-
 def model_defaults(name: str) -> dict[str, float]:
     """The parameters of the named model with their default values, in field order
     (what a scenario starts from before its overrides)."""
@@ -351,19 +442,20 @@ def model_defaults(name: str) -> dict[str, float]:
     return {f.name: f.default for f in fields(cls)}
 
 
-def make_robot_model(name: str, **kwargs: float) -> Holonomic | Kinematic | Unicycle:
+def make_robot_model(name: str, **kwargs: float) -> RobotModel:
     """Build a robot model by name.
 
     Parameters
     ----------
-    name : {"holonomic", "kinematic", "unicycle"}
-        The model.
+    name : str
+        A key of ``ROBOT_MODELS`` (``"holonomic"``, ``"kinematic"``, ``"unicycle"``
+        and any registered since).
     **kwargs
         The model's parameters (see each class).
 
     Returns
     -------
-    Holonomic | Kinematic | Unicycle
+    RobotModel
 
     Raises
     ------

@@ -263,16 +263,16 @@ def _gains_for(robot_model: str, contact: str, crossing: bool = False
     long-ranged (k_r 1, delta 2 m, cap 16, four times the flat baseline's goal
     attraction of 4, the baseline's best cap in the reproduction's sweep): robots keep their
     distance instead of pushing into the frozen wall that a weaker repulsion produces.
-    Groups move at the robots' top speed; the wall's peak force k1 is 12 m/s^2.
+    Under sliding contacts it is the robot model's own (``repulsion_defaults``, or
+    ``crossing_repulsion_defaults`` for groups that cross). Groups move at the robots' top
+    speed; the wall's peak force k1 is 12 m/s^2.
     """
+    model = ROBOT_MODELS[robot_model]
     if contact == "stall":
         rep = RepulsionGains(k_r=1.0, delta=2.0, cap=16.0)
-    elif robot_model == "unicycle" and crossing:
-        rep = RepulsionGains(k_r=0.05, delta=1.2, cap=4.0)
-    elif robot_model == "unicycle":
-        rep = RepulsionGains(k_r=0.2, delta=0.6, cap=4.0)
     else:
-        rep = RepulsionGains(k_r=0.05, delta=0.6, cap=4.0)
+        rep = RepulsionGains(**(model.crossing_repulsion_defaults if crossing
+                                else model.repulsion_defaults))
     hier = HierarchicalGains(k1=12.0, k2=2.0, repulsion=rep)
     group = GroupGains(k3=2.0, speed_ratio=1.0)
     flat = FlatGains(k_goal=4.0, goal_saturation=1.0, k2=2.0, repulsion=rep)
@@ -350,7 +350,7 @@ def build_scenario(name: str, common: dict, starts: np.ndarray, goals: np.ndarra
     aspect : > 1 stretches the start areas across the direction of travel.
     spacing : lattice spacing of the placement (m); None gives ``2 r + 0.3``.
     max_speed : the robots' top speed (m/s); None keeps the model's default.
-    crossing : take the unicycle repulsion gains tuned for crossing groups.
+    crossing : take the robot model's repulsion gains for crossing groups.
     arena : (xmin, ymin, xmax, ymax), or None for the box around starts and goals.
     apart_param : the builder's argument named when two start areas could overlap.
     **extra : further ``Scenario`` fields (``obstacles``, ``checkpoint_fraction``,

@@ -268,9 +268,9 @@ class SwarmSim:
 
         self.model = make_robot_model(scenario.robot_model, **scenario.model_params)
         self.damping = self.model.input_kind == "acceleration"
-        #: the holonomic and kinematic models steer the body centres themselves (no
-        #: offset point): their control points and velocities are the world's arrays
-        self.steers_centres = float(getattr(self.model, "offset", 0.0)) == 0.0
+        #: models without an offset point (holonomic, kinematic) steer the body centres:
+        #: their control points and velocities are the world's arrays
+        self.steers_centres = self.model.control_offset == 0.0
         b = self.n_worlds
         self.n_robots = n = scenario.n_robots
         self.n_groups = g = scenario.n_groups
@@ -489,7 +489,7 @@ class SwarmSim:
             return cache[2]
         w = self.world
         reach = delta + 2.0 * self.radius
-        offset = float(getattr(self.model, "offset", 0.0))
+        offset = float(self.model.control_offset)
         pairs = w.neighbor_pairs(reach + 2.0 * offset)
         if offset > 0.0 and len(pairs):
             points = self.model.control_points(w.positions, w.headings)

@@ -324,3 +324,80 @@ def test_clip_rows_matches_clip_norm():
         want = _clip_norm(v, limit)
         got = _clip_rows(v.copy(), limit)
         assert np.array_equal(got, want)
+
+
+# ------------------------------------------------------------------ a model in one place
+def test_a_robot_model_in_one_definition_runs_everywhere():
+    """A new model is one registered dataclass: the scenarios take its name and its
+    defaults (parameters and slide repulsion), the sim steers its control point, the env
+    scales the actions by its input kind, and the renderer draws headings because the
+    model says they matter; no other file names it."""
+    from dataclasses import dataclass
+    from types import MappingProxyType
+    from typing import ClassVar
+
+    from swarm_envs import make_scenario, robots
+    from swarm_envs.batched import BatchedSwarmEnv
+    from swarm_envs.sim import SwarmSim
+
+    @robots.register_robot_model
+    @dataclass(frozen=True)
+    class Crawler(robots.CentreSteered):
+        """A velocity-input robot whose command is clipped per axis (a box, not a disc)."""
+
+        max_speed: float = 0.4
+        name: ClassVar[str] = "crawler"
+        input_kind: ClassVar[str] = "velocity"
+        has_heading: ClassVar[bool] = True
+        repulsion_defaults: ClassVar = MappingProxyType({"k_r": 0.1, "delta": 0.5, "cap": 3.0})
+
+        def command(self, u, vel, heading, omega, dt, *, check=True):
+            return np.clip(u, -self.max_speed, self.max_speed), np.zeros(len(u))
+
+    try:
+        sc = make_scenario("headon", n_robots=6, robot_model="crawler")
+        assert sc.model_params == {"max_speed": 0.4}
+        assert (sc.flat.repulsion.k_r, sc.flat.repulsion.delta, sc.flat.repulsion.cap) == (
+            0.1, 0.5, 3.0)
+        assert sc.hierarchical.repulsion == sc.flat.repulsion
+        sim = SwarmSim(sc)
+        sim.reset(0)
+        assert isinstance(sim.model, Crawler) and not sim.damping and sim.steers_centres
+        start = sim.positions.copy()
+        sim.step()
+        # a box clip: each axis moves at most max_speed dt
+        assert np.abs(sim.positions - start).max() <= 0.4 * sc.dt + 1e-9
+        assert np.abs(sim.positions - start).max() > 0.0
+        env = BatchedSwarmEnv("headon", n_worlds=2, n_robots=6, robot_model="crawler")
+        assert env.robot_action_scale == 0.4  # a velocity-input model: its max_speed
+        pytest.importorskip("pygame")
+        from swarm_envs.render import Renderer
+
+        def frame(show):
+            return Renderer(width=800, height=400, show_headings=show,
+                            show_text=False).render(sim)
+
+        assert np.array_equal(frame(None), frame(True))
+        assert not np.array_equal(frame(None), frame(False))
+    finally:
+        del robots.ROBOT_MODELS["crawler"]
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"name": "unicycle"}, "must be new"),
+    ({"input_kind": "jerk"}, "input_kind"),
+    ({"repulsion_defaults": {"k_r": 1.0}}, "repulsion_defaults"),
+])
+def test_registering_a_bad_robot_model_is_refused(change, match):
+    from dataclasses import make_dataclass
+
+    from swarm_envs import robots
+
+    namespace = {"name": "bad_model", "input_kind": "velocity", **change,
+                 "command": Kinematic.command}
+    cls = make_dataclass("Bad", [("max_speed", float, 1.0)], bases=(robots.CentreSteered,),
+                         namespace=namespace, frozen=True)
+    before = dict(robots.ROBOT_MODELS)
+    with pytest.raises(ValueError, match=match):
+        robots.register_robot_model(cls)
+    assert robots.ROBOT_MODELS == before
