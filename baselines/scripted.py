@@ -71,6 +71,7 @@ With the env's defaults (K = 8, M = 3) the policies stay local and approximate.
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Mapping
@@ -85,8 +86,8 @@ from swarm_envs.control import (
     GroupGains,
     HierarchicalGains,
     replace_gains,
-    resolve_gains,
 )
+from swarm_envs.controllers import ControlSettings, resolve_settings
 from swarm_envs.observations import ObservationLayout, group_layout, robot_layout
 from swarm_envs.robots import make_robot_model
 from swarm_envs.scenarios import Scenario, make_scenario
@@ -189,6 +190,58 @@ def _flat_rows(obs: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
     return arr.reshape(-1, arr.shape[-1]), arr.shape[:-1]
 
 
+class _ObservedScene:
+    """Robot observation rows as a ``control.RobotScene``: each robot at the origin of
+    its own frame, its own group's ellipse at ``-pos_in_group`` and the nearby groups at
+    their relative centres (``control.grouping_force_slots``), its neighbours in a scene
+    of its own (``_stacked_robot_scenes``), its goal relative to it. Each field is read
+    from the rows when a controller first asks for it."""
+
+    def __init__(self, layout: ObservationLayout, rows: np.ndarray, radius: float,
+                 damping: bool) -> None:
+        self.layout, self.rows, self.radius, self.damping = layout, rows, radius, damping
+
+    @functools.cached_property
+    def points(self) -> np.ndarray:
+        return np.zeros((len(self.rows), 2))
+
+    @functools.cached_property
+    def velocities(self) -> np.ndarray:
+        return self.layout.get(self.rows, "velocity")
+
+    @functools.cached_property
+    def goals(self) -> np.ndarray:
+        return self.layout.get(self.rows, "goal")
+
+    @functools.cached_property
+    def group_velocities(self) -> np.ndarray:
+        return self.layout.get(self.rows, "group_velocity")
+
+    def grouping(self, gains: HierarchicalGains) -> np.ndarray:
+        lay, o = self.layout, self.rows
+        n = len(o)
+        nearby = lay.get(o, "nearby_groups")  # (N, M, 9)
+        m = nearby.shape[1]
+        ellipses = np.empty((n, 1 + m, 5))
+        ellipses[:, 0] = _ellipses_from_columns(-lay.get(o, "pos_in_group"),
+                                                lay.get(o, "group_shape"))
+        ellipses[:, 1:] = _ellipses_from_columns(nearby[..., 0:2], nearby[..., 2:6])
+        valid = np.ones((n, 1 + m), dtype=bool)
+        valid[:, 1:] = nearby[..., 8] > 0.5
+        # padding: a harmless unit circle off the robot, masked out of the sum
+        ellipses[~valid] = (2.0, 0.0, 0.0, 1.0, 1.0)
+        gamma = control.group_gamma(ellipses.reshape(-1, 5), gains).reshape(n, 1 + m)
+        # the robot at the origin of its frame, its own group in slot 0
+        return control.grouping_force_slots(self.points, ellipses, 0, gamma, gains.k1,
+                                            valid)
+
+    def repulsion(self, gains: control.RepulsionGains) -> np.ndarray:
+        neighbors = self.layout.get(self.rows, "neighbors")
+        scene, pairs = _stacked_robot_scenes(neighbors)
+        robot_rows = np.arange(len(self.rows)) * (neighbors.shape[1] + 1)
+        return control.local_repulsion(scene, pairs, self.radius, gains)[robot_rows]
+
+
 class _ScriptedPolicy:
     """Base of the scripted policies: the observation face and the simulation face.
 
@@ -238,30 +291,24 @@ class _ScriptedPolicy:
                              f"Scenario and {sorted(scenario_kwargs)}")
         model = make_robot_model(scenario.robot_model, **scenario.model_params)
         velocity_input = model.input_kind == "velocity"
-        group_gains = resolve_gains(scenario.group, group, "group")
+        settings = resolve_settings(scenario, self.robot_controller, self.group_controller,
+                                    self.overrides, damping=not velocity_input)
         self._bind(
-            scenario,
-            hierarchical=resolve_gains(scenario.hierarchical, hierarchical, "hierarchical"),
-            group=group_gains,
-            flat=resolve_gains(scenario.flat, flat, "flat"),
-            damping=not velocity_input,
+            scenario, settings,
             robot_action_scale=float(model.max_speed if velocity_input else model.max_accel),
-            group_action_scale=float(group_gains.max_accel),
+            group_action_scale=float(settings.group.max_accel),
             robot_layout=robot_layout(n_neighbors, n_nearby_groups),
             group_layout=group_layout(n_nearby_groups),
             group_action_dim=5 if shape_control else 2,
         )
 
-    def _bind(self, scenario: Scenario, *, hierarchical: HierarchicalGains,
-              group: GroupGains, flat: FlatGains, damping: bool, robot_action_scale: float,
-              group_action_scale: float, robot_layout: ObservationLayout,
-              group_layout: ObservationLayout, group_action_dim: int) -> None:
+    def _bind(self, scenario: Scenario, settings: ControlSettings, *,
+              robot_action_scale: float, group_action_scale: float,
+              robot_layout: ObservationLayout, group_layout: ObservationLayout,
+              group_action_dim: int) -> None:
         self.scenario = scenario
         self.radius = float(scenario.robot_radius)
-        self.hierarchical_gains = hierarchical
-        self.group_gains = group
-        self.flat_gains = flat
-        self.damping = damping
+        self.settings = settings
         self.robot_action_scale = robot_action_scale
         self.group_action_scale = group_action_scale
         self.robot_layout = robot_layout
@@ -292,17 +339,14 @@ class _ScriptedPolicy:
         sim = env.sim
         policy._bind(
             sim.scenario,
-            hierarchical=resolve_gains(sim.hierarchical_gains, hierarchical, "hierarchical"),
-            group=resolve_gains(sim.group_gains, group, "group"),
-            flat=resolve_gains(sim.flat_gains, flat, "flat"),
-            damping=bool(sim.damping),
+            sim.settings.derive(cls.robot_controller, cls.group_controller, policy.overrides),
             robot_action_scale=float(env.robot_action_scale),
             group_action_scale=float(env.group_action_scale),
             robot_layout=env.robot_layout,
             group_layout=env.group_layout,
             group_action_dim=5 if env.shape_control else 2,
         )
-        needed = policy._robot_gains().repulsion.delta + 2.0 * policy.radius
+        needed = policy.settings.gains.repulsion.delta + 2.0 * policy.radius
         if env.control != "groups" and env.observer.sensing_radius < needed * (1 - 1e-12):
             warnings.warn(f"{cls.__name__}: the env's sensing_radius "
                           f"({env.observer.sensing_radius:g} m) is shorter than the "
@@ -311,9 +355,6 @@ class _ScriptedPolicy:
         return policy
 
     # ----------------------------------------------------------- observation face
-    def _robot_gains(self) -> HierarchicalGains | FlatGains:
-        return self.flat_gains if self.robot_controller == "flat" else self.hierarchical_gains
-
     def _check_bound(self) -> None:
         if self.scenario is None:
             raise RuntimeError(f"{type(self).__name__} is not bound to a configuration: "
@@ -346,46 +387,9 @@ class _ScriptedPolicy:
         """
         self._check_bound()
         lay = self.robot_layout
-        o = self._rows(obs, lay, "robot")
-        n = len(o)
-        velocity = lay.get(o, "velocity")
-        neighbors = lay.get(o, "neighbors")
-        k = neighbors.shape[1]
-        scene, pairs = _stacked_robot_scenes(neighbors)
-        robot_rows = np.arange(n) * (k + 1)
-        if self.robot_controller == "flat":
-            gains = self.flat_gains
-            velocities = np.zeros_like(scene)
-            velocities[robot_rows] = velocity
-            goals = scene.copy()
-            goals[robot_rows] = lay.get(o, "goal")
-            u = control.flat_robot_control(scene, velocities, goals, pairs, self.radius,
-                                           gains, self.damping)
-            return u[robot_rows]
-
-        gains = self.hierarchical_gains
-        nearby = lay.get(o, "nearby_groups")  # (N, M, 9)
-        m = nearby.shape[1]
-        ellipses = np.empty((n, 1 + m, 5))
-        ellipses[:, 0] = _ellipses_from_columns(-lay.get(o, "pos_in_group"),
-                                                lay.get(o, "group_shape"))
-        ellipses[:, 1:] = _ellipses_from_columns(nearby[..., 0:2], nearby[..., 2:6])
-        valid = np.ones((n, 1 + m), dtype=bool)
-        valid[:, 1:] = nearby[..., 8] > 0.5
-        # padding: a harmless unit circle off the robot, masked out of the sum
-        ellipses[~valid] = (2.0, 0.0, 0.0, 1.0, 1.0)
-        gamma = control.group_gamma(ellipses.reshape(-1, 5), gains).reshape(n, 1 + m)
-        # the robot at the origin of its frame, its own group in slot 0
-        u = control.grouping_force_slots(np.zeros((n, 2)), ellipses, 0, gamma, gains.k1,
-                                         valid)
-        group_velocity = lay.get(o, "group_velocity")
-        if self.damping:
-            reference = group_velocity if gains.relative_damping else 0.0
-            u = u - gains.k2 * (velocity - reference)
-        else:
-            u = u + group_velocity
-        repulsion = control.local_repulsion(scene, pairs, self.radius, gains.repulsion)
-        return u + repulsion[robot_rows]
+        scene = _ObservedScene(lay, self._rows(obs, lay, "robot"), self.radius,
+                               self.settings.damping)
+        return self.settings.robot.command(scene, self.settings.gains)
 
     def group_commands(self, obs: np.ndarray) -> np.ndarray:
         """The group controller's accelerations from group observations, eq. (7):
@@ -405,9 +409,7 @@ class _ScriptedPolicy:
         lay = self.group_layout
         o = self._rows(obs, lay, "group")
         g = len(o)
-        gains = self.group_gains
-        if self.group_controller == "straight" and gains.avoidance:
-            gains = replace_gains(gains, avoidance=False)
+        gains = self.settings.group_gains()
         own = np.zeros((g, 5))
         own[:, 2:] = _ellipses_from_columns(np.zeros((g, 2)), lay.get(o, "shape"))[:, 2:]
         goal = lay.get(o, "goal")
@@ -521,13 +523,12 @@ class _ScriptedPolicy:
     def act(self, sim: SwarmSim) -> tuple[np.ndarray, np.ndarray]:
         """Robot commands (N, 2) and group accelerations (G, 2) from the sim's full state,
         with the sim's scenario gains and this policy's overrides."""
-        sc = sim.scenario
-        robot_defaults = sc.flat if self.robot_controller == "flat" else sc.hierarchical
-        robot_gains = resolve_gains(robot_defaults, self.overrides[
-            "flat" if self.robot_controller == "flat" else "hierarchical"])
-        group_gains = resolve_gains(sc.group, self.overrides["group"])
-        return (sim.scripted_robot_actions(controller=self.robot_controller, gains=robot_gains),
-                sim.scripted_group_actions(controller=self.group_controller, gains=group_gains))
+        settings = resolve_settings(sim.scenario, self.robot_controller,
+                                    self.group_controller, self.overrides)
+        return (sim.scripted_robot_actions(controller=self.robot_controller,
+                                           gains=settings.gains),
+                sim.scripted_group_actions(controller=self.group_controller,
+                                           gains=settings.group))
 
     def run(self, scenario: Scenario | str = "headon", seed: int | None = None,
             until: str = "passed", **scenario_kwargs: Any) -> dict:

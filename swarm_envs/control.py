@@ -21,6 +21,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, is_dataclass
 from numbers import Real
+from typing import Protocol
 
 import numpy as np
 
@@ -524,6 +525,116 @@ def grouping_force_slots(
     return out
 
 
+class RobotScene(Protocol):
+    """What a robot controller reads about the N robots it commands: the simulation's
+    state (``ArrayScene``) or their observations (each robot in a frame of its own, as
+    ``baselines.scripted`` rebuilds it). Robot controllers are functions
+    ``command(scene, gains) -> (N, 2)`` of this and their gains (``swarm_envs.controllers``
+    registers them)."""
+
+    #: whether the robot model takes accelerations (the damping term applies) or
+    #: velocities (it is dropped)
+    damping: bool
+
+    @property
+    def points(self) -> np.ndarray:
+        """(N, 2) control points."""
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(N, 2) their velocities."""
+
+    @property
+    def goals(self) -> np.ndarray:
+        """(N, 2) each robot's own goal (the flat baseline's)."""
+
+    @property
+    def group_velocities(self) -> np.ndarray:
+        """(N, 2) the velocity of each robot's own group."""
+
+    def grouping(self, gains: HierarchicalGains) -> np.ndarray:
+        """(N, 2) the grouping term of eq. (4), ``-k1 sum_j R_j grad f_j``."""
+
+    def repulsion(self, gains: RepulsionGains) -> np.ndarray:
+        """(N, 2) the sum of F_r over each robot's neighbours."""
+
+
+@dataclass(frozen=True)
+class ArrayScene:
+    """The robots of a simulation as a ``RobotScene``: every robot against one shared
+    list of groups (``grouping_force``), its neighbours given as ``pairs`` of rows.
+
+    ``groups_per_world`` splits the groups into worlds (see ``grouping_force``); the
+    neighbour ``pairs`` must then pair robots of one world only. ``goals`` is needed by
+    the flat controller, ``own_group``, ``ellipses`` and ``group_state`` (the (G, 2)
+    group velocities) by eq. (4).
+    """
+
+    points: np.ndarray
+    velocities: np.ndarray
+    pairs: np.ndarray
+    radius: float
+    damping: bool = True
+    goals: np.ndarray | None = None
+    own_group: np.ndarray | None = None
+    ellipses: np.ndarray | None = None
+    group_state: np.ndarray | None = None
+    groups_per_world: int | None = None
+
+    @property
+    def group_velocities(self) -> np.ndarray:
+        return np.take(self.group_state, self.own_group, axis=0)
+
+    def grouping(self, gains: HierarchicalGains) -> np.ndarray:
+        gamma = group_gamma(self.ellipses, gains)
+        return grouping_force(self.points, self.own_group, self.ellipses, gamma, gains.k1,
+                              self.groups_per_world)
+
+    def repulsion(self, gains: RepulsionGains) -> np.ndarray:
+        return local_repulsion(self.points, self.pairs, self.radius, gains)
+
+
+def hierarchical_command(scene: RobotScene, gains: HierarchicalGains) -> np.ndarray:
+    """Robot control of eq. (4), the hierarchical method's robot level.
+
+    ``u_i = -k1 sum_j R_j grad f_j - k2 (qdot_i - gdot_{j(i)}) + sum_k F_r(q_i, q_k)``
+
+    Without damping (the kinematic e-puck model, where ``qdot = u``) the damping term is
+    dropped and the own group's velocity is fed forward instead, so that robots move with
+    their group (the paper adds the group velocity "for better alignment").
+
+    Returns
+    -------
+    (N, 2) commanded acceleration (or velocity for the kinematic model).
+    """
+    u = scene.grouping(gains)
+    if scene.damping:
+        if gains.relative_damping:
+            u -= gains.k2 * (scene.velocities - scene.group_velocities)
+        else:
+            u -= gains.k2 * scene.velocities
+    else:
+        u += scene.group_velocities
+    u += scene.repulsion(gains.repulsion)
+    return u
+
+
+def flat_command(scene: RobotScene, gains: FlatGains) -> np.ndarray:
+    """The paper's comparison: goal attraction, damping and local repulsion only.
+
+    ``u_i = k_goal * sat(goal_i - q_i) - k2 qdot_i + sum_k F_r(q_i, q_k)``; the kinematic
+    model drops the damping term.
+    """
+    to_goal = scene.goals - scene.points
+    u = to_goal * (gains.k_goal * np.minimum(
+        1.0, gains.goal_saturation / np.maximum(_norm(to_goal[:, 0], to_goal[:, 1]), _EPS)
+    ))[:, None]
+    if scene.damping:
+        u -= gains.k2 * scene.velocities
+    u += scene.repulsion(gains.repulsion)
+    return u
+
+
 def hierarchical_robot_control(
     points: np.ndarray,
     velocities: np.ndarray,
@@ -536,31 +647,12 @@ def hierarchical_robot_control(
     damping: bool = True,
     groups_per_world: int | None = None,
 ) -> np.ndarray:
-    """Robot control of eq. (4), the hierarchical method's robot level.
-
-    ``u_i = -k1 sum_j R_j grad f_j - k2 (qdot_i - gdot_{j(i)}) + sum_k F_r(q_i, q_k)``
-
-    With ``damping=False`` (the kinematic e-puck model, where ``qdot = u``) the damping
-    term is dropped and the own group's velocity is fed forward instead, so that robots
-    move with their group (the paper adds the group velocity "for better alignment").
-    ``groups_per_world`` splits the groups into worlds (see ``grouping_force``); the
-    neighbour ``pairs`` must then pair robots of one world only.
-
-    Returns
-    -------
-    (N, 2) commanded acceleration (or velocity for the kinematic model).
-    """
-    gamma = group_gamma(ellipses, gains)
-    u = grouping_force(points, own_group, ellipses, gamma, gains.k1, groups_per_world)
-    if damping:
-        if gains.relative_damping:
-            u -= gains.k2 * (velocities - np.take(group_velocities, own_group, axis=0))
-        else:
-            u -= gains.k2 * velocities
-    else:
-        u += np.take(group_velocities, own_group, axis=0)
-    u += local_repulsion(points, pairs, radius, gains.repulsion)
-    return u
+    """``hierarchical_command`` (eq. (4)) on arrays: N robots at ``points`` of groups
+    ``own_group`` among the (G, 5) ``ellipses`` moving at ``group_velocities`` (G, 2),
+    neighbours ``pairs``; see ``ArrayScene``."""
+    return hierarchical_command(ArrayScene(points, velocities, pairs, radius, damping,
+                                           None, own_group, ellipses, group_velocities,
+                                           groups_per_world), gains)
 
 
 def flat_robot_control(
@@ -572,19 +664,9 @@ def flat_robot_control(
     gains: FlatGains,
     damping: bool = True,
 ) -> np.ndarray:
-    """The paper's comparison: goal attraction, damping and local repulsion only.
-
-    ``u_i = k_goal * sat(goal_i - q_i) - k2 qdot_i + sum_k F_r(q_i, q_k)``; the kinematic
-    model drops the damping term.
-    """
-    to_goal = goals - points
-    u = to_goal * (gains.k_goal * np.minimum(
-        1.0, gains.goal_saturation / np.maximum(_norm(to_goal[:, 0], to_goal[:, 1]), _EPS)
-    ))[:, None]
-    if damping:
-        u -= gains.k2 * velocities
-    u += local_repulsion(points, pairs, radius, gains.repulsion)
-    return u
+    """``flat_command`` on arrays: N robots at ``points`` going to ``goals``, neighbours
+    ``pairs``; see ``ArrayScene``."""
+    return flat_command(ArrayScene(points, velocities, pairs, radius, damping, goals), gains)
 
 
 @functools.lru_cache(maxsize=64)

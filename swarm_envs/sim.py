@@ -5,9 +5,13 @@ level takes its actions from outside or from its scripted controller:
 
 - group level: ``"avoidance"`` (the paper's eq. (5)-(7)) or ``"straight"`` (eq. (7)
   without the deviation term); an external group acceleration replaces it;
-- robot level: ``"hierarchical"`` (eq. (4): the robots follow their group's ellipse) or
-  ``"flat"`` (the paper's comparison: own goals and local repulsion only); an external
-  robot command (acceleration, or velocity for the kinematic model) replaces it.
+- robot level: ``"hierarchical"`` (eq. (4): the robots follow their group's ellipse),
+  ``"flat"`` (the paper's comparison: own goals and local repulsion only) or any other
+  controller of ``controllers.ROBOT_CONTROLLERS``; an external robot command
+  (acceleration, or velocity for the kinematic model) replaces it.
+
+The controllers and their gains are resolved once into ``settings``
+(``controllers.ControlSettings``), which the envs and the scripted policies read.
 
 There are no PettingZoo types here; every quantity is a numpy array indexed by robot or
 by group, and a step has no Python loop over robots or worlds.
@@ -34,15 +38,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_envs import control, geometry
+from swarm_envs import control, controllers, geometry, validation
+from swarm_envs.controllers import GROUP_CONTROLLERS, ROBOT_CONTROLLERS
 from swarm_envs.metrics import MetricsTracker, RobotEvents
 from swarm_envs.robots import make_robot_model
 from swarm_envs.scenarios import ABSTRACTION_MARGIN_RADII, Scenario, make_scenario, place_robots
 from swarm_envs.world import World, WorldStep
 
-ROBOT_CONTROLLERS = ("hierarchical", "flat")
-GROUP_CONTROLLERS = ("avoidance", "straight")
-
+__all__ = ["GROUP_CONTROLLERS", "ROBOT_CONTROLLERS", "SimStep", "SwarmSim", "run_episode"]
 
 
 @dataclass(frozen=True)
@@ -211,10 +214,13 @@ class SwarmSim:
     scenario : a ``Scenario`` or a registered scenario name.
     n_worlds : None (one world, single-world API) or B >= 1 worlds (see the module
         docstring).
-    robot_controller : scripted robot level, ``"hierarchical"`` or ``"flat"``.
+    robot_controller : scripted robot level, a name of ``ROBOT_CONTROLLERS``
+        (``"hierarchical"``, ``"flat"``).
     group_controller : scripted group level, ``"avoidance"`` or ``"straight"``.
     hierarchical, group, flat : gain overrides (dataclasses of ``control`` or dicts of
         their fields) on top of the scenario's defaults.
+    gains : gain overrides by controller name (those of further registered robot
+        controllers; the three keywords above take precedence).
     **scenario_kwargs : keyword arguments of the named scenario.
 
     Attributes
@@ -225,6 +231,7 @@ class SwarmSim:
     positions, velocities, headings : the robots' state (B n rows, each world's frame).
     ellipses, group_velocities, group_goals, goal_regions : per group (B g rows).
     robot_goals : (B n, 2) the flat baseline's goals (start offsets carried to the goal).
+    settings : the resolved controllers and gains (``controllers.ControlSettings``).
     """
 
     def __init__(
@@ -237,6 +244,7 @@ class SwarmSim:
         hierarchical: control.HierarchicalGains | dict | None = None,
         group: control.GroupGains | dict | None = None,
         flat: control.FlatGains | dict | None = None,
+        gains: dict | None = None,
         **scenario_kwargs: object,
     ) -> None:
         if isinstance(scenario, str):
@@ -250,24 +258,23 @@ class SwarmSim:
         if n_worlds is not None and (isinstance(n_worlds, (bool, np.bool_)) or not isinstance(
                 n_worlds, (int, np.integer)) or n_worlds < 1):
             raise ValueError(f"n_worlds must be None or an integer >= 1, got {n_worlds!r}")
-        if robot_controller not in ROBOT_CONTROLLERS:
-            raise ValueError(f"unknown robot_controller {robot_controller!r}; "
-                             f"valid: {', '.join(ROBOT_CONTROLLERS)}")
-        if group_controller not in GROUP_CONTROLLERS:
-            raise ValueError(f"unknown group_controller {group_controller!r}; "
-                             f"valid: {', '.join(GROUP_CONTROLLERS)}")
+        self.model = make_robot_model(scenario.robot_model, **scenario.model_params)
+        overrides = dict(gains or {})
+        for key, value in (("hierarchical", hierarchical), ("group", group), ("flat", flat)):
+            if value is not None:
+                overrides[key] = value
+        self.settings = controllers.resolve_settings(
+            scenario, robot_controller, group_controller, overrides,
+            damping=self.model.input_kind == "acceleration")
         self.scenario = scenario
         self.batched = n_worlds is not None
         self.n_worlds = 1 if n_worlds is None else int(n_worlds)
         self.robot_controller = robot_controller
         self.group_controller = group_controller
-        self.hierarchical_gains = control.resolve_gains(scenario.hierarchical, hierarchical,
-                                                        "hierarchical")
-        self.group_gains = control.resolve_gains(scenario.group, group, "group")
-        self.flat_gains = control.resolve_gains(scenario.flat, flat, "flat")
-
-        self.model = make_robot_model(scenario.robot_model, **scenario.model_params)
-        self.damping = self.model.input_kind == "acceleration"
+        self.hierarchical_gains = self.settings.robot_gains["hierarchical"]
+        self.group_gains = self.settings.group
+        self.flat_gains = self.settings.robot_gains["flat"]
+        self.damping = self.settings.damping
         #: models without an offset point (holonomic, kinematic) steer the body centres:
         #: their control points and velocities are the world's arrays
         self.steers_centres = self.model.control_offset == 0.0
@@ -455,16 +462,14 @@ class SwarmSim:
                                gains: control.GroupGains | None = None) -> np.ndarray:
         """(B g, 2) group accelerations of a scripted group level (eq. (7)); by default
         the sim's own ``group_controller`` and gains."""
-        controller = controller or self.group_controller
-        gains = gains or self.group_gains
-        if controller == "straight" and gains.avoidance:
-            gains = control.replace_gains(gains, avoidance=False)
+        controller = validation.choice("controller", controller or self.group_controller,
+                                       tuple(GROUP_CONTROLLERS))
+        gains = GROUP_CONTROLLERS[controller].gains(gains or self.group_gains)
         return control.group_control(self.ellipses, self.group_velocities, self.group_goals,
                                      gains, self.group_pairs)
 
     def _default_delta(self) -> float:
-        return (self.flat_gains if self.robot_controller == "flat"
-                else self.hierarchical_gains).repulsion.delta
+        return self.settings.gains.repulsion.delta
 
     @property
     def sensing_range(self) -> float:
@@ -514,20 +519,20 @@ class SwarmSim:
         controller: str | None = None,
         gains: control.HierarchicalGains | control.FlatGains | None = None,
     ) -> np.ndarray:
-        """(B n, 2) robot commands of a scripted robot level (eq. (4) or the flat one); by
-        default the sim's own ``robot_controller`` and gains."""
-        controller = controller or self.robot_controller
+        """(B n, 2) robot commands of a scripted robot level (``ROBOT_CONTROLLERS``: eq.
+        (4), the flat one, ...); by default the sim's own ``robot_controller`` and
+        gains."""
+        name = validation.choice("controller", controller or self.robot_controller,
+                                 tuple(ROBOT_CONTROLLERS))
         if gains is None:
-            gains = self.flat_gains if controller == "flat" else self.hierarchical_gains
+            gains = self.settings.robot_gains[name]
         points, velocities = self.control_points()
         if pairs is None:
             pairs = self.neighbor_pairs(gains.repulsion.delta)
-        if controller == "flat":
-            return control.flat_robot_control(points, velocities, self.robot_goals, pairs,
-                                              self.radius, gains, self.damping)
-        return control.hierarchical_robot_control(
-            points, velocities, self.group_of, self.ellipses, self.group_velocities, pairs,
-            self.radius, gains, self.damping, self.n_groups)
+        scene = control.ArrayScene(points, velocities, pairs, self.radius, self.damping,
+                                   self.robot_goals, self.group_of, self.ellipses,
+                                   self.group_velocities, self.n_groups)
+        return ROBOT_CONTROLLERS[name].command(scene, gains)
 
     def step(self, robot_actions: np.ndarray | None = None,
              group_actions: np.ndarray | None = None,

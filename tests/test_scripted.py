@@ -180,8 +180,7 @@ def test_single_step_actions_equal_the_sims_on_random_states(policy, scenario, m
         _scramble(env, rng)
         sim = env.sim
         points, _ = sim.control_points()
-        gains = sim.flat_gains if policy.robot_controller == "flat" else \
-            sim.hierarchical_gains
+        gains = sim.settings.robot_gains[policy.robot_controller]
         # F_r acts between control points; the sim finds its pairs on the body centres,
         # which differ from the control points for the unicycle: give it the pairs of
         # the control points, as the observation's neighbours are
