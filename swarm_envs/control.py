@@ -20,33 +20,25 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, is_dataclass
-from numbers import Real
 from typing import Protocol
 
 import numpy as np
 
-from swarm_envs import geometry
+from swarm_envs import geometry, validation
 
 _EPS = 1e-9
 
 
 def _check_positive(obj: object, names: tuple[str, ...], allow_zero: tuple[str, ...] = ()) -> None:
+    """Each field of ``names`` a finite real number > 0 (>= 0 for those of
+    ``allow_zero``), named ``<Class>.<field>`` in the error (``validation.real``)."""
     for name in names:
-        value = getattr(obj, name)
-        # a bool is an int, and a string would fail inside numpy without naming the field
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, Real):
-            raise TypeError(f"{type(obj).__name__}.{name} must be a real number, got "
-                            f"{type(value).__name__} {value!r}")
-        if not np.isfinite(value) or value < 0 or (value == 0 and name not in allow_zero):
-            raise ValueError(f"{type(obj).__name__}.{name} must be a positive finite number, "
-                             f"got {value!r}")
+        validation.real(f"{type(obj).__name__}.{name}", getattr(obj, name), low=0.0,
+                        low_open=name not in allow_zero)
 
 
 def _check_flag(obj: object, name: str) -> None:
-    value = getattr(obj, name)
-    if not isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{type(obj).__name__}.{name} must be True or False, got "
-                        f"{type(value).__name__} {value!r}")
+    validation.flag(f"{type(obj).__name__}.{name}", getattr(obj, name))
 
 
 def _check_repulsion(obj: object) -> None:

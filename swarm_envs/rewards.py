@@ -34,13 +34,13 @@ carried to the group goal); "at goal", "slow" and "contact" are the metrics' def
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from swarm_envs import validation
 from swarm_envs.metrics import RobotEvents
 
 if TYPE_CHECKING:
@@ -76,8 +76,9 @@ DEFAULT_WEIGHTS: dict[str, float] = {
 
 
 def resolve_weights(weights: Mapping[str, float] | None = None) -> dict[str, float]:
-    """The default weights updated with ``weights``; unknown names or non-finite values
-    raise ValueError naming them."""
+    """The default weights updated with ``weights``; unknown names, values that are not
+    real numbers (a bool or a string is not) or non-finite values raise ValueError naming
+    them (``validation.real``)."""
     out = dict(DEFAULT_WEIGHTS)
     if weights is None:
         return out
@@ -88,16 +89,7 @@ def resolve_weights(weights: Mapping[str, float] | None = None) -> dict[str, flo
         if name not in DEFAULT_WEIGHTS:
             raise ValueError(f"reward_weights: unknown term {name!r}; valid: "
                              f"{', '.join(DEFAULT_WEIGHTS)}")
-        if isinstance(value, bool):
-            raise ValueError(f"reward_weights[{name!r}] must be a number, got {value!r}")
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"reward_weights[{name!r}] must be a number, "
-                             f"got {value!r}") from None
-        if not math.isfinite(v):
-            raise ValueError(f"reward_weights[{name!r}] must be finite, got {value!r}")
-        out[name] = v
+        out[name] = validation.real(f"reward_weights[{name!r}]", value)
     return out
 
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -45,7 +46,43 @@ from swarm_envs.robots import make_robot_model
 from swarm_envs.scenarios import ABSTRACTION_MARGIN_RADII, Scenario, make_scenario, place_robots
 from swarm_envs.world import World, WorldStep
 
-__all__ = ["GROUP_CONTROLLERS", "ROBOT_CONTROLLERS", "SimStep", "SwarmSim", "run_episode"]
+__all__ = ["BYTES_PER_ROBOT", "GROUP_CONTROLLERS", "ROBOT_CONTROLLERS", "SimStep", "SwarmSim",
+           "available_memory", "check_size", "run_episode"]
+
+#: The memory a robot of a sim takes (bytes), for ``check_size``'s estimate: measured
+#: 4.2 to 5.0 KB per robot (peak RSS over construction, reset and 3 steps of ``scale``
+#: with 2,000 to 20,000 robots, and of 10 worlds of 2,000); the estimate rounds up.
+BYTES_PER_ROBOT = 5_000
+
+
+def available_memory() -> int | None:
+    """The memory available to a new allocation (bytes): ``MemAvailable`` of
+    /proc/meminfo, else the physical memory; None where neither is known."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def check_size(n_robots: int, n_worlds: int = 1) -> None:
+    """Refuse, before anything is allocated, a sim whose ``n_robots * n_worlds`` robots
+    would need more memory (``BYTES_PER_ROBOT`` each) than ``available_memory()``: a
+    ValueError naming both numbers, the estimate and the memory available."""
+    total = n_robots * n_worlds
+    need = total * BYTES_PER_ROBOT
+    have = available_memory()
+    if have is not None and need > have:
+        raise ValueError(
+            f"n_robots * n_worlds = {n_robots:,} * {n_worlds:,} = {total:,} robots would "
+            f"need about {need / 2**30:.1f} GiB ({BYTES_PER_ROBOT:,} bytes a robot), more "
+            f"than the {have / 2**30:.1f} GiB available; use fewer robots or worlds")
 
 
 @dataclass(frozen=True)
@@ -258,6 +295,7 @@ class SwarmSim:
         if n_worlds is not None and (isinstance(n_worlds, (bool, np.bool_)) or not isinstance(
                 n_worlds, (int, np.integer)) or n_worlds < 1):
             raise ValueError(f"n_worlds must be None or an integer >= 1, got {n_worlds!r}")
+        check_size(scenario.n_robots, 1 if n_worlds is None else int(n_worlds))
         self.model = make_robot_model(scenario.robot_model, **scenario.model_params)
         overrides = dict(gains or {})
         for key, value in (("hierarchical", hierarchical), ("group", group), ("flat", flat)):

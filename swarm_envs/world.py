@@ -30,13 +30,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from numbers import Integral, Real
+from numbers import Integral
 
 import numpy as np
 import pymunk
 import pymunk.batch as pbatch
 from pymunk._chipmunk import lib as _cp
 from scipy.spatial import cKDTree
+
+from swarm_envs import validation
 
 __all__ = [
     "CONTACT_MODELS",
@@ -141,42 +143,6 @@ class WorldStep:
     stall_rounds: int = 0
 
 
-# ----------------------------------------------------------------------------- validation
-def _real(name: str, value: object) -> float:
-    # bool is an int subclass; a flag where a length belongs is always a mistake.
-    if isinstance(value, bool) or not isinstance(value, Real):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return value
-
-
-def _positive(name: str, value: object) -> float:
-    value = _real(name, value)
-    if value <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    return value
-
-
-def _array(name: str, value: object, shape: tuple[int | None, ...]) -> np.ndarray:
-    """``value`` as a finite float64 array of ``shape`` (None matches any length)."""
-    arr = np.asarray(value)
-    if arr.dtype.kind not in "iuf":
-        raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
-    if arr.ndim != len(shape) or any(s is not None and s != a
-                                     for s, a in zip(shape, arr.shape, strict=True)):
-        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
-    arr = arr.astype(np.float64, copy=False)
-    finite = np.isfinite(arr)
-    if not finite.all():
-        bad = int(np.flatnonzero(~finite.reshape(arr.shape[0], -1).all(axis=1))[0])
-        raise ValueError(f"{name} must be finite (robot {bad} is not)")
-    return arr
-
-
-
 def _direct_step_supported() -> bool:
     """Whether this pymunk has the internals ``_space_steps`` reads (those of pymunk 7's
     ``Space.step``); another release falls back to ``Space.step`` instead of breaking."""
@@ -221,7 +187,7 @@ def _arena(arena: object, radius: float) -> tuple[float, float, float, float]:
         raise TypeError("arena must be a sequence (xmin, ymin, xmax, ymax)")
     if len(arena) != 4:
         raise ValueError(f"arena must be (xmin, ymin, xmax, ymax), got {len(arena)} values")
-    xmin, ymin, xmax, ymax = (_real(f"arena[{i}]", v) for i, v in enumerate(arena))
+    xmin, ymin, xmax, ymax = (validation.real(f"arena[{i}]", v) for i, v in enumerate(arena))
     if xmax - xmin <= 2 * radius or ymax - ymin <= 2 * radius:
         raise ValueError(f"arena {(xmin, ymin, xmax, ymax)} must satisfy xmin < xmax and "
                          f"ymin < ymax with room for a robot of radius {radius}")
@@ -428,7 +394,7 @@ class World:
     def __init__(self, radius: float, arena: Sequence[float],
                  obstacles: Sequence[np.ndarray] = (), contact: str = "slide",
                  dt: float = 0.05, friction: float = 0.0, *, n_worlds: int = 1) -> None:
-        self.radius = _positive("radius", radius)
+        self.radius = validation.positive("radius", radius)
         self.arena = _arena(arena, self.radius)
         self.obstacles = _obstacles(obstacles)
         if not isinstance(contact, str):
@@ -437,8 +403,8 @@ class World:
             raise ValueError(f"unknown contact model {contact!r}; valid models: "
                              + ", ".join(repr(c) for c in CONTACT_MODELS))
         self.contact = contact
-        self.dt = _positive("dt", dt)
-        self.friction = _real("friction", friction)
+        self.dt = validation.positive("dt", dt)
+        self.friction = validation.real("friction", friction)
         if self.friction < 0:
             raise ValueError(f"friction must be >= 0, got {self.friction!r}")
         if isinstance(n_worlds, (bool, np.bool_)) or not isinstance(n_worlds, Integral) \
@@ -532,7 +498,7 @@ class World:
         TypeError
             For non-numeric input.
         """
-        pos = _array("positions", positions, (None, 2))
+        pos = validation.real_array("positions", positions, (None, 2), row="robot")
         chosen = None if worlds is None else self._world_indices(worlds)
         count = self.n_worlds if chosen is None else len(chosen)
         if pos.shape[0] == 0:
@@ -545,7 +511,8 @@ class World:
             raise ValueError(f"positions must hold {self._per_world} robots per world "
                              f"(the worlds' size), got {per_world}")
         heading = (np.zeros(pos.shape[0]) if headings is None
-                   else _array("headings", headings, (pos.shape[0],)))
+                   else validation.real_array("headings", headings, (pos.shape[0],),
+                                              row="robot"))
         offsets = np.repeat(self.offsets if chosen is None else self.offsets[chosen],
                             per_world, axis=0)
         self._check_placement(pos, offsets)
@@ -872,7 +839,7 @@ class World:
         (M, 2) intp array
             Rows ``(i, k)`` with ``i < k``, sorted lexicographically (deterministic).
         """
-        max_distance = min(_positive("max_distance", max_distance), self.reach_limit)
+        max_distance = min(validation.positive("max_distance", max_distance), self.reach_limit)
         if self._asked_since_step:
             self._wanted_radius = max(self._wanted_radius, max_distance)
         else:
@@ -933,7 +900,7 @@ class World:
         margin : float
             How far (m, >= 0) a disc may reach into a wall and still count as inside.
         """
-        margin = _real("margin", margin)
+        margin = validation.real("margin", margin)
         if margin < 0:
             raise ValueError(f"margin must be >= 0, got {margin!r}")
         return self._static_clearances(self._pos)[0] >= self.radius - margin
@@ -1001,8 +968,8 @@ class World:
             raise RuntimeError("World.step called before World.reset")
         n = self.n_robots
         if check:
-            vel = _array("vel_cmd", vel_cmd, (n, 2))
-            omega = _array("omega_cmd", omega_cmd, (n,))
+            vel = validation.real_array("vel_cmd", vel_cmd, (n, 2), row="robot")
+            omega = validation.real_array("omega_cmd", omega_cmd, (n,), row="robot")
         else:
             vel, omega = vel_cmd, omega_cmd
         self._asked_since_step = False

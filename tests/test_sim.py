@@ -654,3 +654,30 @@ def test_overlap_area_sums_the_pairs_whose_bounding_circles_meet():
     assert not geometry.bounding_circles_overlap(e[0], e[1])
 
 
+
+
+def test_a_sim_too_large_for_memory_is_refused_up_front(monkeypatch):
+    """The memory estimate (BYTES_PER_ROBOT a robot) against the memory available
+    refuses a sim before anything is allocated, naming the robots and worlds; a sim
+    that fits is built as before."""
+    from swarm_envs import sim as sim_mod
+
+    monkeypatch.setattr(sim_mod, "available_memory", lambda: 16 * 2**30)  # 16 GiB
+    with pytest.raises(ValueError, match=r"10,000,000 \* 1 = 10,000,000 robots would need "
+                                         r"about 46\.6 GiB .* than the 16\.0 GiB available"):
+        SwarmSim("scale", n_robots=10**7)
+    with pytest.raises(ValueError, match=r"n_robots \* n_worlds = 1,000 \* 4,000 "):
+        SwarmSim("scale", n_robots=1000, n_worlds=4000)
+    monkeypatch.setattr(sim_mod, "available_memory", lambda: 48 * sim_mod.BYTES_PER_ROBOT)
+    with pytest.raises(ValueError, match="robots would need"):
+        SwarmSim("headon", n_robots=49)
+    SwarmSim("headon", n_robots=48).reset(0)
+    monkeypatch.setattr(sim_mod, "available_memory", lambda: None)  # unknown: no limit
+    SwarmSim("headon", n_robots=49)
+
+
+def test_available_memory_is_a_positive_byte_count():
+    from swarm_envs.sim import available_memory
+
+    have = available_memory()
+    assert have is None or (isinstance(have, int) and have > 2**20)
