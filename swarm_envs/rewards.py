@@ -1,4 +1,5 @@
-"""Reward terms from the congestion metrics (DESIGN 5), per robot and per group.
+"""Reward terms from the congestion metrics (docs/design.md section 12), per robot and
+per group.
 
 A reward is a weighted sum of terms, ``r = sum_k w_k * term_k``; every term is reported
 separately (the env puts them in ``infos[agent]["reward_terms"]``). Terms are plain
@@ -55,7 +56,6 @@ __all__ = [
     "group_terms",
     "resolve_weights",
     "robot_terms",
-    "weighted_sum",
 ]
 
 #: Names of the per-robot terms, in the column order of ``robot_terms``.
@@ -138,12 +138,6 @@ def group_terms(
     out[:, 1] = overlap_areas * dt
     out[:, 2] = np.bincount(group_of, weights=robot_rewards, minlength=g) / np.maximum(sizes, 1)
     return out
-
-
-def weighted_sum(terms: np.ndarray, names: tuple[str, ...], weights: Mapping[str, float]
-                 ) -> np.ndarray:
-    """``terms @ w``: the rewards (A,) from terms (A, T) named ``names``."""
-    return terms @ np.array([weights[name] for name in names])
 
 
 def _distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
