@@ -5,7 +5,7 @@ Optimisations may reorder floating-point sums, so the comparison allows rounding
 (amplified a little by contacts over the recorded horizon), far below any physical
 effect: positions to 1e-6 m. The horizons are short on purpose: in a crowd, contacts
 make the dynamics chaotic and rounding noise grows exponentially after some hundreds of
-steps (see the README's speed section).
+steps (docs/results/speed.md).
 """
 
 from __future__ import annotations
