@@ -189,7 +189,8 @@ def _resolve(robot_gains: Mapping[str, Any], group: control.GroupGains, damping:
                          f"{sorted({*ROBOT_CONTROLLERS, 'group'})}")
     resolved = {name: control.resolve_gains(robot_gains[name], overrides.get(name), name)
                 for name in robot_gains}
-    return ControlSettings(robot_controller, group_controller, MappingProxyType(resolved),
+    # a dict, not a read-only proxy: the settings travel with a pickled env
+    return ControlSettings(robot_controller, group_controller, resolved,
                            control.resolve_gains(group, overrides.get("group"), "group"),
                            bool(damping))
 

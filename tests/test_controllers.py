@@ -134,3 +134,12 @@ def test_a_bad_registration_is_refused_and_changes_nothing(kwargs, match):
     with pytest.raises(ValueError, match=match):
         register_robot_controller(args.pop("name"), **args)
     assert controllers.ROBOT_CONTROLLERS == before
+
+
+def test_the_settings_pickle_with_the_sim():
+    """An env pickles (the leaderboard's workers, SB3's subprocesses): so do the settings."""
+    import pickle
+
+    sim = SwarmSim("headon", n_robots=6, flat={"k_goal": 2.0})
+    back = pickle.loads(pickle.dumps(sim.settings))
+    assert back == sim.settings and back.gains == sim.settings.gains
