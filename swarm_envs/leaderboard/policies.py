@@ -136,6 +136,7 @@ class SimConfig:
     dt: float
     n_robots: int
     n_groups: int
+    settings: Any = None  # the resolved controllers and gains (controllers.ControlSettings)
 
 
 @dataclass(frozen=True)
@@ -196,7 +197,7 @@ class EnvInfo:
             sim=SimConfig(sim.scenario, sim.robot_controller, sim.group_controller,
                           sim.hierarchical_gains, sim.group_gains, sim.flat_gains, sim.model,
                           bool(sim.damping), float(sim.radius), float(sim.dt),
-                          int(sim.n_robots), int(sim.n_groups)),
+                          int(sim.n_robots), int(sim.n_groups), sim.settings),
             observer=ObserverConfig(float(observer.sensing_radius), int(observer.n_neighbors),
                                     int(observer.n_nearby_groups)),
             spaces={k: (env.observation_space(a), env.action_space(a))
