@@ -65,9 +65,15 @@ def _gone(mark: str, timeout: float = 5.0) -> list[int]:
     return _marked(mark)
 
 
+def _default_sigint() -> None:
+    # a suite started in the background (`pytest &`) has SIGINT ignored, which exec keeps:
+    # the CLI must see Ctrl-C as a user at a terminal does
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_cli(args, mark, **env):
     proc = subprocess.Popen(CLI + args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint,
                             env={**os.environ, "LB_TEST_MARK": mark, **env})
     proc.stdin.write(SALT + "\n")
     proc.stdin.close()
