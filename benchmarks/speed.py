@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Throughput benchmark of swarm_envs' faces, with mpe2 and VMAS as peers.
 
-Faces (``--faces``), each measured at every size N (``--sizes``):
+The sizes axis. Faces (``--faces``), each measured at every size N (``--sizes``):
 
 - ``sim_groups``: the simulation with the groups as agents: ``SwarmSim.step`` with
   random external group actions (G, 2); the robots are scripted inside (eq. (4), with
@@ -43,6 +43,24 @@ of the window and counted. Throughput is agent-steps per
 second: robots (all worlds' robots for the VecEnv) times steps per second; for
 ``sim_groups`` it counts the robots too (robot-steps), not the G group agents.
 
+The worlds axis (``--worlds 1,8,64,256``): B worlds of ``headon`` with
+``--worlds-robots`` (20) robots each, through the batched faces (``--worlds-faces``):
+
+- ``batched_robots`` / ``batched_groups``: ``swarm_envs.batched.BatchedSwarmEnv`` with the
+  robots (or the groups) as agents, ``auto_reset=True``, stepped with random (B, A, d)
+  float32 actions (observations (B, A, D), rewards, per-world dones and infos each step);
+- ``vec_robots`` / ``vec_groups``: ``SwarmVecEnv`` (the SB3 VecEnv over one batched
+  simulation), random (B A, d) actions, its infos and auto-reset as SB3 sees them;
+
+and, with ``--peers``, VMAS ``navigation`` with B worlds of as many agents (CPU, one torch
+thread). Episodes last ``--worlds-max-cycles`` (100) steps and every face resets its
+worlds as they end, inside the timing (VMAS by ``reset()``, or ``reset_at`` per world, as
+its users do), so that a window of 100 steps holds one episode end of every world; these
+windows are never cut. Figures are agent-steps/s (robots or groups of all worlds times
+steps/s), robot-steps/s and world-steps/s; records of kind ``"worlds"`` in the JSON. The
+B values run one after another, all faces of one B side by side. Alone, ``--worlds``
+runs only this axis (add ``--sizes`` or ``--faces`` for the sizes axis too).
+
 Scenarios: ``headon`` (2 groups) for N <= 100, ``scale`` with ``--groups-large`` (8)
 groups above, the same 8 at N = 1,000 and 10,000 so that the step-time growth between
 them is that of N alone (``--groups-large 16`` halves the groups at 10,000); contact
@@ -53,6 +71,7 @@ Examples::
     python benchmarks/speed.py                          # the full table (a few minutes)
     python benchmarks/speed.py --peers --json speed.json
     python benchmarks/speed.py --quick                  # N = 12, 100, 1000; ~15 s
+    python benchmarks/speed.py --worlds 1,8,64,256 --peers --json worlds.json
 
 The parent process stays light (no numpy) so that the children's ``ru_maxrss``, which
 Linux carries across ``exec``, is not raised by the parent's own.
@@ -110,10 +129,39 @@ TARGET_RESET_S = 2.0        # reset at N=10,000
 TARGET_RSS_MB = 400.0       # peak RSS at N=10,000
 TARGET_RATIO = {"mpe2_simple_spread": 500.0, "vmas_navigation": 30.0}   # at N=100
 
+#: The worlds axis (``--worlds``): B worlds of ``headon`` with ``--worlds-robots`` robots
+#: through the batched faces, and VMAS ``navigation`` with as many worlds (``--peers``).
+WORLDS_FACES: tuple[str, ...] = ("batched_robots", "batched_groups", "vec_robots",
+                                 "vec_groups")
+VMAS_WORLDS = "vmas_navigation"
+WORLDS_TITLES = {
+    "batched_robots": "BatchedSwarmEnv, robots as agents (obs (B, n, 91), auto-reset)",
+    "batched_groups": "BatchedSwarmEnv, groups as agents (obs (B, 2, 38), auto-reset)",
+    "vec_robots": "SwarmVecEnv, robots as slots (SB3 VecEnv, auto-reset)",
+    "vec_groups": "SwarmVecEnv, groups as slots (SB3 VecEnv, auto-reset)",
+    VMAS_WORLDS: "VMAS navigation (CPU, one torch thread, reset as worlds end)",
+}
+DEFAULT_WORLDS: tuple[int, ...] = (1, 8, 64, 256)
+WORLDS_ROBOTS = 20
+#: Episodes short enough to end inside every window: the resets are timed.
+WORLDS_MAX_CYCLES = 100
+
+#: The issue's worlds targets (printed beside the figures, never asserted).
+TARGET_WORLDS_B = 64
+TARGET_WORLDS_RATE = {"robots": 400_000, "groups": 40_000}   # agent-steps/s at 64 worlds
+TARGET_WORLDS_SCALING = 8.0      # 64 worlds' slot-steps/s over one world's
+TARGET_LARGE_B = 256
+TARGET_PER_ROBOT_GROWTH = 1.3    # a robot-step at 256 worlds over one at 64
+TARGET_VMAS_RATIO = 10.0         # agent-steps/s over VMAS's at the same worlds
+
 SETTINGS_FULL = {"steps": 200, "repeats": 5, "warmup": 20, "reset_repeats": 3,
                  "max_window_s": 0.0, "peer_max_window_s": 2.0}
 SETTINGS_QUICK = {"steps": 20, "repeats": 3, "warmup": 3, "reset_repeats": 2,
                   "max_window_s": 0.0, "peer_max_window_s": 0.3}
+#: The worlds axis' windows: one episode of WORLDS_MAX_CYCLES steps each.
+WORLDS_SETTINGS_FULL = {"steps": 100, "repeats": 3, "warmup": 10,
+                        "max_cycles": WORLDS_MAX_CYCLES}
+WORLDS_SETTINGS_QUICK = {"steps": 20, "repeats": 2, "warmup": 2, "max_cycles": 20}
 
 
 # =============================================================================== child
@@ -126,15 +174,22 @@ def _scenario(n: int, groups_large: int) -> tuple[str, dict[str, Any]]:
     return "scale", {**kwargs, "n_groups": groups_large}
 
 
+def _no_counts() -> dict[str, int]:
+    return {}
+
+
 class _Case:
     """What the harness times: ``reset(seed)``, and ``step()`` returning True when the
-    episode ended (the harness then resets, out of the window)."""
+    episode ended (the harness then resets, out of the window). A face that resets its
+    worlds itself returns False and counts the ends in ``counts()`` (episode ends inside
+    the timing, reported as they are)."""
 
-    reset: Callable[[int], None]
-    step: Callable[[], bool]
-    agents_per_step: int
-    info: dict[str, Any]
-    auto_resets: Callable[[], int] = staticmethod(lambda: 0)
+    def __init__(self, reset: Callable[[int], None], step: Callable[[], bool],
+                 agents_per_step: int, info: dict[str, Any] | None = None,
+                 counts: Callable[[], dict[str, int]] = _no_counts) -> None:
+        self.reset, self.step, self.agents_per_step = reset, step, agents_per_step
+        self.info = {} if info is None else info
+        self.counts = counts
 
 
 def _uniform(rng: Any, shape: tuple[int, ...], scale: float = 1.0, low: float = -1.0,
@@ -151,111 +206,145 @@ def _uniform(rng: Any, shape: tuple[int, ...], scale: float = 1.0, low: float = 
     return nxt
 
 
-def _case_face(face: str, n: int, spec: dict[str, Any]) -> _Case:
+def _env_reset(env: Any) -> Callable[[int], None]:
+    def reset(seed: int) -> None:
+        env.reset(seed=seed)
+    return reset
+
+
+def _face_sim_groups(name: str, kwargs: dict[str, Any], rng: Any, spec: dict[str, Any]
+                     ) -> _Case:
+    from swarm_envs.sim import SwarmSim
+
+    sim = SwarmSim(name, robot_controller="hierarchical", group_controller="avoidance",
+                   **kwargs)
+    nxt = _uniform(rng, (sim.n_groups, 2), sim.group_gains.max_accel)
+
+    def step() -> bool:
+        out = sim.step(group_actions=nxt())
+        return out.terminated or out.truncated
+
+    return _Case(sim.reset, step, sim.n_robots,
+                 {"agents": "groups (throughput counts robot-steps)"})
+
+
+def _face_array_robots(name: str, kwargs: dict[str, Any], rng: Any, spec: dict[str, Any]
+                       ) -> _Case:
+    from swarm_envs import parallel_env
+
+    env = parallel_env(name, control="robots", **kwargs)
+    sim = env.sim
+    nxt = _uniform(rng, (sim.n_robots, 2), env.robot_action_scale)
+
+    def reset(seed: int) -> None:
+        sim.reset(seed)
+        env.robot_observations()
+
+    def step() -> bool:
+        out = sim.step(robot_actions=nxt())
+        env.robot_observations()
+        return out.terminated or out.truncated
+
+    return _Case(reset, step, sim.n_robots,
+                 {"obs_dim": int(env.observation_space("robot_0").shape[0])})
+
+
+def _face_dict_robots(name: str, kwargs: dict[str, Any], rng: Any, spec: dict[str, Any]
+                      ) -> _Case:
     import numpy as np
-
-    rng = np.random.default_rng(spec["seed"])
-    name, kwargs = _scenario(n, spec["groups_large"])
-    case = _Case()
-    case.info = {"scenario": name, "n_groups": kwargs["n_groups"], "contact": "slide",
-                 "robot_model": "holonomic", "max_cycles": MAX_CYCLES}
-    if face == "sim_groups":
-        from swarm_envs.sim import SwarmSim
-
-        sim = SwarmSim(name, robot_controller="hierarchical", group_controller="avoidance",
-                       **kwargs)
-        scale = sim.group_gains.max_accel
-        nxt = _uniform(rng, (sim.n_groups, 2), scale)
-
-        def step() -> bool:
-            out = sim.step(group_actions=nxt())
-            return out.terminated or out.truncated
-
-        case.reset, case.step, case.agents_per_step = sim.reset, step, n
-        case.info["agents"] = "groups (throughput counts robot-steps)"
-        return case
 
     from swarm_envs import parallel_env
 
-    if face == "array_robots":
-        env = parallel_env(name, control="robots", **kwargs)
-        sim = env.sim
-        nxt = _uniform(rng, (n, 2), env.robot_action_scale)
+    env = parallel_env(name, control="robots", **kwargs)
+    agents = list(env.possible_agents)
+    nxt = _uniform(rng, (len(agents), 2), dtype=np.float32)
 
-        def reset(seed: int) -> None:
-            sim.reset(seed)
-            env.robot_observations()
+    def step() -> bool:
+        env.step(dict(zip(agents, nxt(), strict=True)))
+        return not env.agents
 
-        def step() -> bool:
-            out = sim.step(robot_actions=nxt())
-            env.robot_observations()
-            return out.terminated or out.truncated
+    return _Case(_env_reset(env), step, len(agents),
+                 {"obs_dim": int(env.observation_space("robot_0").shape[0])})
 
-        case.reset, case.step, case.agents_per_step = reset, step, n
-        case.info["obs_dim"] = int(env.observation_space("robot_0").shape[0])
-        return case
 
-    if face == "dict_robots":
-        env = parallel_env(name, control="robots", **kwargs)
-        agents = list(env.possible_agents)
-        nxt = _uniform(rng, (n, 2), dtype=np.float32)
+def _face_aec_robots(name: str, kwargs: dict[str, Any], rng: Any, spec: dict[str, Any]
+                     ) -> _Case:
+    import numpy as np
 
-        def reset(seed: int) -> None:
-            env.reset(seed=seed)
+    from swarm_envs import env as aec_env
 
-        def step() -> bool:
-            env.step(dict(zip(agents, nxt(), strict=True)))
-            return not env.agents
+    env = aec_env(name, control="robots", **kwargs)
+    n = len(env.possible_agents)
+    nxt = _uniform(rng, (n, 2), dtype=np.float32)
 
-        case.reset, case.step, case.agents_per_step = reset, step, n
-        case.info["obs_dim"] = int(env.observation_space("robot_0").shape[0])
-        return case
+    def step() -> bool:
+        # one cycle: every agent observes (last) and acts in turn
+        batch = nxt()
+        for k in range(n):
+            _, _, termination, truncation, _ = env.last()
+            env.step(None if termination or truncation else batch[k])
+        return not env.agents
 
-    if face == "aec_robots":
-        from swarm_envs import env as aec_env
+    return _Case(_env_reset(env), step, n,
+                 {"obs_dim": int(env.observation_space("robot_0").shape[0])})
 
-        env = aec_env(name, control="robots", **kwargs)
-        nxt = _uniform(rng, (n, 2), dtype=np.float32)
 
-        def reset(seed: int) -> None:
-            env.reset(seed=seed)
+def _face_vec_robots(name: str, kwargs: dict[str, Any], rng: Any, spec: dict[str, Any]
+                     ) -> _Case:
+    worlds = spec["vec_worlds"]
+    case = _vec_case(name, "robots", worlds, kwargs, rng, spec)
+    case.info["worlds"] = worlds
+    return case
 
-        def step() -> bool:
-            # one cycle: every agent observes (last) and acts in turn
-            batch = nxt()
-            for k in range(n):
-                _, _, termination, truncation, _ = env.last()
-                env.step(None if termination or truncation else batch[k])
-            return not env.agents
 
-        case.reset, case.step, case.agents_per_step = reset, step, n
-        case.info["obs_dim"] = int(env.observation_space("robot_0").shape[0])
-        return case
+def _vec_case(name: str, control: str, worlds: int, kwargs: dict[str, Any], rng: Any,
+              spec: dict[str, Any]) -> _Case:
+    """``SwarmVecEnv`` stepped with random (num_envs, d) actions; it resets the worlds
+    that end itself, and the steps in which some did are counted."""
+    import numpy as np
 
-    if face == "vec_robots":
-        _set_torch_threads(spec["torch_threads"])
-        from swarm_envs.vector import SwarmVecEnv
+    _set_torch_threads(spec["torch_threads"])
+    from swarm_envs.vector import SwarmVecEnv
 
-        worlds = spec["vec_worlds"]
-        venv = SwarmVecEnv(name, "robots", n_worlds=worlds, seed=spec["seed"], **kwargs)
-        nxt = _uniform(rng, (venv.num_envs, 2), dtype=np.float32)
-        ends = {"n": 0}
+    venv = SwarmVecEnv(name, control, n_worlds=worlds, seed=spec["seed"], **kwargs)
+    nxt = _uniform(rng, (venv.num_envs, int(venv.action_space.shape[0])), dtype=np.float32)
+    a = venv.agents_per_world
+    ends = {"auto_reset_steps": 0, "worlds_reset": 0}
 
-        def reset(seed: int) -> None:
-            venv.seed(seed)
-            venv.reset()
+    def reset(seed: int) -> None:
+        venv.seed(seed)
+        venv.reset()
 
-        def step() -> bool:
-            _, _, dones, _ = venv.step(nxt())
-            if dones.any():     # the VecEnv resets the world itself; counted, not excluded
-                ends["n"] += 1
-            return False
+    def step() -> bool:
+        _, _, dones, _ = venv.step(nxt())
+        if dones.any():
+            ends["auto_reset_steps"] += 1
+            ends["worlds_reset"] += int(np.count_nonzero(dones)) // a
+        return False
 
-        case.reset, case.step, case.agents_per_step = reset, step, venv.num_envs
-        case.auto_resets = lambda: ends["n"]
-        case.info.update(worlds=worlds, obs_dim=int(venv.observation_space.shape[0]))
-        return case
-    raise ValueError(f"unknown face {face!r}")
+    return _Case(reset, step, venv.num_envs,
+                 {"obs_dim": int(venv.observation_space.shape[0])}, lambda: dict(ends))
+
+
+FACE_BUILDERS: dict[str, Callable[..., _Case]] = {
+    "sim_groups": _face_sim_groups, "array_robots": _face_array_robots,
+    "dict_robots": _face_dict_robots, "aec_robots": _face_aec_robots,
+    "vec_robots": _face_vec_robots,
+}
+
+
+def _case_face(face: str, n: int, spec: dict[str, Any]) -> _Case:
+    """The case of ``face`` at ``n`` robots (``_scenario``), its actions drawn from a
+    generator seeded ``spec["seed"]``."""
+    import numpy as np
+
+    if face not in FACE_BUILDERS:
+        raise ValueError(f"unknown face {face!r}")
+    name, kwargs = _scenario(n, spec["groups_large"])
+    case = FACE_BUILDERS[face](name, kwargs, np.random.default_rng(spec["seed"]), spec)
+    case.info = {"scenario": name, "n_groups": kwargs["n_groups"], "contact": "slide",
+                 "robot_model": "holonomic", "max_cycles": MAX_CYCLES, **case.info}
+    return case
 
 
 def _set_torch_threads(threads: int) -> None:
@@ -267,69 +356,142 @@ def _set_torch_threads(threads: int) -> None:
         torch.set_num_threads(threads)
 
 
+def _peer_mpe2(n: int, rng: Any, spec: dict[str, Any]) -> _Case:
+    import mpe2
+    import numpy as np
+
+    # mpe2 1.2 renamed simple_spread_v3 to v4 (same task, optional k-nearest
+    # observations, off by default); take the newest the installed release has.
+    version = "simple_spread_v4" if hasattr(mpe2, "simple_spread_v4") else "simple_spread_v3"
+    env = getattr(mpe2, version).parallel_env(N=n, max_cycles=MAX_CYCLES,
+                                               continuous_actions=True)
+    agents = list(env.possible_agents)
+    dim = int(env.action_space(agents[0]).shape[0])
+    nxt = _uniform(rng, (n, dim), low=0.0, dtype=np.float32)
+
+    def step() -> bool:
+        env.step(dict(zip(agents, nxt(), strict=True)))
+        return not env.agents
+
+    return _Case(_env_reset(env), step, n,
+                 {"env": version, "envs": 1, "landmarks": n, "continuous_actions": True,
+                  "obs_dim": int(env.observation_space(agents[0]).shape[0])})
+
+
+def _vmas_case(n: int, envs: int, spec: dict[str, Any], max_steps: int | None = None
+               ) -> _Case:
+    """VMAS ``navigation``: ``envs`` batched worlds of ``n`` agents on the CPU, random
+    actions in [-1, 1]. With ``max_steps`` its worlds end after that many steps and are
+    reset here as a VMAS user does (``reset()`` when all ended, else ``reset_at`` each);
+    without, nothing is reset (VMAS keeps stepping a finished world)."""
+    import warnings
+
+    warnings.filterwarnings("ignore")
+    _set_torch_threads(spec["torch_threads"])
+    import torch
+    import vmas
+
+    side = max(1.0, math.sqrt(n) / 2.0)   # half-side: 4 agents in 2 m x 2 m, as default
+    env = vmas.make_env("navigation", num_envs=envs, device="cpu", continuous_actions=True,
+                        seed=spec["seed"], max_steps=max_steps, n_agents=n,
+                        world_spawning_x=side, world_spawning_y=side)
+    gen = torch.Generator().manual_seed(spec["seed"])
+    ends = {"auto_reset_steps": 0, "worlds_reset": 0}
+
+    def nxt() -> list:
+        return list((torch.rand(n, envs, 2, generator=gen) * 2.0 - 1.0).unbind(0))
+
+    def reset(seed: int) -> None:
+        env.reset(seed=seed)
+
+    def step() -> bool:
+        _, _, dones, _ = env.step(nxt())
+        if bool(dones.any()):
+            ends["auto_reset_steps"] += 1
+            if max_steps is not None:
+                done = dones.nonzero().flatten().tolist()
+                ends["worlds_reset"] += len(done)
+                if len(done) == envs:
+                    env.reset()
+                else:
+                    for w in done:
+                        env.reset_at(w)
+        return False
+
+    return _Case(reset, step, n * envs,
+                 {"envs": envs, "spawn_half_side_m": side, "device": "cpu",
+                  "max_steps": max_steps, "torch_threads": torch.get_num_threads()},
+                 lambda: dict(ends))
+
+
+def _peer_vmas(n: int, rng: Any, spec: dict[str, Any]) -> _Case:
+    return _vmas_case(n, spec["vmas_envs"], spec)
+
+
+PEER_BUILDERS: dict[str, Callable[..., _Case]] = {
+    "mpe2_simple_spread": _peer_mpe2, "vmas_navigation": _peer_vmas}
+
+
 def _case_peer(peer: str, n: int, spec: dict[str, Any]) -> _Case:
     import numpy as np
 
-    rng = np.random.default_rng(spec["seed"])
-    case = _Case()
-    if peer == "mpe2_simple_spread":
-        import mpe2
+    if peer not in PEER_BUILDERS:
+        raise ValueError(f"unknown peer {peer!r}")
+    return PEER_BUILDERS[peer](n, np.random.default_rng(spec["seed"]), spec)
 
-        # mpe2 1.2 renamed simple_spread_v3 to v4 (same task, optional k-nearest
-        # observations, off by default); take the newest the installed release has.
-        version = "simple_spread_v4" if hasattr(mpe2, "simple_spread_v4") else "simple_spread_v3"
-        env = getattr(mpe2, version).parallel_env(N=n, max_cycles=MAX_CYCLES,
-                                                   continuous_actions=True)
-        agents = list(env.possible_agents)
-        dim = int(env.action_space(agents[0]).shape[0])
-        nxt = _uniform(rng, (n, dim), low=0.0, dtype=np.float32)
 
-        def reset(seed: int) -> None:
-            env.reset(seed=seed)
+def _case_worlds(name: str, n: int, spec: dict[str, Any]) -> _Case:
+    """A case of the worlds axis: ``spec["worlds"]`` worlds of ``headon`` with ``n``
+    robots through a batched face (``batched_*``: ``BatchedSwarmEnv``, ``vec_*``:
+    ``SwarmVecEnv``), or VMAS ``navigation`` with as many worlds of ``n`` agents;
+    episodes of ``spec["worlds_max_cycles"]`` steps, reset by the face as they end."""
+    import numpy as np
 
-        def step() -> bool:
-            env.step(dict(zip(agents, nxt(), strict=True)))
-            return not env.agents
+    worlds, cycles = spec["worlds"], spec["worlds_max_cycles"]
+    if name == VMAS_WORLDS:
+        case = _vmas_case(n, worlds, spec, max_steps=cycles)
+    elif name in WORLDS_FACES:
+        face, control = name.split("_")
+        kwargs = {"n_robots": n, "n_groups": 2, "contact": "slide",
+                  "robot_model": "holonomic", "max_cycles": cycles}
+        rng = np.random.default_rng(spec["seed"])
+        build = _batched_case if face == "batched" else _vec_case
+        case = build("headon", control, worlds, kwargs, rng, spec)
+        case.info.update(scenario="headon", n_groups=2, control=control,
+                         robots_per_step=worlds * n)
+    else:
+        raise ValueError(f"unknown worlds face {name!r}")
+    case.info.update(worlds=worlds, agents_per_world=case.agents_per_step // worlds,
+                     max_cycles=cycles)
+    return case
 
-        case.reset, case.step, case.agents_per_step = reset, step, n
-        case.info = {"env": version, "envs": 1, "landmarks": n, "continuous_actions": True,
-                     "obs_dim": int(env.observation_space(agents[0]).shape[0])}
-        return case
 
-    if peer == "vmas_navigation":
-        import warnings
+def _batched_case(name: str, control: str, worlds: int, kwargs: dict[str, Any], rng: Any,
+                  spec: dict[str, Any]) -> _Case:
+    """``BatchedSwarmEnv`` with auto-reset, stepped with random (B, A, d) actions."""
+    import numpy as np
 
-        warnings.filterwarnings("ignore")
-        _set_torch_threads(spec["torch_threads"])
-        import torch
-        import vmas
+    from swarm_envs.batched import BatchedSwarmEnv
 
-        envs = spec["vmas_envs"]
-        side = max(1.0, math.sqrt(n) / 2.0)   # half-side: 4 agents in 2 m x 2 m, as default
-        env = vmas.make_env("navigation", num_envs=envs, device="cpu",
-                            continuous_actions=True, seed=spec["seed"], n_agents=n,
-                            world_spawning_x=side, world_spawning_y=side)
-        gen = torch.Generator().manual_seed(spec["seed"])
+    env = BatchedSwarmEnv(name, control, n_worlds=worlds, auto_reset=True, **kwargs)
+    a, d = env.agents_per_world[control], env.action_dims[control]
+    nxt = _uniform(rng, (worlds, a, d), dtype=np.float32)
+    ends = {"auto_reset_steps": 0, "worlds_reset": 0}
 
-        def nxt() -> list:
-            return list((torch.rand(n, envs, 2, generator=gen) * 2.0 - 1.0).unbind(0))
-        done_steps = {"n": 0}
+    def step() -> bool:
+        info = env.step(nxt())[4]
+        if info["ended"].any():
+            ends["auto_reset_steps"] += 1
+            ends["worlds_reset"] += int(np.count_nonzero(info["ended"]))
+        return False
 
-        def reset(seed: int) -> None:
-            env.reset(seed=seed)
+    return _Case(_env_reset(env), step, worlds * a,
+                 {"obs_dim": int(env.observation_spaces[control].shape[0])},
+                 lambda: dict(ends))
 
-        def step() -> bool:
-            _, _, dones, _ = env.step(nxt())
-            if bool(dones.any()):   # VMAS does not reset by itself; it keeps stepping
-                done_steps["n"] += 1
-            return False
 
-        case.reset, case.step, case.agents_per_step = reset, step, n * envs
-        case.auto_resets = lambda: done_steps["n"]
-        case.info = {"envs": envs, "spawn_half_side_m": side, "device": "cpu",
-                     "torch_threads": torch.get_num_threads()}
-        return case
-    raise ValueError(f"unknown peer {peer!r}")
+CASES: dict[str, Callable[[str, int, dict[str, Any]], _Case]] = {
+    "face": _case_face, "peer": _case_peer, "worlds": _case_worlds}
 
 
 def _rss_mb() -> tuple[float, float | None]:
@@ -349,12 +511,21 @@ def _rss_mb() -> tuple[float, float | None]:
     return maxrss_mb, hwm
 
 
+def _timing(spec: dict[str, Any]) -> tuple[int, int, int, float]:
+    """(steps per window, windows, warm-up steps, window budget in s) of a case."""
+    kind = spec["kind"]
+    if kind == "worlds":   # whole windows always, so that each holds its episode ends
+        return spec["worlds_steps"], spec["worlds_repeats"], spec["worlds_warmup"], 0.0
+    budget = spec["max_window_s" if kind == "face" else "peer_max_window_s"]
+    return spec["steps"], spec["repeats"], spec["warmup"], budget
+
+
 def _run_case(spec: dict[str, Any]) -> dict[str, Any]:
     """Build, reset, warm up and time one configuration; the child's whole job."""
     kind, what, n = spec["kind"], spec["name"], spec["n"]
     perf = time.perf_counter
     t0 = perf()
-    case = _case_face(what, n, spec) if kind == "face" else _case_peer(what, n, spec)
+    case = CASES[kind](what, n, spec)
     build_s = perf() - t0
     import_rss_mb, _ = _rss_mb()  # imports and construction: everything but the episode
 
@@ -382,24 +553,26 @@ def _run_case(spec: dict[str, Any]) -> dict[str, Any]:
                 break
         return done, perf() - start - excluded
 
-    max_window = spec["max_window_s" if kind == "face" else "peer_max_window_s"]
-    warm_steps, warm_s = run(max(spec["warmup"], 1), max_window)
-    window = spec["steps"]
+    window, repeats, warmup, max_window = _timing(spec)
+    warm_steps, warm_s = run(max(warmup, 1), max_window)
     if max_window > 0:
         estimate = warm_s / warm_steps
         fit = int(max_window / max(estimate, 1e-9))
         window = max(min(MIN_WINDOW_STEPS, window), min(window, fit))
+    before = case.counts()
     windows = []
-    for _ in range(spec["repeats"]):
+    for _ in range(repeats):
         steps, elapsed = run(window)
         windows.append(elapsed / steps)
+    counts = {k: v - before.get(k, 0) for k, v in case.counts().items()}
     step_s = statistics.median(windows)
     peak_mb, hwm_mb = _rss_mb()
-    return {
+    robots = case.info.pop("robots_per_step", case.agents_per_step if kind == "face" else None)
+    out = {
         "kind": kind, "name": what, "n": n,
         "agents_per_step": case.agents_per_step,
         "agent_steps_per_s": case.agents_per_step / step_s,
-        "robot_steps_per_s": (case.agents_per_step / step_s if kind == "face" else None),
+        "robot_steps_per_s": None if robots is None else robots / step_s,
         "step_ms": step_s * 1e3,
         "step_ms_windows": [w * 1e3 for w in windows],
         "agent_steps_per_s_windows": [case.agents_per_step / w for w in windows],
@@ -412,9 +585,13 @@ def _run_case(spec: dict[str, Any]) -> dict[str, Any]:
         "vm_hwm_mb": hwm_mb,
         "import_rss_mb": import_rss_mb,
         "episode_ends_excluded": ends["n"],
-        "auto_reset_steps": case.auto_resets(),
+        "auto_reset_steps": counts.get("auto_reset_steps", 0),
         **case.info,
     }
+    if kind == "worlds":
+        out["world_steps_per_s"] = spec["worlds"] / step_s
+        out["worlds_reset"] = counts.get("worlds_reset", 0)
+    return out
 
 
 def _child_main(spec_json: str) -> int:
@@ -462,24 +639,36 @@ def machine_info() -> dict[str, Any]:
     }
 
 
-def _int_list(text: str) -> list[int]:
+def _int_list(text: str, minimum: int = 2, what: str = "sizes") -> list[int]:
     try:
         values = [int(v) for v in text.split(",") if v.strip()]
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"not a comma-separated list of integers: {text!r}"
                                          ) from exc
-    if not values or min(values) < 2:
-        raise argparse.ArgumentTypeError(f"sizes must be integers >= 2, got {text!r}")
+    if not values or min(values) < minimum:
+        raise argparse.ArgumentTypeError(f"{what} must be integers >= {minimum}, got {text!r}")
+    return values
+
+
+def _worlds_list(text: str) -> list[int]:
+    return _int_list(text, 1, "worlds")
+
+
+def _names(text: str, valid: Sequence[str], what: str) -> list[str]:
+    values = [v.strip() for v in text.split(",") if v.strip()]
+    unknown = [v for v in values if v not in valid]
+    if unknown or not values:
+        raise argparse.ArgumentTypeError(f"unknown {what}(s) {unknown or text!r}; valid: "
+                                         f"{', '.join(valid)}")
     return values
 
 
 def _face_list(text: str) -> list[str]:
-    values = [v.strip() for v in text.split(",") if v.strip()]
-    unknown = [v for v in values if v not in FACES + EXTRA_FACES]
-    if unknown or not values:
-        raise argparse.ArgumentTypeError(f"unknown face(s) {unknown or text!r}; valid: "
-                                         f"{', '.join(FACES + EXTRA_FACES)}")
-    return values
+    return _names(text, FACES + EXTRA_FACES, "face")
+
+
+def _worlds_face_list(text: str) -> list[str]:
+    return _names(text, WORLDS_FACES, "worlds face")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -491,16 +680,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sizes", type=_int_list, default=None,
                    help="robot counts N, comma-separated (default 12,48,100,1000,10000; "
                         "--quick: 12,100,1000)")
-    p.add_argument("--faces", type=_face_list, default=list(FACES),
+    p.add_argument("--faces", type=_face_list, default=None,
                    help=f"faces to time (default {','.join(FACES)}; also "
                    f"{','.join(EXTRA_FACES)})")
+    p.add_argument("--worlds", type=_worlds_list, default=None,
+                   help="the worlds axis: numbers of worlds B, comma-separated (e.g. "
+                        "1,8,64,256); alone it runs only this axis (add --sizes or "
+                        "--faces for the sizes axis too)")
+    p.add_argument("--worlds-faces", type=_worlds_face_list, default=list(WORLDS_FACES),
+                   help=f"faces of the worlds axis (default {','.join(WORLDS_FACES)})")
+    p.add_argument("--worlds-robots", type=int, default=WORLDS_ROBOTS,
+                   help=f"robots per world on the worlds axis ({WORLDS_ROBOTS})")
+    p.add_argument("--worlds-max-cycles", type=int, default=None,
+                   help=f"episode length on the worlds axis, so that episodes end and "
+                        f"are reset inside the timing ({WORLDS_MAX_CYCLES}; --quick 20)")
     p.add_argument("--peers", action="store_true",
-                   help="also time mpe2 simple_spread and VMAS navigation when installed")
+                   help="also time mpe2 simple_spread and VMAS navigation when installed "
+                        "(on the worlds axis: VMAS navigation at every B)")
     p.add_argument("--quick", action="store_true",
                    help="N = 12, 100, 1000 and few steps (about 15 s without --peers)")
-    p.add_argument("--steps", type=int, default=None, help="steps per timing window (200)")
-    p.add_argument("--repeats", type=int, default=None, help="timing windows (5)")
-    p.add_argument("--warmup", type=int, default=None, help="warm-up steps (20)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="steps per timing window (200; worlds axis 100)")
+    p.add_argument("--repeats", type=int, default=None, help="timing windows (5; worlds axis 3)")
+    p.add_argument("--warmup", type=int, default=None, help="warm-up steps (20; worlds axis 10)")
     p.add_argument("--reset-repeats", type=int, default=None, help="timed resets (3)")
     p.add_argument("--max-window-s", type=float, default=None,
                    help="cut a swarm_envs window to fewer steps (>= 5) when it would last "
@@ -538,21 +740,47 @@ def resolve_settings(args: argparse.Namespace) -> dict[str, Any]:
     for key in ("groups_large", "vec_worlds", "vmas_envs"):
         if getattr(args, key) < 1:
             raise SystemExit(f"speed.py: --{key.replace('_', '-')} must be >= 1")
+    sizes_axis = args.worlds is None or args.sizes is not None or args.faces is not None
     sizes = args.sizes if args.sizes is not None else list(
         QUICK_SIZES if args.quick else DEFAULT_SIZES)
-    out.update(sizes=sizes, faces=list(args.faces), peers=bool(args.peers),
+    out.update(sizes=sizes if sizes_axis else [],
+               faces=list(args.faces or FACES) if sizes_axis else [],
+               peers=bool(args.peers),
                quick=bool(args.quick), groups_large=args.groups_large,
                vec_worlds=args.vec_worlds, vmas_envs=args.vmas_envs,
                peer_max_n=args.peer_max_n, torch_threads=args.torch_threads, seed=args.seed,
                max_cycles=MAX_CYCLES, child_timeout_s=args.child_timeout)
+    out.update(_worlds_settings(args))
     return out
 
 
-def run_child(kind: str, name: str, n: int, settings: dict[str, Any]) -> dict[str, Any]:
-    """One configuration in a fresh interpreter; its result, or an ``error`` record."""
-    spec = {**settings, "kind": kind, "name": name, "n": n}
+def _worlds_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The worlds axis' settings (``worlds`` empty when it does not run): explicit
+    ``--steps``, ``--repeats``, ``--warmup`` and ``--worlds-max-cycles`` over its own
+    defaults."""
+    base = WORLDS_SETTINGS_QUICK if args.quick else WORLDS_SETTINGS_FULL
+    given = {"steps": args.steps, "repeats": args.repeats, "warmup": args.warmup,
+             "max_cycles": args.worlds_max_cycles}
+    out = {f"worlds_{k}": v if given[k] is None else given[k] for k, v in base.items()}
+    if args.worlds_robots < 2:
+        raise SystemExit(f"speed.py: --worlds-robots must be >= 2, got {args.worlds_robots}")
+    if out["worlds_max_cycles"] < 1:
+        raise SystemExit("speed.py: --worlds-max-cycles must be >= 1, got "
+                         f"{out['worlds_max_cycles']}")
+    out.update(worlds=list(args.worlds or []), worlds_faces=list(args.worlds_faces),
+               worlds_robots=args.worlds_robots)
+    return out
+
+
+def run_child(kind: str, name: str, n: int, settings: dict[str, Any],
+              worlds: int | None = None) -> dict[str, Any]:
+    """One configuration in a fresh interpreter; its result, or an ``error`` record.
+    ``worlds``: B of a case of the worlds axis (``kind="worlds"``)."""
+    base: dict[str, Any] = {"kind": kind, "name": name, "n": n}
+    if worlds is not None:
+        base["worlds"] = worlds
+    spec = {**settings, **base}
     cmd = [sys.executable, os.path.abspath(__file__), "--child", json.dumps(spec)]
-    base = {"kind": kind, "name": name, "n": n}
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True,
                               timeout=settings["child_timeout_s"], check=False)
@@ -639,7 +867,18 @@ def ratios(records: Sequence[dict]) -> list[dict[str, Any]]:
 
 
 def render_tables(report: dict[str, Any]) -> str:
-    """The markdown tables of a report: faces, peers, ratios."""
+    """The markdown tables of a report: the sizes axis (faces, peers, ratios) and the
+    worlds axis (faces and VMAS by B, targets), each when it ran."""
+    records = report["results"]
+    parts = []
+    if report["settings"].get("faces") or any(r["kind"] in ("face", "peer") for r in records):
+        parts.append(_render_sizes(report))
+    if any(r["kind"] == "worlds" for r in records):
+        parts.append(render_worlds_tables(report))
+    return "\n\n".join(parts)
+
+
+def _render_sizes(report: dict[str, Any]) -> str:
     records, s = report["results"], report["settings"]
     pk = "peer_max_window_s"
     lines = [
@@ -690,6 +929,121 @@ def render_tables(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------- the worlds axis
+def _worlds_find(records: Sequence[dict], name: str, worlds: int) -> dict | None:
+    for r in records:
+        if (r["kind"] == "worlds" and r["name"] == name and r.get("worlds") == worlds
+                and "error" not in r):
+            return r
+    return None
+
+
+def _control(name: str) -> str:
+    return name.split("_")[1]
+
+
+def worlds_ratios(records: Sequence[dict]) -> list[dict[str, Any]]:
+    """Each face of the worlds axis over VMAS at the same B: in agent-steps/s (the
+    target's measure; for the groups faces an agent is a group, 2 per world against
+    VMAS's n agents) and in world-steps/s (worlds x steps/s, a world of n robots against
+    one of n VMAS agents)."""
+    out = []
+    for v in (r for r in records if r["kind"] == "worlds" and r["name"] == VMAS_WORLDS
+              and "error" not in r):
+        for face in WORLDS_FACES:
+            f = _worlds_find(records, face, v["worlds"])
+            if f is None:
+                continue
+            ratio = f["agent_steps_per_s"] / v["agent_steps_per_s"]
+            robots = _control(face) == "robots"
+            out.append({"face": face, "worlds": v["worlds"], "ratio": ratio,
+                        "world_steps_ratio": f["world_steps_per_s"] / v["world_steps_per_s"],
+                        "target": TARGET_VMAS_RATIO if robots else None,
+                        "met": ratio >= TARGET_VMAS_RATIO if robots else None})
+    return out
+
+
+def _target(what: str, face: str, worlds: int, value: float, goal: float,
+            at_least: bool = True) -> dict[str, Any]:
+    met = value >= goal if at_least else value <= goal
+    return {"target": what, "face": face, "worlds": worlds, "value": value, "goal": goal,
+            "at_least": at_least, "met": met}
+
+
+def worlds_targets(records: Sequence[dict]) -> list[dict[str, Any]]:
+    """The issue's worlds targets, face by face, where the runs they need exist: the
+    rate at 64 worlds, 64 worlds over one, a robot-step at 256 over one at 64 (step time
+    per robot), and robots faces over VMAS at the same B."""
+    b, big = TARGET_WORLDS_B, TARGET_LARGE_B
+    out = []
+    for face in WORLDS_FACES:
+        control = _control(face)
+        mid, one, large = (_worlds_find(records, face, w) for w in (b, 1, big))
+        if mid is not None:
+            out.append(_target(f"{control[:-1]}-steps/s at {b} worlds", face, b,
+                               mid["agent_steps_per_s"], TARGET_WORLDS_RATE[control]))
+        if mid is not None and one is not None:
+            out.append(_target(f"{b} worlds' slot-steps/s over one world's", face, b,
+                               mid["agent_steps_per_s"] / one["agent_steps_per_s"],
+                               TARGET_WORLDS_SCALING))
+        if mid is not None and large is not None:
+            growth = (large["step_ms"] / big) / (mid["step_ms"] / b)
+            out.append(_target(f"cost per robot at {big} worlds over {b}", face, big,
+                               growth, TARGET_PER_ROBOT_GROWTH, at_least=False))
+    for r in worlds_ratios(records):
+        if r["target"] is not None:
+            out.append(_target("agent-steps/s over VMAS navigation's", r["face"],
+                               r["worlds"], r["ratio"], r["target"]))
+    return out
+
+
+def _fmt_x(x: float) -> str:
+    return f"{x:,.1f}x" if x >= 10 else f"{x:.2f}x"
+
+
+def render_worlds_tables(report: dict[str, Any]) -> str:
+    """The worlds axis as markdown: every face and VMAS by B, then the targets."""
+    records, s = report["results"], report["settings"]
+    rows = [r for r in records if r["kind"] == "worlds"]
+    ratio = {(r["face"], r["worlds"]): r for r in report.get("worlds_ratios", [])}
+    lines = [
+        f"Worlds axis: headon, {s.get('worlds_robots', '?')} robots per world, episodes of "
+        f"{s.get('worlds_max_cycles', '?')} steps reset as they end (inside the timing); "
+        f"{s.get('worlds_steps', '?')} steps per window, {s.get('worlds_repeats', '?')} "
+        f"windows after {s.get('worlds_warmup', '?')} warm-up steps; medians.",
+        "",
+        "| face | worlds | agents/world | agent-steps/s | robot-steps/s | step ms "
+        "[windows' min, max] | us per robot-step | worlds reset (steps) | over VMAS |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['name']} | {r.get('worlds', '')} | | error: {r['error']} "
+                         "| | | | | |")
+            continue
+        per_robot = r["step_ms"] * 1e3 / (r["worlds"] * r["n"])
+        vs = ratio.get((r["name"], r["worlds"]))
+        over = "" if vs is None else (f"{_fmt_x(vs['ratio'])} agent-steps, "
+                                      f"{_fmt_x(vs['world_steps_ratio'])} world-steps")
+        lines.append(
+            f"| {r['name']} | {r['worlds']:,} | {r['agents_per_world']} "
+            f"| {_fmt_rate(r['agent_steps_per_s'])} | {_fmt_rate(r['robot_steps_per_s'])} "
+            f"| {_fmt_windows(r)} | {_fmt_ms(per_robot)} "
+            f"| {r.get('worlds_reset', 0):,} ({r['auto_reset_steps']}) | {over} |")
+    targets = report.get("worlds_targets", [])
+    if targets:
+        lines += ["", "| target | face | worlds | measured | goal | |",
+                  "|---|---|---:|---:|---:|---|"]
+        for t in targets:
+            rate = "steps/s at" in t["target"]
+            fmt = _fmt_rate if rate else _fmt_x
+            goal = f"{'>=' if t['at_least'] else '<='} {fmt(t['goal'])}"
+            value = fmt(t["value"])
+            lines.append(f"| {t['target']} | {t['face']} | {t['worlds']:,} | {value} "
+                         f"| {goal} | {_met(t['met'])} |")
+    return "\n".join(lines)
+
+
 def _cut(seconds: float) -> str:
     return f", cut to >= {MIN_WINDOW_STEPS} steps past {seconds:g} s" if seconds > 0 else ""
 
@@ -699,6 +1053,27 @@ def _fmt_load(load: Sequence[float] | None) -> str:
 
 
 # ---------------------------------------------------------------------------- main
+def plan_jobs(settings: dict[str, Any], report: dict[str, Any]
+              ) -> list[tuple[str, str, int, int | None]]:
+    """The (kind, name, N, worlds) of every child to run, in order: the sizes axis, its
+    peers, then the worlds axis B by B (each B's faces and VMAS side by side). Skipped
+    peers go to ``report["peers_skipped"]``."""
+    jobs: list[tuple[str, str, int, int | None]] = [
+        ("face", face, n, None) for n in settings["sizes"] for face in settings["faces"]]
+    status = peer_status() if settings["peers"] else {}
+    if settings["peers"]:
+        report["peers_skipped"] = {p: why for p, why in status.items() if why}
+        peer_sizes = [n for n in settings["sizes"] if n <= settings["peer_max_n"]]
+        jobs += [("peer", p, n, None) for n in peer_sizes for p in PEERS
+                 if status[p] is None]
+    names = list(settings["worlds_faces"])
+    if settings["peers"] and status[VMAS_WORLDS] is None:
+        names.append(VMAS_WORLDS)
+    jobs += [("worlds", name, settings["worlds_robots"], b)
+             for b in settings["worlds"] for name in names]
+    return jobs
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.child is not None:
@@ -706,23 +1081,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = resolve_settings(args)
     report: dict[str, Any] = {"machine": machine_info(), "settings": settings,
                               "results": [], "peers_skipped": {}, "ratios": []}
-    jobs = [("face", face, n) for n in settings["sizes"] for face in settings["faces"]]
-    if settings["peers"]:
-        status = peer_status()
-        report["peers_skipped"] = {p: why for p, why in status.items() if why}
-        peer_sizes = [n for n in settings["sizes"] if n <= settings["peer_max_n"]]
-        jobs += [("peer", p, n) for n in peer_sizes for p in PEERS if status[p] is None]
+    jobs = plan_jobs(settings, report)
     start = time.perf_counter()
-    for k, (kind, name, n) in enumerate(jobs, 1):
+    for k, (kind, name, n, worlds) in enumerate(jobs, 1):
         t = time.perf_counter()
-        rec = run_child(kind, name, n, settings)
+        rec = run_child(kind, name, n, settings, worlds)
         report["results"].append(rec)
         shown = rec.get("error") or (f"{rec['agent_steps_per_s']:,.0f} agent-steps/s, "
                                      f"{rec['step_ms']:.3g} ms/step, "
                                      f"{rec['peak_rss_mb']:.0f} MB")
-        print(f"[{k}/{len(jobs)}] {name} N={n}: {shown} ({time.perf_counter() - t:.1f} s)",
+        where = f"N={n}" if worlds is None else f"B={worlds} x N={n}"
+        print(f"[{k}/{len(jobs)}] {name} {where}: {shown} ({time.perf_counter() - t:.1f} s)",
               file=sys.stderr, flush=True)
     report["ratios"] = ratios(report["results"])
+    report["worlds_ratios"] = worlds_ratios(report["results"])
+    report["worlds_targets"] = worlds_targets(report["results"])
     report["machine"]["load_average_end"] = (list(os.getloadavg())
                                              if hasattr(os, "getloadavg") else None)
     report["wall_s"] = time.perf_counter() - start
