@@ -57,7 +57,9 @@ thread). Episodes last ``--worlds-max-cycles`` (100) steps and every face resets
 worlds as they end, inside the timing (VMAS by ``reset()``, or ``reset_at`` per world, as
 its users do), so that a window of 100 steps holds one episode end of every world; these
 windows are never cut. Figures are agent-steps/s (robots or groups of all worlds times
-steps/s), robot-steps/s and world-steps/s; records of kind ``"worlds"`` in the JSON. The
+steps/s), robot-steps/s and world-steps/s, from the wall time; the child's CPU time per
+step (``cpu_step_ms``, every case) is beside it, less inflated by a busy machine; records
+of kind ``"worlds"`` in the JSON. The
 B values run one after another, all faces of one B side by side. Alone, ``--worlds``
 runs only this axis (add ``--sizes`` or ``--faces`` for the sizes axis too).
 
@@ -560,10 +562,12 @@ def _run_case(spec: dict[str, Any]) -> dict[str, Any]:
         fit = int(max_window / max(estimate, 1e-9))
         window = max(min(MIN_WINDOW_STEPS, window), min(window, fit))
     before = case.counts()
-    windows = []
+    windows, cpu_windows = [], []
     for _ in range(repeats):
+        cpu = time.process_time()
         steps, elapsed = run(window)
         windows.append(elapsed / steps)
+        cpu_windows.append((time.process_time() - cpu) / steps)
     counts = {k: v - before.get(k, 0) for k, v in case.counts().items()}
     step_s = statistics.median(windows)
     peak_mb, hwm_mb = _rss_mb()
@@ -575,6 +579,10 @@ def _run_case(spec: dict[str, Any]) -> dict[str, Any]:
         "robot_steps_per_s": None if robots is None else robots / step_s,
         "step_ms": step_s * 1e3,
         "step_ms_windows": [w * 1e3 for w in windows],
+        # this process's CPU time per step (a busy machine inflates the wall time, far
+        # less this); any reset excluded from the wall time is in it
+        "cpu_step_ms": statistics.median(cpu_windows) * 1e3,
+        "cpu_step_ms_windows": [w * 1e3 for w in cpu_windows],
         "agent_steps_per_s_windows": [case.agents_per_step / w for w in windows],
         "steps_per_window": window,
         "warmup_steps": warm_steps,
@@ -997,6 +1005,10 @@ def worlds_targets(records: Sequence[dict]) -> list[dict[str, Any]]:
     return out
 
 
+def _fmt_cpu(r: dict) -> str:
+    return "—" if r.get("cpu_step_ms") is None else _fmt_ms(r["cpu_step_ms"])
+
+
 def _fmt_x(x: float) -> str:
     return f"{x:,.1f}x" if x >= 10 else f"{x:.2f}x"
 
@@ -1013,13 +1025,14 @@ def render_worlds_tables(report: dict[str, Any]) -> str:
         f"windows after {s.get('worlds_warmup', '?')} warm-up steps; medians.",
         "",
         "| face | worlds | agents/world | agent-steps/s | robot-steps/s | step ms "
-        "[windows' min, max] | us per robot-step | worlds reset (steps) | over VMAS |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---|",
+        "[windows' min, max] | CPU ms | us per robot-step | worlds reset (steps) "
+        "| over VMAS |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for r in rows:
         if "error" in r:
             lines.append(f"| {r['name']} | {r.get('worlds', '')} | | error: {r['error']} "
-                         "| | | | | |")
+                         "| | | | | | |")
             continue
         per_robot = r["step_ms"] * 1e3 / (r["worlds"] * r["n"])
         vs = ratio.get((r["name"], r["worlds"]))
@@ -1028,7 +1041,7 @@ def render_worlds_tables(report: dict[str, Any]) -> str:
         lines.append(
             f"| {r['name']} | {r['worlds']:,} | {r['agents_per_world']} "
             f"| {_fmt_rate(r['agent_steps_per_s'])} | {_fmt_rate(r['robot_steps_per_s'])} "
-            f"| {_fmt_windows(r)} | {_fmt_ms(per_robot)} "
+            f"| {_fmt_windows(r)} | {_fmt_cpu(r)} | {_fmt_ms(per_robot)} "
             f"| {r.get('worlds_reset', 0):,} ({r['auto_reset_steps']}) | {over} |")
     targets = report.get("worlds_targets", [])
     if targets:

@@ -3,7 +3,8 @@
 Steps ``BatchedSwarmEnv`` (``headon``, slide contacts, holonomic robots, auto-reset, random
 actions drawn afresh each step, as ``benchmarks/speed.py``'s worlds axis does) with the
 simulation's stages wrapped in timers, and prints the exclusive time of each stage per
-step (a stage's time without the stages it calls), with its share of the step::
+step (a stage's CPU time without the stages it calls), with its share of the step's CPU
+time::
 
     python benchmarks/step_breakdown.py --worlds 64 --control robots,groups
 
@@ -47,7 +48,9 @@ STAGES: tuple[str, ...] = ("pymunk", "world", "neighbour list", "control", "over
 
 
 class StageTimer:
-    """Exclusive wall time per stage of wrapped calls (nested calls are subtracted)."""
+    """Exclusive CPU time (this thread's) per stage of wrapped calls, nested calls
+    subtracted: on a busy machine the wall time of a stage holds whatever else ran while
+    it waited, its CPU time far less."""
 
     def __init__(self) -> None:
         self.total: dict[str, float] = defaultdict(float)
@@ -60,7 +63,7 @@ class StageTimer:
         if isinstance(owner, type):
             owner = next(k for k in owner.__mro__ if attr in k.__dict__)
         original = owner.__dict__[attr]
-        inner, total, perf = self._inner, self.total, time.perf_counter
+        inner, total, perf = self._inner, self.total, time.thread_time
 
         def timed(*args: Any, **kwargs: Any) -> Any:
             inner.append(0.0)
@@ -128,16 +131,16 @@ def breakdown(control: str, worlds: int, n_robots: int, steps: int, warmup: int,
     if timed:
         instrument(timer, env)
     try:
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.thread_time()
         for _ in range(steps):
             env.step(draw())
-        wall = time.perf_counter() - start
+        wall, cpu = time.perf_counter() - start, time.thread_time() - cpu
     finally:
         timer.restore()
     per_step = 1e3 / max(steps, 1)
     stages = {s: timer.total.get(s, 0.0) * per_step for s in STAGES}
-    return {"control": control, "worlds": worlds, "step_ms": wall * per_step,
-            "stages_ms": stages}
+    return {"control": control, "worlds": worlds, "step_ms": cpu * per_step,
+            "wall_step_ms": wall * per_step, "stages_ms": stages}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -166,8 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.plain:
         return 0
     print(f"headon, {args.worlds} worlds of {args.n_robots} robots, episodes of "
-          f"{args.max_cycles} steps, {args.steps} steps after {args.warmup}; ms per step "
-          "(share of the step)")
+          f"{args.max_cycles} steps, {args.steps} steps after {args.warmup}; CPU ms per "
+          "step (share of the step's CPU time)")
     print("| stage | " + " | ".join(f"{r['control']} track" for r in results) + " |")
     print("|---|" + "---:|" * len(results))
     for stage in STAGES:
@@ -178,7 +181,9 @@ def main(argv: list[str] | None = None) -> int:
     print("| actions' draw, timers | " + " | ".join(
         f"{x:.3f} ({x / r['step_ms']:.0%})" for x, r in zip(rest, results, strict=True))
         + " |")
-    print("| **step** | " + " | ".join(f"**{r['step_ms']:.3f}**" for r in results) + " |")
+    print("| **step (CPU)** | " + " | ".join(f"**{r['step_ms']:.3f}**" for r in results)
+          + " |")
+    print("| step (wall) | " + " | ".join(f"{r['wall_step_ms']:.3f}" for r in results) + " |")
     return 0
 
 

@@ -158,8 +158,8 @@ TINY_WORLDS = ["--worlds-robots", "4", "--worlds-max-cycles", "2", "--steps", "3
 def _check_worlds_record(r, name, worlds, n=4):
     assert "error" not in r, r
     assert (r["kind"], r["name"], r["worlds"], r["n"]) == ("worlds", name, worlds, n)
-    for key in ("agent_steps_per_s", "world_steps_per_s", "step_ms", "reset_s",
-                "peak_rss_mb"):
+    for key in ("agent_steps_per_s", "world_steps_per_s", "step_ms", "cpu_step_ms",
+                "reset_s", "peak_rss_mb"):
         assert _positive(r[key]), (name, key, r[key])
     assert len(r["step_ms_windows"]) == 2 and r["steps_per_window"] == 3
     assert r["world_steps_per_s"] == pytest.approx(r["agent_steps_per_s"]
@@ -187,7 +187,7 @@ def test_worlds_axis_alone_runs_the_batched_faces(tmp_path):
     assert report["worlds_targets"] == [] and report["worlds_ratios"] == []
     assert "| robot-steps/s (median) |" not in proc.stdout   # no sizes axis
     rows = [ln for ln in proc.stdout.splitlines() if ln.startswith("| batched_")]
-    assert len(rows) == 2 and all(ln.count("|") == 10 for ln in rows)
+    assert len(rows) == 2 and all(ln.count("|") == 11 for ln in rows)
 
 
 @pytest.mark.parametrize("name", ["batched_robots", "vec_groups", speed.VMAS_WORLDS])
@@ -256,7 +256,7 @@ def test_worlds_targets_are_reported_not_enforced():
               "settings": {"faces": [], "worlds_robots": 20, "worlds_max_cycles": 100,
                            "worlds_steps": 100, "worlds_repeats": 3, "worlds_warmup": 10}}
     table = speed.render_tables(report)
-    assert "| batched_robots | 64 | 20 | 640,000 | 640,000 | 2 [2, 2] | 1.56 |" in table
+    assert "| batched_robots | 64 | 20 | 640,000 | 640,000 | 2 [2, 2] | — | 1.56 |" in table
     assert "| robot-steps/s at 64 worlds | batched_robots | 64 | 640,000 | >= 400,000 | met |" \
         in table
     assert "| cost per robot at 256 worlds over 64 | batched_robots | 256 | 1.25x | <= 1.30x " \
