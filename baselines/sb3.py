@@ -23,10 +23,14 @@ PPO hyperparameters (``PPO_DEFAULTS``; override any with ``ppo_kwargs``)
 ==================  ===========  ===========  ==========================================
 parameter           groups       robots       why
 ==================  ===========  ===========  ==========================================
-n_worlds            8            2            16 / 40 slots (2 groups or 20 robots each)
-n_steps             256          128          4096 / 5120 samples per rollout
-batch_size          256          512          16 / 10 minibatches per epoch
-n_epochs            10           5            robots: many correlated samples per world
+n_worlds            64           32           128 / 640 slots (2 groups or 20 robots
+                                              each): the batched sim's cost per world
+                                              falls with the number of worlds
+n_steps             128          64           16,384 / 40,960 samples per rollout
+batch_size          2048         4096         8 / 10 minibatches per epoch: a large
+                                              batch amortises torch's fixed cost per
+                                              update (1 thread)
+n_epochs            5            5            few passes over many samples
 learning_rate       3e-4         3e-4         SB3 / PPO default
 gamma               0.99         0.99         horizon ~100 steps = 5 s at dt 0.05: a
                                               swerve pays off within seconds
@@ -72,10 +76,10 @@ __all__ = [
 
 #: PPO hyperparameters per control mode (see the module docstring), plus ``n_worlds``.
 PPO_DEFAULTS: dict[str, dict[str, Any]] = {
-    "groups": {"n_worlds": 8, "n_steps": 256, "batch_size": 256, "n_epochs": 10,
+    "groups": {"n_worlds": 64, "n_steps": 128, "batch_size": 2048, "n_epochs": 5,
                "learning_rate": 3e-4, "gamma": 0.99, "gae_lambda": 0.95,
                "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5},
-    "robots": {"n_worlds": 2, "n_steps": 128, "batch_size": 512, "n_epochs": 5,
+    "robots": {"n_worlds": 32, "n_steps": 64, "batch_size": 4096, "n_epochs": 5,
                "learning_rate": 3e-4, "gamma": 0.99, "gae_lambda": 0.95,
                "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5},
 }

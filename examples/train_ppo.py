@@ -23,6 +23,11 @@ Prints training throughput (agent-steps per second) and a table of the episode m
 checkpoint; censored episodes count at the horizon), success rate, collisions, ellipse
 overlap and the mean per-agent episode reward. Writes the checkpoint and a JSON file of
 every episode record to ``--out``.
+
+One training seed is one draw from a wide distribution, and PPO's floating-point
+arithmetic differs across machines: ``examples/train_sweep.py`` trains several seeds and
+reports intervals over them; ``examples/ppo_throughput.py`` compares the speed of
+settings side by side.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -136,12 +142,16 @@ def main(argv: Sequence[str] | None = None) -> dict[str, list[dict[str, Any]]]:
     n_worlds = args.n_worlds or PPO_DEFAULTS[args.control]["n_worlds"]
     print(f"training PPO on {args.scenario} ({args.control}, {kwargs}) for "
           f"{args.timesteps} agent-steps, seed {args.seed}, {n_worlds} worlds")
-    t0 = time.perf_counter()
+    load = os.getloadavg()[0]
+    t0, c0 = time.perf_counter(), time.process_time()
     model = train_ppo(args.scenario, args.control, total_timesteps=args.timesteps,
                       seed=args.seed, n_worlds=n_worlds, verbose=args.verbose, **kwargs)
-    elapsed = time.perf_counter() - t0
+    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+    # the machine may be shared: the CPU-second rate is what one free core would give
     print(f"trained {model.num_timesteps} agent-steps in {elapsed:.1f} s: "
-          f"{model.num_timesteps / elapsed:.0f} agent-steps/s")
+          f"{model.num_timesteps / elapsed:.0f} agent-steps/s "
+          f"({model.num_timesteps / cpu:.0f} per CPU-second; load average "
+          f"{load:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
 
     args.out.mkdir(parents=True, exist_ok=True)
     stem = f"ppo_{args.scenario}_{args.control}_n{args.n_robots}_s{args.seed}"
@@ -168,7 +178,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, list[dict[str, Any]]]:
     record_path = args.out / f"{stem}_eval.json"
     record_path.write_text(json.dumps({
         "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
-        "train_seconds": elapsed, "agent_steps_per_second": model.num_timesteps / elapsed,
+        "train_seconds": elapsed, "train_cpu_seconds": cpu,
+        "agent_steps_per_second": model.num_timesteps / elapsed,
         "episodes": results}, indent=1, default=float))
     print(f"\nepisode records: {record_path}")
     return results

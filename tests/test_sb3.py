@@ -152,3 +152,88 @@ def test_loader_refuses_missing_paths(groups_model, tmp_path):
     save(groups_model, tmp_path / "ckpt.zip")
     with pytest.raises(FileNotFoundError):
         load(tmp_path / "ckpt")
+
+
+# ------------------------------------------------------------------ the seed sweep
+def _example(name: str):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def sweep():
+    return _example("train_sweep")
+
+
+def test_sweep_parses_seed_lists(sweep):
+    assert sweep.parse_seeds("0-4") == [0, 1, 2, 3, 4]
+    assert sweep.parse_seeds("7, 1-2") == [7, 1, 2]
+    for bad, match in (("a", "'a'"), ("3-1", "3-1"), ("1,1", "twice"), ("-2", "-2")):
+        with pytest.raises(ValueError, match=match):
+            sweep.parse_seeds(bad)
+
+
+def test_sweep_statistics(sweep):
+    # IQM of five per-seed values: the mean of the middle three
+    s = sweep.over_seeds([5.0, 1.0, 100.0, 3.0, 4.0])
+    assert s["iqm"] == pytest.approx((3.0 + 4.0 + 5.0) / 3)
+    assert s["n"] == 5 and s["min"] == 1.0 and s["max"] == 100.0
+    lo, hi = s["iqm_ci"]
+    assert 1.0 <= lo <= s["iqm"] <= hi <= 100.0
+    assert sweep.verdict([2.0, 3.0], 1.0, higher_is_better=True) == "better"
+    assert sweep.verdict([2.0, 3.0], 1.0, higher_is_better=False) == "worse"
+    assert sweep.verdict([2.0, 3.0], 2.5, higher_is_better=True) == "not resolved"
+    assert sweep.verdict([float("nan")] * 2, 2.5, higher_is_better=True) == "not resolved"
+    episodes = [{"t": t, "reward_per_agent": r, "paper_time": 10.0 * t,
+                 "intergroup_collisions": float("nan")}
+                for t, r in ((1, 1.0), (4, 3.0), (6, 5.0), (9, 7.0), (10, 9.0))]
+    c = sweep.curve(episodes, total=10, points=2)
+    assert c["t"] == [2.5, 7.5]
+    assert c["reward_per_agent"] == [2.0, 7.0]  # [0, 5): t 1, 4; [5, 10]: t 6, 9, 10
+    assert c["paper_time"] == pytest.approx([25.0, 250.0 / 3])
+    assert all(np.isnan(c["intergroup_collisions"]))
+
+
+def test_sweep_writes_runs_summary_and_plot(sweep, tmp_path, capsys):
+    import json
+
+    out = tmp_path / "out"
+    result = sweep.main(["--control", "groups", "--seeds", "0-1", "--timesteps", "256",
+                         "--n-robots", "4", "--max-cycles", "40", "--n-worlds", "1",
+                         "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1",
+                         "--eval-seeds", "2", "--curve-points", "2", "--out", str(out),
+                         "--checkpoints", str(tmp_path / "ck")])
+    data = json.loads((out / "sweep_headon_groups.json").read_text())
+    assert (out / "curves_headon_groups.png").stat().st_size > 0
+    assert [r["seed"] for r in data["runs"]] == [0, 1]
+    assert data["eval_seeds"] == [10000, 10001]
+    assert data["ppo_settings"]["n_steps"] == 32 and data["ppo_settings"]["n_worlds"] == 1
+    for run in data["runs"]:
+        assert [e["seed"] for e in run["episodes"]] == [10000, 10001]
+        assert run["agent_steps"] >= 256 and (tmp_path / "ck").exists()
+        assert run["n_training_episodes"] >= 2  # 128 world steps, 40-step episodes
+        assert len(run["curve"]["t"]) == 2
+    assert set(data["scripted"]) == {"hierarchical (eq. 5-7)", "straight groups"}
+    # the summary is the IQM over seeds of each seed's held-out mean, from the records
+    per_seed = [np.mean([e["paper_time"] for e in r["episodes"]]) for r in data["runs"]]
+    summary = data["summary"]["paper_time"]
+    assert summary["ppo"]["iqm"] == pytest.approx(np.mean(per_seed))  # n=2: nothing cut
+    straight = [e["reward_per_agent"] for e in data["scripted"]["straight groups"]]
+    assert summary["scripted"]["straight groups"]["n"] == 2
+    assert data["summary"]["reward_per_agent"]["scripted"]["straight groups"]["mean"] == \
+        pytest.approx(np.mean(straight))
+    band = data["curves"]["reward_per_agent"]
+    for b in range(2):
+        seeds = [r["curve"]["reward_per_agent"][b] for r in data["runs"]]
+        seeds = [v for v in seeds if v is not None]
+        if seeds:
+            assert band["mean"][b] == pytest.approx(np.mean(seeds))
+    assert data["machine"]["torch"] == torch.__version__
+    assert "PPO IQM" in capsys.readouterr().out
+    assert result["summary"].keys() == data["summary"].keys()

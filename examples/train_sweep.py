@@ -1,0 +1,416 @@
+"""Train PPO over several training seeds and report the results as distributions.
+
+For each training seed, ``baselines.sb3.train_ppo`` trains one policy shared by every
+group (``--control groups``) or robot (``--control robots``) of ``--n-worlds`` worlds;
+the learning curve is read from the training episodes (the stochastic policy on the
+training worlds), and the final checkpoint is evaluated, deterministically, on the same
+held-out seeds (10000-10009 by default) as the scripted controllers:
+
+- groups: ``HierarchicalPolicy`` (the paper's group level, eq. (5)-(7)) and
+  ``StraightGroupPolicy``;
+- robots: ``HierarchicalPolicy`` (eq. (4)), ``LocalRepulsionPolicy`` and, with the
+  ``orca`` extra installed, ``ORCAPolicy``.
+
+A PPO metric is summarised over training seeds: each seed's mean over the held-out
+episodes, then the interquartile mean (IQM) of those per-seed values and its 95 %
+percentile-bootstrap interval (``swarm_envs.leaderboard.statistics``, resampling the
+training seeds). A scripted controller has one value per held-out episode; its mean is
+reported with a bootstrap interval over the episodes. ``verdict`` says whether PPO's IQM
+interval lies above, below or across the scripted controller's mean on the same seeds.
+
+    python examples/train_sweep.py --control groups --seeds 0-4 --timesteps 500000
+    python examples/train_sweep.py --control robots --seeds 0-4 --timesteps 1000000
+
+Writes ``sweep_<scenario>_<control>.json`` (arguments, machine and versions, every run:
+throughput, learning curve, held-out episode records; the scripted episodes; the
+summary) and ``curves_<scenario>_<control>.png`` (reward per agent, paper_time and
+inter-group contacts against agent-steps: mean over seeds with a 95 % bootstrap band,
+the scripted controllers' held-out means as lines) to ``--out``; checkpoints go to
+``--checkpoints``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from baselines import scripted
+from baselines.sb3 import PPO_DEFAULTS, SB3Policy, evaluate, save, train_ppo
+from swarm_envs.env import parallel_env
+from swarm_envs.leaderboard.canonical import json_safe
+from swarm_envs.leaderboard.statistics import bootstrap_ci, iqm
+
+#: Metrics summarised over training seeds: (episode record key, label, higher is better).
+METRICS: tuple[tuple[str, str, bool], ...] = (
+    ("reward_per_agent", "reward / agent", True),
+    ("paper_time", "paper_time", False),
+    ("success_rate", "success", True),
+    ("collisions", "collisions", False),
+    ("intergroup_collisions", "inter-group contacts", False),
+    ("overlap_integral", "overlap (m^2 s)", False),
+)
+
+#: Learning-curve quantities (training episodes), in the plot's panel order.
+CURVE_KEYS: tuple[tuple[str, str], ...] = (
+    ("reward_per_agent", "episode reward / agent"),
+    ("paper_time", "paper_time (iterations)"),
+    ("intergroup_collisions", "inter-group contacts"),
+)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,3,7"`` -> [0, 3, 7]; ranges and lists mix."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        lo, sep, hi = part.partition("-")
+        try:
+            chunk = list(range(int(lo), int(hi) + 1)) if sep else [int(part)]
+        except ValueError:
+            raise ValueError(f"--seeds: {part!r} is not an integer or a range a-b") from None
+        if not chunk or min(chunk) < 0:
+            raise ValueError(f"--seeds: {part!r} names no non-negative seed")
+        seeds.extend(chunk)
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds: {text!r} names a seed twice")
+    return seeds
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The command line."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--control", default="groups", choices=("groups", "robots"))
+    p.add_argument("--scenario", default="headon", help="registered scenario name")
+    p.add_argument("--seeds", default="0-4", help="training seeds: a-b ranges and lists")
+    p.add_argument("--timesteps", type=int, default=500_000, help="agent-steps per seed")
+    p.add_argument("--n-robots", type=int, default=20, help="robots per world")
+    p.add_argument("--max-cycles", type=int, default=None,
+                   help="episode step limit (scenario default)")
+    p.add_argument("--n-worlds", type=int, default=None,
+                   help="worlds side by side (default: PPO_DEFAULTS of the control)")
+    for name in ("n_steps", "batch_size", "n_epochs"):
+        p.add_argument(f"--{name.replace('_', '-')}", type=int, default=None,
+                       help=f"PPO {name} (default: PPO_DEFAULTS of the control)")
+    p.add_argument("--eval-seeds", type=int, default=10, help="held-out episodes")
+    p.add_argument("--eval-seed-start", type=int, default=10_000,
+                   help="first held-out seed")
+    p.add_argument("--curve-points", type=int, default=10,
+                   help="learning-curve bins over the training budget")
+    p.add_argument("--no-orca", action="store_true", help="skip ORCA on the robots track")
+    p.add_argument("--out", type=Path, default=Path("docs/results/training"),
+                   help="directory of the JSON and the plot")
+    p.add_argument("--checkpoints", type=Path, default=Path("runs/sweep"),
+                   help="directory of the checkpoints")
+    args = p.parse_args(argv)
+    for name in ("timesteps", "n_robots", "eval_seeds", "curve_points", "n_worlds",
+                 "n_steps", "batch_size", "n_epochs"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1")
+    try:
+        args.seed_list = parse_seeds(args.seeds)
+    except ValueError as e:
+        p.error(str(e))
+    return args
+
+
+class EpisodeLog(BaseCallback):
+    """Records every training episode as it ends: the agent-step count, the mean return
+    of the world's slots (VecMonitor's, before reward normalisation) and the world's
+    episode metrics."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.episodes: list[dict[str, float]] = []
+        self._per_world = 1
+
+    def _on_training_start(self) -> None:
+        env = self.training_env
+        while hasattr(env, "venv"):
+            env = env.venv
+        self._per_world = int(env.agents_per_world)
+
+    def _on_step(self) -> bool:
+        dones = self.locals["dones"]
+        if not dones.any():
+            return True
+        infos = self.locals["infos"]
+        a = self._per_world
+        for w in np.unique(np.flatnonzero(dones) // a).tolist():
+            slots = infos[w * a:(w + 1) * a]
+            metrics = slots[0]["episode_metrics"]
+            self.episodes.append({
+                "t": int(self.num_timesteps),
+                "reward_per_agent": float(np.mean([s["episode"]["r"] for s in slots])),
+                **{k: _num(metrics.get(k)) for k, _ in CURVE_KEYS[1:]},
+            })
+        return True
+
+
+def _num(value: Any) -> float:
+    return math.nan if value is None else float(value)
+
+
+def curve(episodes: list[dict[str, float]], total: int, points: int) -> dict[str, Any]:
+    """Means of the training episodes in ``points`` equal bins of agent-steps.
+
+    Returns ``{"t": bin centres, key: per-bin means}`` (NaN in a bin without episodes).
+    """
+    edges = np.linspace(0, total, points + 1)
+    t = np.array([e["t"] for e in episodes], dtype=np.float64)
+    idx = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, points - 1)
+    out: dict[str, Any] = {"t": ((edges[:-1] + edges[1:]) / 2).tolist()}
+    for key, _ in CURVE_KEYS:
+        v = np.array([e[key] for e in episodes], dtype=np.float64)
+        out[key] = [float(np.nanmean(v[idx == b])) if np.isfinite(v[idx == b]).any()
+                    else math.nan for b in range(points)]
+    return out
+
+
+def episode_mean(records: list[dict[str, Any]], key: str) -> float:
+    """Mean of ``key`` over episode records, ignoring undefined (None or NaN) values."""
+    v = [float(r[key]) for r in records if r.get(key) is not None]
+    v = [x for x in v if math.isfinite(x)]
+    return float(np.mean(v)) if v else math.nan
+
+
+def over_seeds(values: Sequence[float]) -> dict[str, Any]:
+    """IQM, its 95 % bootstrap interval, mean, min and max of per-seed values."""
+    x = [v for v in values if math.isfinite(v)]
+    if not x:
+        return {"n": 0, "iqm": math.nan, "iqm_ci": [math.nan, math.nan], "mean": math.nan,
+                "min": math.nan, "max": math.nan}
+    return {"n": len(x), "iqm": iqm(x), "iqm_ci": list(bootstrap_ci(x, "iqm")),
+            "mean": float(np.mean(x)), "min": min(x), "max": max(x)}
+
+
+def over_episodes(records: list[dict[str, Any]], key: str) -> dict[str, Any]:
+    """Mean and its 95 % bootstrap interval over episodes."""
+    x = [float(r[key]) for r in records if r.get(key) is not None]
+    x = [v for v in x if math.isfinite(v)]
+    if not x:
+        return {"n": 0, "mean": math.nan, "mean_ci": [math.nan, math.nan]}
+    return {"n": len(x), "mean": float(np.mean(x)), "mean_ci": list(bootstrap_ci(x, "mean"))}
+
+
+def verdict(interval: Sequence[float], value: float, higher_is_better: bool) -> str:
+    """``"better"`` / ``"worse"`` when the whole interval lies on one side of ``value``,
+    else ``"not resolved"``."""
+    lo, hi = interval
+    if not (math.isfinite(lo) and math.isfinite(hi) and math.isfinite(value)):
+        return "not resolved"
+    if lo > value:
+        return "better" if higher_is_better else "worse"
+    if hi < value:
+        return "worse" if higher_is_better else "better"
+    return "not resolved"
+
+
+def curve_band(runs: list[dict[str, Any]], key: str) -> dict[str, list[float]]:
+    """Per bin over seeds: the mean and the 95 % bootstrap interval of the mean."""
+    rows = np.array([r["curve"][key] for r in runs], dtype=np.float64)
+    mean, lo, hi = [], [], []
+    for col in rows.T:
+        x = col[np.isfinite(col)]
+        mean.append(float(x.mean()) if x.size else math.nan)
+        a, b = bootstrap_ci(x, "mean") if x.size >= 2 else (math.nan, math.nan)
+        lo.append(a)
+        hi.append(b)
+    return {"mean": mean, "lo": lo, "hi": hi}
+
+
+def scripted_policies(control: str, scenario: str, env_kwargs: dict[str, Any],
+                      orca: bool) -> list[tuple[str, Any]]:
+    """The scripted controllers evaluated next to PPO."""
+    if control == "groups":
+        return [("hierarchical (eq. 5-7)", scripted.HierarchicalPolicy(scenario, **env_kwargs)),
+                ("straight groups", scripted.StraightGroupPolicy(scenario, **env_kwargs))]
+    out: list[tuple[str, Any]] = [
+        ("hierarchical (eq. 4)", scripted.HierarchicalPolicy(scenario, **env_kwargs)),
+        ("local repulsion", scripted.LocalRepulsionPolicy(scenario, **env_kwargs))]
+    if orca:
+        try:
+            from baselines.orca import ORCAPolicy
+            out.append(("ORCA", ORCAPolicy.for_env(parallel_env(scenario, control,
+                                                                **env_kwargs))))
+        except ImportError as e:
+            print(f"ORCA skipped: {e}")
+    return out
+
+
+def machine() -> dict[str, Any]:
+    """The machine, the versions and the commit the sweep ran on."""
+    import pymunk
+    import scipy
+    import stable_baselines3
+    import torch
+
+    import swarm_envs
+
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f
+                       if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                                check=True, cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = None
+    return {"platform": platform.platform(), "cpu": cpu, "cpu_count": os.cpu_count(),
+            "python": sys.version.split()[0], "numpy": np.__version__,
+            "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
+            "stable_baselines3": stable_baselines3.__version__, "pymunk": pymunk.version,
+            "scipy": scipy.__version__, "swarm_envs": swarm_envs.__version__,
+            "commit": commit}
+
+
+def ppo_overrides(args: argparse.Namespace) -> dict[str, int]:
+    """The PPO settings given on the command line."""
+    return {k: getattr(args, k) for k in ("n_steps", "batch_size", "n_epochs")
+            if getattr(args, k) is not None}
+
+
+def train_one(args: argparse.Namespace, seed: int, env_kwargs: dict[str, Any],
+              eval_seeds: list[int]) -> dict[str, Any]:
+    """Train one seed, save its checkpoint, evaluate it on the held-out seeds."""
+    log = EpisodeLog()
+    load0 = os.getloadavg()[0]
+    t0, c0 = time.perf_counter(), time.process_time()
+    model = train_ppo(args.scenario, args.control, total_timesteps=args.timesteps, seed=seed,
+                      n_worlds=args.n_worlds, ppo_kwargs=ppo_overrides(args), callback=log,
+                      **env_kwargs)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    steps = int(model.num_timesteps)
+    path = save(model, args.checkpoints / f"ppo_{args.scenario}_{args.control}_"
+                f"n{args.n_robots}_s{seed}.zip")
+    t1 = time.perf_counter()
+    records = evaluate(SB3Policy(model), args.scenario, args.control, eval_seeds, **env_kwargs)
+    run = {"seed": seed, "agent_steps": steps, "train_seconds": wall, "train_cpu_seconds": cpu,
+           "agent_steps_per_second": steps / wall, "agent_steps_per_cpu_second": steps / cpu,
+           "load_before": load0, "load_after": os.getloadavg()[0],
+           "eval_seconds": time.perf_counter() - t1, "checkpoint": str(path),
+           "n_training_episodes": len(log.episodes),
+           "curve": curve(log.episodes, args.timesteps, args.curve_points),
+           "episodes": records}
+    print(f"seed {seed}: {steps} agent-steps in {wall:.0f} s ({steps / wall:.0f}/s wall, "
+          f"{steps / cpu:.0f}/CPU-s, load {load0:.1f}-{run['load_after']:.1f}); held-out "
+          + ", ".join(f"{k} {episode_mean(records, k):.2f}" for k, _, _ in METRICS[:2]))
+    return run
+
+
+def summarise(runs: list[dict[str, Any]],
+              baselines: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """Per metric: PPO over training seeds, each scripted controller over episodes, and
+    the verdict of PPO's IQM interval against each scripted mean."""
+    out: dict[str, Any] = {}
+    for key, _, higher in METRICS:
+        ppo = over_seeds([episode_mean(r["episodes"], key) for r in runs])
+        scripted_stats = {name: over_episodes(recs, key) for name, recs in baselines.items()}
+        out[key] = {"ppo": ppo, "scripted": scripted_stats,
+                    "verdict": {name: verdict(ppo["iqm_ci"], s["mean"], higher)
+                                for name, s in scripted_stats.items()}}
+    return out
+
+
+def table(summary: dict[str, Any]) -> str:
+    """A markdown table: PPO's IQM [95 % CI] over seeds, the scripted means [95 % CI]."""
+    names = list(next(iter(summary.values()))["scripted"])
+    lines = ["| metric | PPO IQM [95 % CI] | " + " | ".join(names) + " |",
+             "|---" * (len(names) + 2) + "|"]
+    for key, label, _ in METRICS:
+        s = summary[key]
+        p = s["ppo"]
+        cells = [f"{p['iqm']:.2f} [{p['iqm_ci'][0]:.2f}, {p['iqm_ci'][1]:.2f}]"]
+        for name in names:
+            b = s["scripted"][name]
+            cells.append(f"{b['mean']:.2f} [{b['mean_ci'][0]:.2f}, {b['mean_ci'][1]:.2f}] "
+                         f"({s['verdict'][name]})")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def plot(result: dict[str, Any], path: Path) -> Path:
+    """Learning curves (mean and 95 % band over seeds) with the scripted means."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = result["runs"]
+    t = np.asarray(runs[0]["curve"]["t"])
+    fig, axes = plt.subplots(1, len(CURVE_KEYS), figsize=(4.2 * len(CURVE_KEYS), 3.4))
+    for ax, (key, label) in zip(axes, CURVE_KEYS, strict=True):
+        band = result["curves"][key]
+        ax.plot(t, band["mean"], color="C0", label=f"PPO (mean of {len(runs)} seeds)")
+        ax.fill_between(t, band["lo"], band["hi"], color="C0", alpha=0.25,
+                        label="95 % bootstrap band")
+        for i, (name, recs) in enumerate(result["scripted"].items(), start=1):
+            v = episode_mean(recs, key)
+            if math.isfinite(v):
+                ax.axhline(v, color=f"C{i}", ls="--", lw=1, label=f"{name} (held-out)")
+        ax.set_xlabel("agent-steps")
+        ax.set_title(label, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    a = result["args"]
+    fig.suptitle(f"PPO on {a['scenario']}, {a['control']} track, {a['n_robots']} robots: "
+                 "training episodes", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """Train every seed, evaluate, summarise, write the JSON and the plot."""
+    args = parse_args(argv)
+    env_kwargs: dict[str, Any] = {"n_robots": args.n_robots}
+    if args.max_cycles is not None:
+        env_kwargs["max_cycles"] = args.max_cycles
+    args.n_worlds = args.n_worlds or PPO_DEFAULTS[args.control]["n_worlds"]
+    eval_seeds = list(range(args.eval_seed_start, args.eval_seed_start + args.eval_seeds))
+    print(f"PPO sweep on {args.scenario} ({args.control}, {env_kwargs}): seeds "
+          f"{args.seed_list}, {args.timesteps} agent-steps each, {args.n_worlds} worlds; "
+          f"held-out seeds {eval_seeds[0]}..{eval_seeds[-1]}")
+    t0 = time.perf_counter()
+    baselines = {name: evaluate(policy, args.scenario, args.control, eval_seeds, **env_kwargs)
+                 for name, policy in scripted_policies(args.control, args.scenario,
+                                                       env_kwargs, not args.no_orca)}
+    print(f"scripted controllers evaluated in {time.perf_counter() - t0:.0f} s")
+    runs = [train_one(args, seed, env_kwargs, eval_seeds) for seed in args.seed_list]
+    result = {
+        "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
+        "ppo_settings": {**PPO_DEFAULTS[args.control], **ppo_overrides(args),
+                         "n_worlds": args.n_worlds},
+        "machine": machine(), "eval_seeds": eval_seeds, "runs": runs, "scripted": baselines,
+        "curves": {key: curve_band(runs, key) for key, _ in CURVE_KEYS},
+        "summary": summarise(runs, baselines),
+    }
+    print("\n" + table(result["summary"]))
+    stem = f"{args.scenario}_{args.control}"
+    args.out.mkdir(parents=True, exist_ok=True)
+    json_path = args.out / f"sweep_{stem}.json"
+    json_path.write_text(json.dumps(json_safe(result), indent=1) + "\n")
+    png = plot(result, args.out / f"curves_{stem}.png")
+    print(f"\nruns: {json_path}\ncurves: {png}")
+    return result
+
+
+if __name__ == "__main__":
+    main()
