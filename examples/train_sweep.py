@@ -114,6 +114,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help="directory of the JSON and the plot")
     p.add_argument("--checkpoints", type=Path, default=Path("runs/sweep"),
                    help="directory of the checkpoints")
+    p.add_argument("--replot", type=Path, default=None, metavar="JSON",
+                   help="only redraw the plot of a sweep's JSON (beside it)")
     args = p.parse_args(argv)
     for name in ("timesteps", "n_robots", "eval_seeds", "curve_points", "n_worlds",
                  "n_steps", "batch_size", "n_epochs"):
@@ -350,12 +352,13 @@ def plot(result: dict[str, Any], path: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     runs = result["runs"]
     t = np.asarray(runs[0]["curve"]["t"])
     fig, axes = plt.subplots(1, len(CURVE_KEYS), figsize=(4.2 * len(CURVE_KEYS), 3.4))
     for ax, (key, label) in zip(axes, CURVE_KEYS, strict=True):
-        band = result["curves"][key]
+        band = {k: np.asarray(v, dtype=np.float64) for k, v in result["curves"][key].items()}
         ax.plot(t, band["mean"], color="C0", label=f"PPO (mean of {len(runs)} seeds)")
         ax.fill_between(t, band["lo"], band["hi"], color="C0", alpha=0.25,
                         label="95 % bootstrap band")
@@ -364,6 +367,7 @@ def plot(result: dict[str, Any], path: Path) -> Path:
             if math.isfinite(v):
                 ax.axhline(v, color=f"C{i}", ls="--", lw=1, label=f"{name} (held-out)")
         ax.set_xlabel("agent-steps")
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1e3:g}k"))
         ax.set_title(label, fontsize=10)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
@@ -380,6 +384,12 @@ def plot(result: dict[str, Any], path: Path) -> Path:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Train every seed, evaluate, summarise, write the JSON and the plot."""
     args = parse_args(argv)
+    if args.replot is not None:
+        result = json.loads(args.replot.read_text())
+        a = result["args"]
+        png = plot(result, args.replot.parent / f"curves_{a['scenario']}_{a['control']}.png")
+        print(f"curves: {png}")
+        return result
     env_kwargs: dict[str, Any] = {"n_robots": args.n_robots}
     if args.max_cycles is not None:
         env_kwargs["max_cycles"] = args.max_cycles
