@@ -148,8 +148,9 @@ def train_ppo(
     normalize : observation and reward normalisation (``VecNormalize``).
     verbose, callback, device : as SB3's.
     torch_threads : if not None, ``torch.set_num_threads(torch_threads)`` (process-wide)
-        before training. The networks are tiny, so one thread is fastest; on this 2-core
-        machine two threads were 6x slower under load.
+        before training. The networks are tiny, so one thread is fastest; on a shared
+        2-core machine two threads were 7.8x slower (``examples/ppo_throughput.py``,
+        docs/results/training.md).
     **env_kwargs : ``SwarmEnv`` keyword arguments (``n_robots``, ``max_cycles``, ...).
 
     Returns
