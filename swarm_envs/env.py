@@ -666,9 +666,16 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         return np.clip(out, self.state_space.low, self.state_space.high, out=out)
 
     # ------------------------------------------------------------------- render
-    def render(self) -> np.ndarray | None:
+    def render(self, mode: str | None = None) -> np.ndarray | None:
         """Draw the current state with ``swarm_envs.render.Renderer``: an (H, W, 3) uint8
-        frame in ``"rgb_array"`` mode, a window in ``"human"`` mode (returns None)."""
+        frame in ``"rgb_array"`` mode, a window in ``"human"`` mode (returns None).
+
+        ``mode`` is accepted for wrappers that pass one (RLlib's PettingZoo wrappers call
+        ``render(self.render_mode)``, None unless set): None or the env's own
+        ``render_mode``; the mode is fixed when the env is built."""
+        if mode is not None and mode != self.render_mode:
+            raise ValueError(f"render(mode={mode!r}) on an env built with render_mode="
+                             f"{self.render_mode!r}; the mode is fixed at construction")
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; pass "
                                   "render_mode='rgb_array' or 'human' to the env")
