@@ -1,8 +1,9 @@
 """stable-baselines3 PPO through SuperSuit's PettingZoo-to-VecEnv route, with the one fix
 that route needs: SuperSuit's SB3 wrapper drops the truncation flags, so SB3 never sees
 ``TimeLimit.truncated`` and treats ``max_cycles`` as a real end (no bootstrap).
-``TruncatedSB3VecEnv`` takes SuperSuit's gymnasium-style vector env and sets it; it also takes SB3's ``seed()`` (which
-SuperSuit's wrapper forwards to a vector env without one: PPO(seed=...) fails).
+``TruncatedSB3VecEnv`` takes SuperSuit's gymnasium-style vector env and sets it; it also
+takes SB3's ``seed()`` (which SuperSuit's wrapper forwards to a vector env without one:
+``PPO(seed=...)`` fails).
 
     python examples/integrations/supersuit_sb3.py --steps 2048
     python examples/integrations/supersuit_sb3.py --steps 2048 --control both
