@@ -195,3 +195,8 @@ def test_rllib_wrapper_renders_through_render_mode() -> None:
     env = ParallelPettingZooEnv(swarm_envs.parallel_env("headon", "groups", n_robots=6,
                                                         render_mode="rgb_array"))
     assert env.render().ndim == 3
+
+
+def test_agilerl_ippo_trains() -> None:
+    pytest.importorskip("agilerl")
+    assert _example("agilerl_ippo").main(steps=200, learn_step=100)["env_steps"] >= 200
