@@ -200,3 +200,45 @@ def test_rllib_wrapper_renders_through_render_mode() -> None:
 def test_agilerl_ippo_trains() -> None:
     pytest.importorskip("agilerl")
     assert _example("agilerl_ippo").main(steps=200, learn_step=100)["env_steps"] >= 200
+
+
+def test_batched_torchrl_env_has_consistent_specs_and_partial_resets() -> None:
+    pytest.importorskip("torchrl")
+    from torchrl.envs.utils import check_env_specs
+
+    from swarm_envs.integrations.torchrl import SwarmTorchRLEnv
+
+    env = SwarmTorchRLEnv("headon", "both", n_worlds=3, n_robots=6, max_cycles=10)
+    env.set_seed(0)
+    check_env_specs(env)
+    td = env.rollout(25, break_when_any_done=False)
+    assert td["next", "robot", "reward"].shape == (3, 25, 6, 1)
+    done = td["next", "done"].squeeze(-1)
+    assert done[:, [9, 19]].all() and done.sum() == 6  # every world ends at max_cycles
+    assert env.core.sim.steps.tolist() == [5, 5, 5]  # restarted by TorchRL's "_reset"
+
+
+def test_batched_torchrl_env_steps_like_the_pettingzoo_env() -> None:
+    pytest.importorskip("torchrl")
+    import torch
+
+    from swarm_envs.integrations.torchrl import SwarmTorchRLEnv
+
+    env = SwarmTorchRLEnv("headon", "groups", n_worlds=1, n_robots=6, max_cycles=30)
+    plain = swarm_envs.parallel_env("headon", "groups", n_robots=6, max_cycles=30)
+    env.set_seed(7)
+    td = env.reset()
+    obs, _ = plain.reset(seed=7)
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        assert np.array_equal(td["group", "observation"][0].numpy(),
+                              np.stack([obs[a] for a in plain.possible_agents]))
+        actions = rng.uniform(-1, 1, (2, 2)).astype(np.float32)
+        td["group", "action"] = torch.from_numpy(actions)[None]
+        out = env.step(td)
+        obs, rewards, _, truncs, _ = plain.step(dict(zip(plain.possible_agents, actions,
+                                                         strict=True)))
+        assert np.allclose(out["next", "group", "reward"][0, :, 0].numpy(),
+                           [rewards[a] for a in plain.possible_agents])
+        td = out["next"]
+    assert td["truncated"].item() and all(truncs.values())

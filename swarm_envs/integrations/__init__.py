@@ -4,7 +4,7 @@
 with the same keys at reset and at every step: what TorchRL's ``PettingZooWrapper`` (and
 so BenchMARL) needs to build its info spec. The torch-dependent modules are imported only
 when named: ``swarm_envs.integrations.benchmarl`` (a BenchMARL ``TaskClass``) and
-``swarm_envs.integrations.torchrl`` (a batched TorchRL ``EnvBase``).
+``swarm_envs.integrations.torchrl`` (``SwarmTorchRLEnv``, many worlds as one TorchRL env).
 """
 
 from __future__ import annotations
