@@ -242,3 +242,13 @@ def test_batched_torchrl_env_steps_like_the_pettingzoo_env() -> None:
                            [rewards[a] for a in plain.possible_agents])
         td = out["next"]
     assert td["truncated"].item() and all(truncs.values())
+
+
+def test_the_integrations_package_imports_no_torch() -> None:
+    import subprocess
+
+    code = ("import sys, swarm_envs, swarm_envs.integrations; "
+            "print(sorted(m for m in ('torch', 'torchrl', 'benchmarl') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "[]"
