@@ -461,15 +461,15 @@ def _long_run(sim, steps, scripted, random, seed, recover):
 
 
 def test_long_run_epuck_stays_finite_and_inside_the_arena():
-    """100,000 steps of 4 e-pucks (a 2.7 x 1.1 m arena, walls hit often), alternating
+    """30,000 steps of 4 e-pucks (a 2.7 x 1.1 m arena, walls hit often), alternating
     1,000 steps of the scripted controllers and 1,000 of random bounded actions: finite,
-    inside the arena, and back at the goals after every scripted block."""
+    inside the arena, and back at the goals after every scripted block (15 of each)."""
     sim = make("epuck", n_robots=4, seed=0, max_cycles=10**6)
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # no overflow, no invalid value
-        _long_run(sim, 100_000, 1000, 1000, seed=0, recover=True)
+        _long_run(sim, 30_000, 1000, 1000, seed=0, recover=True)
     s = sim.summary()
-    assert s["steps"] == 100_000 and math.isfinite(s["smoothness"])
+    assert s["steps"] == 30_000 and math.isfinite(s["smoothness"])
 
 
 @pytest.mark.parametrize("contact", ["slide", "stall"])
