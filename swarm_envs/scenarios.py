@@ -49,6 +49,7 @@ __all__ = [
     "common_parameters",
     "make_scenario",
     "place_robots",
+    "start_sites",
     "register_scenario",
     "scenario_table",
 ]
@@ -581,15 +582,15 @@ def _hex_lattice(half_extent: np.ndarray, spacing: float) -> np.ndarray:
     return np.stack([x.ravel(), y.ravel()], axis=1)
 
 
-def place_robots(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
-    """Start positions (N, 2), group by group: normally distributed over each start area
-    (standard deviations ``scenario.spreads`` along and across the travel direction),
-    without overlaps, inside the arena and clear of obstacles.
+def start_sites(scenario: Scenario) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Where ``place_robots`` may put each group, which does not depend on the seed: per
+    group, the lattice sites of its start area (k, 2) inside the arena and clear of the
+    obstacles, and their log-weights under the group's start distribution (k,).
 
     Raises ValueError when a start area cannot hold its group.
     """
     r = scenario.robot_radius
-    jitter = max(0.0, (scenario.spacing - 2.0 * r) / 2.0 - 1e-6)
+    jitter = _jitter(scenario)
     xmin, ymin, xmax, ymax = scenario.arena
     out = []
     for g, size in enumerate(scenario.group_sizes):
@@ -611,10 +612,33 @@ def place_robots(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
             raise ValueError(
                 f"start_spread: the start area of group {g} holds {len(sites)} robots at "
                 f"spacing {scenario.spacing:.3g} m but the group has {size}")
+        out.append((sites, -0.5 * np.sum(z[inside] ** 2, axis=1)))
+    return out
+
+
+def _jitter(scenario: Scenario) -> float:
+    return max(0.0, (scenario.spacing - 2.0 * scenario.robot_radius) / 2.0 - 1e-6)
+
+
+def place_robots(scenario: Scenario, rng: np.random.Generator,
+                 sites: list[tuple[np.ndarray, np.ndarray]] | None = None) -> np.ndarray:
+    """Start positions (N, 2), group by group: normally distributed over each start area
+    (standard deviations ``scenario.spreads`` along and across the travel direction),
+    without overlaps, inside the arena and clear of obstacles.
+
+    ``sites`` is ``start_sites(scenario)``, computed here when not given (a caller that
+    places many episodes computes it once).
+
+    Raises ValueError when a start area cannot hold its group.
+    """
+    if sites is None:
+        sites = start_sites(scenario)
+    jitter = _jitter(scenario)
+    out = []
+    for size, (where, log_p) in zip(scenario.group_sizes.tolist(), sites, strict=True):
         # Gumbel top-k: a weighted sample without replacement, all at once
-        log_p = -0.5 * np.sum(z[inside] ** 2, axis=1)
-        keys = log_p + rng.gumbel(size=len(sites))
-        chosen = sites[np.argsort(-keys, kind="stable")[:size]]
+        keys = log_p + rng.gumbel(size=len(where))
+        chosen = where[np.argsort(-keys, kind="stable")[:size]]
         if jitter > 0:
             radius = jitter * np.sqrt(rng.uniform(size=size))
             phi = rng.uniform(0.0, 2.0 * np.pi, size=size)

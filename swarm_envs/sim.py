@@ -43,7 +43,13 @@ from swarm_envs import control, controllers, geometry, validation
 from swarm_envs.controllers import GROUP_CONTROLLERS, ROBOT_CONTROLLERS
 from swarm_envs.metrics import MetricsTracker, RobotEvents
 from swarm_envs.robots import make_robot_model
-from swarm_envs.scenarios import ABSTRACTION_MARGIN_RADII, Scenario, make_scenario, place_robots
+from swarm_envs.scenarios import (
+    ABSTRACTION_MARGIN_RADII,
+    Scenario,
+    make_scenario,
+    place_robots,
+    start_sites,
+)
 from swarm_envs.world import World, WorldStep
 
 __all__ = ["BYTES_PER_ROBOT", "GROUP_CONTROLLERS", "ROBOT_CONTROLLERS", "SimStep", "SwarmSim",
@@ -337,6 +343,8 @@ class SwarmSim:
         self._pairs_cache: tuple | None = None
         self._state = 0  # counts the states the sim has been in: the caches' key
         self._inside_cols: np.ndarray | None = None
+        # the start areas' lattice sites, per scenario (placement draws only the seeds')
+        self._sites: tuple[Scenario, list] | None = None
 
     # ------------------------------------------------------------------ state
     @property
@@ -401,7 +409,10 @@ class SwarmSim:
         else:
             seeds = [None if seed is None else check_seed(seed)]
         sc = self.scenario
-        positions = np.concatenate([place_robots(sc, np.random.default_rng(s))
+        if self._sites is None or self._sites[0] is not sc:
+            self._sites = (sc, start_sites(sc))
+        sites = self._sites[1]
+        positions = np.concatenate([place_robots(sc, np.random.default_rng(s), sites)
                                     for s in seeds])
         travel = sc.goals - sc.starts
         headings = np.tile(np.arctan2(travel[:, 1], travel[:, 0])[sc.group_of], len(chosen))

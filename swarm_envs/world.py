@@ -182,6 +182,34 @@ def _space_steps(space: pymunk.Space, h: float, count: int) -> None:
     space._removed_shapes.clear()  # noqa: SLF001
 
 
+_SHAPE_IDS = all(hasattr(_cp, name) for name in (
+    "cpShapeGetHashID", "cpSpaceGetShapeIDCounter", "cpSpaceSetShapeIDCounter",
+    "cpSpaceAddShape", "cpSpaceRemoveShape"))
+
+
+def _readd_shapes(space: pymunk.Space, shapes: Sequence[pymunk.Shape]) -> None:
+    """Take ``shapes`` out of ``space`` and put them back in this order, each with the id
+    it had (chipmunk numbers a shape from a counter when it is added), which drops their
+    cached contacts and rebuilds their entries of the spatial index from their bodies'
+    current poses. Without chipmunk's id calls, pymunk's remove and add (new ids)."""
+    if not _SHAPE_IDS:
+        space.remove(*shapes)
+        space.add(*shapes)
+        return
+    # chipmunk's own calls: pymunk's bookkeeping does not change (the shapes stay in the
+    # space), and a Python remove and add cost 40 us a shape
+    ptr = space._space  # noqa: SLF001
+    handles = [shape._shape for shape in shapes]  # noqa: SLF001
+    ids = [_cp.cpShapeGetHashID(h) for h in handles]
+    counter = _cp.cpSpaceGetShapeIDCounter(ptr)
+    for h in handles:
+        _cp.cpSpaceRemoveShape(ptr, h)
+    for h, i in zip(handles, ids, strict=True):
+        _cp.cpSpaceSetShapeIDCounter(ptr, i)
+        _cp.cpSpaceAddShape(ptr, h)
+    _cp.cpSpaceSetShapeIDCounter(ptr, counter)
+
+
 def _arena(arena: object, radius: float) -> tuple[float, float, float, float]:
     if isinstance(arena, (str, bytes)) or not isinstance(arena, (Sequence, np.ndarray)):
         raise TypeError("arena must be a sequence (xmin, ymin, xmax, ymax)")
@@ -516,12 +544,15 @@ class World:
         offsets = np.repeat(self.offsets if chosen is None else self.offsets[chosen],
                             per_world, axis=0)
         self._check_placement(pos, offsets)
-        if chosen is None:
-            # a fresh space: the same start gives the same trajectory whatever ran before
-            # (pymunk's contact order follows its shapes' ids and insertion history)
-            self._install(pos.copy(), heading.copy())
-        else:
+        if chosen is not None:
             self._reset_worlds(chosen, pos, heading)
+        elif self._reset_done and per_world == self._per_world and _SHAPE_IDS:
+            # every robot re-inserted with its id, in index order: pymunk's contact order
+            # (which follows the shapes' ids and insertion history) is a fresh space's,
+            # so the same start gives the same trajectory whatever ran before
+            self._reset_worlds(np.arange(self.n_worlds), pos, heading)
+        else:
+            self._install(pos.copy(), heading.copy())
         self._reset_done = True
 
     def _world_indices(self, worlds: object) -> np.ndarray:
@@ -629,9 +660,11 @@ class World:
                       ) -> None:
         """Rewrite the robots of ``worlds`` (validated rows, world by world), at rest, in
         the existing space: the others' rows are read from pymunk and written back as
-        they are, and the reset robots' shapes are taken out of the space and put back,
-        which drops their cached contacts (pymunk keeps a contact's impulses for a few
-        steps after it ends, and would warm-start the new episode with them)."""
+        they are, and the reset robots' shapes are taken out of the space and put back
+        with the ids they had, which drops their cached contacts (pymunk keeps a
+        contact's impulses for a few steps after it ends, and would warm-start the new
+        episode with them) and leaves pymunk's spatial index as a fresh space builds it
+        when every robot is reset."""
         n = self._per_world
         rows = (worlds[:, None] * n + np.arange(n)).ravel()
         self._get_buf.clear()
@@ -645,14 +678,13 @@ class World:
         state[rows, _S_VEL] = 0.0
         state[rows, _S_OMEGA] = 0.0
         pbatch.set_space_bodies(self.space, _STATE_FIELDS, self._state_buf)
-        circles = [self._circles[i] for i in rows.tolist()]
-        self.space.remove(*circles)
-        self.space.add(*circles)
+        _readd_shapes(self.space, [self._circles[i] for i in rows.tolist()])
         new = [np.array(a) for a in (self._pos, self._vel, self._heading, self._omega)]
         new[0][rows] = pos
         new[1][rows] = 0.0
         new[2][rows] = heading
         new[3][rows] = 0.0
+        self._spin = bool(new[3].any())
         self._commit(*new)
 
     def _make_buffers(self) -> None:

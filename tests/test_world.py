@@ -998,6 +998,33 @@ def test_a_reset_world_starts_with_no_contact_history():
     np.testing.assert_allclose(batch.velocities[2:], lone.velocities, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("contact", CONTACT_MODELS)
+@pytest.mark.parametrize("n_worlds", [1, 3])
+def test_a_reset_gives_a_fresh_worlds_trajectory_whatever_ran_before(contact, n_worlds):
+    # a reset of every world reuses the space (its shapes re-inserted with their ids):
+    # the steps after it must be a freshly built world's, bit for bit, in a crowd where
+    # contacts and their cached impulses decide every step
+    n = 16 * n_worlds
+    start = np.concatenate([jittered_grid(16, 2.05 * R, s) for s in range(n_worlds)])
+    used = World(R, ARENA, contact=contact, dt=DT, n_worlds=n_worlds)
+    used.reset(np.concatenate([jittered_grid(16, 2.05 * R, 9 + s) for s in range(n_worlds)]))
+    rng = np.random.default_rng(4)
+    for _ in range(40):
+        used.step(random_velocities(rng, n, 1.0), np.zeros(n))
+    space = used.space
+    used.reset(start)
+    assert used.space is space
+    fresh = World(R, ARENA, contact=contact, dt=DT, n_worlds=n_worlds)
+    fresh.reset(start)
+    rng = np.random.default_rng(5)
+    for _ in range(60):
+        vel = random_velocities(rng, n, 1.0)
+        used.step(vel, np.zeros(n))
+        fresh.step(vel, np.zeros(n))
+        assert np.array_equal(used.positions, fresh.positions)
+        assert np.array_equal(used.velocities, fresh.velocities)
+
+
 def test_bad_world_reset_is_rejected_and_changes_nothing():
     world = World(R, ARENA, dt=DT, n_worlds=2)
     with pytest.raises(ValueError, match="first reset places every world"):
