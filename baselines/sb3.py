@@ -130,6 +130,7 @@ def train_ppo(
     callback: Any = None,
     device: str = "cpu",
     torch_threads: int | None = 1,
+    n_processes: int = 1,
     **env_kwargs: Any,
 ) -> PPO:
     """Train PPO with one policy shared by every group or robot.
@@ -151,6 +152,9 @@ def train_ppo(
         before training. The networks are tiny, so one thread is fastest; on a shared
         2-core machine two threads were 7.8x slower (``examples/ppo_throughput.py``,
         docs/results/training.md).
+    n_processes : worker processes the worlds are split over (``SwarmVecEnv``'s); the
+        rollouts use that many cores while the learning stays in this process. Results
+        are those of the same worlds in one process up to pymunk's contact solver order.
     **env_kwargs : ``SwarmEnv`` keyword arguments (``n_robots``, ``max_cycles``, ...).
 
     Returns
@@ -168,7 +172,8 @@ def train_ppo(
     worlds = int(kwargs.pop("n_worlds") if n_worlds is None else n_worlds)
     kwargs.pop("n_worlds", None)
     venv = make_vec_env(scenario, control, worlds, seed, normalize=normalize,
-                        gamma=kwargs.get("gamma", 0.99), **env_kwargs)
+                        gamma=kwargs.get("gamma", 0.99), n_processes=n_processes,
+                        **env_kwargs)
     policy_kwargs = {"net_arch": [64, 64]} if policy_kwargs is None else policy_kwargs
     model = PPO("MlpPolicy", venv, policy_kwargs=policy_kwargs, seed=seed, verbose=verbose,
                 device=device, **kwargs)
@@ -177,6 +182,7 @@ def train_ppo(
         "control": control,
         "kind": _KIND[control],
         "n_worlds": worlds,
+        "n_processes": int(n_processes),
         "seed": seed,
         "env_kwargs": dict(env_kwargs),
         "obs_norm": None,

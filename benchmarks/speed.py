@@ -51,6 +51,10 @@ The worlds axis (``--worlds 1,8,64,256``): B worlds of ``headon`` with
   float32 actions (observations (B, A, D), rewards, per-world dones and infos each step);
 - ``vec_robots`` / ``vec_groups``: ``SwarmVecEnv`` (the SB3 VecEnv over one batched
   simulation), random (B A, d) actions, its infos and auto-reset as SB3 sees them;
+- ``vec2_robots`` / ``vec2_groups``: the same with ``n_processes=2``, the worlds split
+  over two worker processes that step at once (one at B = 1); its CPU time per step
+  is the parent's and the workers' together (the wall time gains only where cores are
+  idle);
 
 and, with ``--peers``, VMAS ``navigation`` with B worlds of as many agents (CPU, one torch
 thread). Episodes last ``--worlds-max-cycles`` (100) steps and every face resets its
@@ -134,13 +138,15 @@ TARGET_RATIO = {"mpe2_simple_spread": 500.0, "vmas_navigation": 30.0}   # at N=1
 #: The worlds axis (``--worlds``): B worlds of ``headon`` with ``--worlds-robots`` robots
 #: through the batched faces, and VMAS ``navigation`` with as many worlds (``--peers``).
 WORLDS_FACES: tuple[str, ...] = ("batched_robots", "batched_groups", "vec_robots",
-                                 "vec_groups")
+                                 "vec_groups", "vec2_robots", "vec2_groups")
 VMAS_WORLDS = "vmas_navigation"
 WORLDS_TITLES = {
     "batched_robots": "BatchedSwarmEnv, robots as agents (obs (B, n, 91), auto-reset)",
     "batched_groups": "BatchedSwarmEnv, groups as agents (obs (B, 2, 38), auto-reset)",
     "vec_robots": "SwarmVecEnv, robots as slots (SB3 VecEnv, auto-reset)",
     "vec_groups": "SwarmVecEnv, groups as slots (SB3 VecEnv, auto-reset)",
+    "vec2_robots": "SwarmVecEnv, robots as slots, worlds split over 2 worker processes",
+    "vec2_groups": "SwarmVecEnv, groups as slots, worlds split over 2 worker processes",
     VMAS_WORLDS: "VMAS navigation (CPU, one torch thread, reset as worlds end)",
 }
 DEFAULT_WORLDS: tuple[int, ...] = (1, 8, 64, 256)
@@ -188,10 +194,13 @@ class _Case:
 
     def __init__(self, reset: Callable[[int], None], step: Callable[[], bool],
                  agents_per_step: int, info: dict[str, Any] | None = None,
-                 counts: Callable[[], dict[str, int]] = _no_counts) -> None:
+                 counts: Callable[[], dict[str, int]] = _no_counts,
+                 cpu: Callable[[], float] = time.process_time) -> None:
         self.reset, self.step, self.agents_per_step = reset, step, agents_per_step
         self.info = {} if info is None else info
         self.counts = counts
+        #: CPU seconds so far of this process and of any worker processes it steps
+        self.cpu = cpu
 
 
 def _uniform(rng: Any, shape: tuple[int, ...], scale: float = 1.0, low: float = -1.0,
@@ -324,8 +333,12 @@ def _vec_case(name: str, control: str, worlds: int, kwargs: dict[str, Any], rng:
             ends["worlds_reset"] += int(np.count_nonzero(dones)) // a
         return False
 
+    def cpu() -> float:
+        workers = venv.batch.worker_cpu_seconds() if venv.n_processes > 1 else []
+        return time.process_time() + sum(workers)
+
     return _Case(reset, step, venv.num_envs,
-                 {"obs_dim": int(venv.observation_space.shape[0])}, lambda: dict(ends))
+                 {"obs_dim": int(venv.observation_space.shape[0])}, lambda: dict(ends), cpu)
 
 
 FACE_BUILDERS: dict[str, Callable[..., _Case]] = {
@@ -457,6 +470,9 @@ def _case_worlds(name: str, n: int, spec: dict[str, Any]) -> _Case:
         kwargs = {"n_robots": n, "n_groups": 2, "contact": "slide",
                   "robot_model": "holonomic", "max_cycles": cycles}
         rng = np.random.default_rng(spec["seed"])
+        if face == "vec2":
+            # one world cannot be split: one worker then
+            kwargs["n_processes"] = min(2, worlds)
         build = _batched_case if face == "batched" else _vec_case
         case = build("headon", control, worlds, kwargs, rng, spec)
         case.info.update(scenario="headon", n_groups=2, control=control,
@@ -564,10 +580,10 @@ def _run_case(spec: dict[str, Any]) -> dict[str, Any]:
     before = case.counts()
     windows, cpu_windows = [], []
     for _ in range(repeats):
-        cpu = time.process_time()
+        cpu = case.cpu()
         steps, elapsed = run(window)
         windows.append(elapsed / steps)
-        cpu_windows.append((time.process_time() - cpu) / steps)
+        cpu_windows.append((case.cpu() - cpu) / steps)
     counts = {k: v - before.get(k, 0) for k, v in case.counts().items()}
     step_s = statistics.median(windows)
     peak_mb, hwm_mb = _rss_mb()

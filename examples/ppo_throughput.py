@@ -11,7 +11,9 @@ may be shared, and the CPU-second figure is what the run would reach alone on on
 
 Settings (``SETTINGS``; ``default`` is ``PPO_DEFAULTS``): ``small_batch`` (8 worlds,
 256-sample minibatches and 10 epochs), ``w128`` / ``w256`` (more worlds, shorter
-rollouts of the same size), ``threads2`` (the default with two torch threads).
+rollouts of the same size), ``threads2`` (the default with two torch threads), ``procs2``
+(the default with its worlds split over two worker processes, ``n_processes=2``: the
+rollouts use two cores, the CPU figures count the workers' CPU too).
 """
 
 from __future__ import annotations
@@ -26,21 +28,24 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from baselines.sb3 import PPO_DEFAULTS, train_ppo
 
-#: Named settings: (n_worlds or None for the default, ppo_kwargs, torch threads), per
-#: control; the rollout size of the ``w*`` settings equals the default's.
-SETTINGS: dict[str, dict[str, tuple[int | None, dict[str, Any], int]]] = {
+#: Named settings: (n_worlds or None for the default, ppo_kwargs, torch threads, worker
+#: processes of the worlds), per control; the rollout size of the ``w*`` settings equals
+#: the default's.
+SETTINGS: dict[str, dict[str, tuple[int | None, dict[str, Any], int, int]]] = {
     "groups": {
-        "small_batch": (8, {"n_steps": 256, "batch_size": 256, "n_epochs": 10}, 1),
-        "default": (None, {}, 1),
-        "w128": (128, {"n_steps": 64}, 1),
-        "w256": (256, {"n_steps": 32}, 1),
-        "threads2": (None, {}, 2),
+        "small_batch": (8, {"n_steps": 256, "batch_size": 256, "n_epochs": 10}, 1, 1),
+        "default": (None, {}, 1, 1),
+        "w128": (128, {"n_steps": 64}, 1, 1),
+        "w256": (256, {"n_steps": 32}, 1, 1),
+        "threads2": (None, {}, 2, 1),
+        "procs2": (None, {}, 1, 2),
     },
     "robots": {
-        "small_batch": (2, {"n_steps": 128, "batch_size": 512, "n_epochs": 5}, 1),
-        "default": (None, {}, 1),
-        "w64": (64, {"n_steps": 32}, 1),
-        "threads2": (None, {}, 2),
+        "small_batch": (2, {"n_steps": 128, "batch_size": 512, "n_epochs": 5}, 1, 1),
+        "default": (None, {}, 1, 1),
+        "w64": (64, {"n_steps": 32}, 1, 1),
+        "threads2": (None, {}, 2, 1),
+        "procs2": (None, {}, 1, 2),
     },
 }
 
@@ -76,35 +81,44 @@ class PhaseTimer(BaseCallback):
 def measure(control: str, name: str, timesteps: int, scenario: str = "headon",
             seed: int = 0, **env_kwargs: Any) -> dict[str, Any]:
     """Train one setting of ``SETTINGS[control]``; its throughput figures."""
-    n_worlds, ppo_kwargs, threads = SETTINGS[control][name]
+    n_worlds, ppo_kwargs, threads, processes = SETTINGS[control][name]
     timer = PhaseTimer()
     load0 = os.getloadavg()[0]
     t0, c0 = time.perf_counter(), time.process_time()
     model = train_ppo(scenario, control, total_timesteps=timesteps, seed=seed,
                       n_worlds=n_worlds, ppo_kwargs=ppo_kwargs, callback=timer,
-                      torch_threads=threads, **env_kwargs)
+                      torch_threads=threads, n_processes=processes, **env_kwargs)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    venv = model.get_env().unwrapped
+    workers = 0.0
+    if processes > 1:
+        # the workers were forked for this run: their CPU time is all this run's
+        workers = sum(venv.batch.worker_cpu_seconds())
+        cpu += workers
+    venv.close()
     steps = int(model.num_timesteps)
     settings = {**PPO_DEFAULTS[control], **ppo_kwargs,
                 "n_worlds": n_worlds or PPO_DEFAULTS[control]["n_worlds"]}
     return {"setting": name, "n_worlds": settings["n_worlds"], "n_steps": settings["n_steps"],
             "batch_size": settings["batch_size"], "n_epochs": settings["n_epochs"],
-            "threads": threads, "agent_steps": steps, "wall": wall, "cpu": cpu,
+            "threads": threads, "processes": processes, "agent_steps": steps,
+            "wall": wall, "cpu": cpu, "worker_cpu": workers,
             "per_s": steps / wall, "per_cpu_s": steps / cpu,
-            "rollout_cpu": timer.rollout[1], "learn_cpu": timer.learn[1],
+            "rollout_cpu": timer.rollout[1] + workers, "learn_cpu": timer.learn[1],
             "load": (load0, os.getloadavg()[0])}
 
 
 def row(r: dict[str, Any]) -> str:
     """One markdown row of a measurement."""
     return (f"| {r['setting']} | {r['n_worlds']} | {r['n_steps']} | {r['batch_size']} | "
-            f"{r['n_epochs']} | {r['threads']} | {r['wall']:.1f} | {r['per_s']:,.0f} | "
+            f"{r['n_epochs']} | {r['threads']} | {r['processes']} | {r['wall']:.1f} | "
+            f"{r['per_s']:,.0f} | "
             f"{r['per_cpu_s']:,.0f} | {r['rollout_cpu']:.1f} / {r['learn_cpu']:.1f} | "
             f"{r['load'][0]:.1f}-{r['load'][1]:.1f} |")
 
 
-HEADER = ("| setting | worlds | n_steps | batch | epochs | threads | wall s | agent-steps/s "
-          "| per CPU-s | CPU s rollout / learn | load |\n" + "|---" * 11 + "|")
+HEADER = ("| setting | worlds | n_steps | batch | epochs | threads | processes | wall s | "
+          "agent-steps/s | per CPU-s | CPU s rollout / learn | load |\n" + "|---" * 12 + "|")
 
 
 def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:

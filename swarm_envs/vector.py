@@ -72,7 +72,9 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 from swarm_envs.batched import BatchedSwarmEnv, clip_unit_box, episode_seed
+from swarm_envs.process_batch import ProcessBatch
 from swarm_envs.sim import check_seed
+from swarm_envs.validation import integer
 
 __all__ = ["VECTOR_CONTROLS", "SwarmVecEnv", "episode_seed"]
 
@@ -113,7 +115,8 @@ class SwarmVecEnv(VecEnv):
     """
 
     def __init__(self, scenario: Any = "headon", control: str = "groups", n_worlds: int = 1,
-                 seed: int | None = None, **env_kwargs: Any) -> None:
+                 seed: int | None = None, *, n_processes: int = 1,
+                 start_method: str | None = None, **env_kwargs: Any) -> None:
         if not isinstance(control, str) or control not in VECTOR_CONTROLS:
             raise ValueError(f"SwarmVecEnv control must be one of {', '.join(VECTOR_CONTROLS)}"
                              f", got {control!r} (control='both' has two agent kinds with "
@@ -123,8 +126,17 @@ class SwarmVecEnv(VecEnv):
             raise ValueError(f"n_worlds must be an integer >= 1, got {n_worlds!r}")
         if seed is not None:
             seed = check_seed(seed)
-        self.batch = BatchedSwarmEnv(scenario, control, int(n_worlds), auto_reset=True,
-                                     **env_kwargs)
+        n_processes = integer("n_processes", n_processes, low=1)
+        self.n_processes = n_processes
+        self.batch: BatchedSwarmEnv | ProcessBatch
+        if n_processes == 1:
+            if start_method is not None:
+                raise ValueError("start_method needs n_processes > 1")
+            self.batch = BatchedSwarmEnv(scenario, control, int(n_worlds), auto_reset=True,
+                                         **env_kwargs)
+        else:
+            self.batch = ProcessBatch(scenario, control, int(n_worlds), n_processes,
+                                      start_method=start_method, **env_kwargs)
         self.n_worlds = int(n_worlds)
         self.control = control
         self.kind = "robot" if control == "robots" else "group"
@@ -260,8 +272,10 @@ class SwarmVecEnv(VecEnv):
 
     # ---------------------------------------------------------------- attributes
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        """The attribute of the worlds (``BatchedSwarmEnv``), one entry per slot."""
-        value = getattr(self.batch, attr_name)
+        """The attribute of the worlds (``BatchedSwarmEnv``; with worker processes, the
+        first worker's, whose settings are every worker's), one entry per slot."""
+        value = (getattr(self.batch, attr_name) if self.n_processes == 1
+                 else self.batch.get_attr(attr_name))
         return [value for _ in self._slot_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
@@ -271,16 +285,24 @@ class SwarmVecEnv(VecEnv):
         if len(set(self._slot_indices(indices))) != self.num_envs:
             raise ValueError(f"set_attr({attr_name!r}): the worlds are one simulation, so "
                              "an attribute is set for every slot (indices=None)")
+        if self.n_processes > 1:
+            self.batch.get_attr(attr_name)  # an AttributeError in a worker is raised here
+            self.batch.set_attr(attr_name, value)
+            return
         if not hasattr(self.batch, attr_name):
             raise AttributeError(f"the worlds have no attribute {attr_name!r}")
         setattr(self.batch, attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
-        """Call a ``BatchedSwarmEnv`` method once; returns its result for every slot of
-        ``indices``."""
+        """Call a ``BatchedSwarmEnv`` method once (with worker processes: once in every
+        worker, the first worker's result returned); returns its result for every slot
+        of ``indices``."""
         slots = self._slot_indices(indices)
-        result = getattr(self.batch, method_name)(*method_args, **method_kwargs)
+        if self.n_processes > 1:
+            result = self.batch.call(method_name, *method_args, **method_kwargs)[0]
+        else:
+            result = getattr(self.batch, method_name)(*method_args, **method_kwargs)
         return [result for _ in slots]
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None
@@ -313,7 +335,7 @@ class SwarmVecEnv(VecEnv):
         return self.batch.render(0)
 
     def close(self) -> None:
-        """Close the render window, if any."""
+        """Close the render window, if any, and stop the worker processes."""
         self.batch.close()
 
     def __repr__(self) -> str:

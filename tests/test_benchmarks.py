@@ -190,7 +190,8 @@ def test_worlds_axis_alone_runs_the_batched_faces(tmp_path):
     assert len(rows) == 2 and all(ln.count("|") == 11 for ln in rows)
 
 
-@pytest.mark.parametrize("name", ["batched_robots", "vec_groups", speed.VMAS_WORLDS])
+@pytest.mark.parametrize("name", ["batched_robots", "vec_groups", "vec2_robots",
+                                  speed.VMAS_WORLDS])
 def test_worlds_cases_of_each_face_and_vmas(name):
     """Each kind of case, run in this process (no second import of torch)."""
     if name == speed.VMAS_WORLDS and importlib.util.find_spec("vmas") is None:
