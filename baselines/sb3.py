@@ -72,6 +72,7 @@ __all__ = [
     "make_vec_env",
     "save",
     "train_ppo",
+    "worker_cpu_seconds",
 ]
 
 #: PPO hyperparameters per control mode (see the module docstring), plus ``n_worlds``.
@@ -190,6 +191,17 @@ def train_ppo(
     model.learn(total_timesteps=int(total_timesteps), callback=callback)
     _refresh_meta(model)
     return model
+
+
+def worker_cpu_seconds(model: PPO) -> float:
+    """CPU seconds the worker processes of ``model``'s worlds have used (0.0 when the
+    worlds live in this process): what ``time.process_time()`` of this process misses
+    with ``n_processes > 1``."""
+    venv = model.get_env()
+    inner = venv.unwrapped if venv is not None else None
+    if not isinstance(inner, SwarmVecEnv) or inner.n_processes == 1:
+        return 0.0
+    return float(sum(inner.batch.worker_cpu_seconds()))
 
 
 def _refresh_meta(model: PPO) -> dict[str, Any]:

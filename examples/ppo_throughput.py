@@ -26,7 +26,7 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from baselines.sb3 import PPO_DEFAULTS, train_ppo
+from baselines.sb3 import PPO_DEFAULTS, train_ppo, worker_cpu_seconds
 
 #: Named settings: (n_worlds or None for the default, ppo_kwargs, torch threads, worker
 #: processes of the worlds), per control; the rollout size of the ``w*`` settings equals
@@ -89,13 +89,10 @@ def measure(control: str, name: str, timesteps: int, scenario: str = "headon",
                       n_worlds=n_worlds, ppo_kwargs=ppo_kwargs, callback=timer,
                       torch_threads=threads, n_processes=processes, **env_kwargs)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    venv = model.get_env().unwrapped
-    workers = 0.0
-    if processes > 1:
-        # the workers were forked for this run: their CPU time is all this run's
-        workers = sum(venv.batch.worker_cpu_seconds())
-        cpu += workers
-    venv.close()
+    # the workers were forked for this run: their CPU time is all this run's
+    workers = worker_cpu_seconds(model)
+    cpu += workers
+    model.get_env().close()
     steps = int(model.num_timesteps)
     settings = {**PPO_DEFAULTS[control], **ppo_kwargs,
                 "n_worlds": n_worlds or PPO_DEFAULTS[control]["n_worlds"]}

@@ -44,7 +44,14 @@ from typing import Any
 import numpy as np
 
 from baselines import scripted
-from baselines.sb3 import PPO_DEFAULTS, SB3Policy, evaluate, save, train_ppo
+from baselines.sb3 import (
+    PPO_DEFAULTS,
+    SB3Policy,
+    evaluate,
+    save,
+    train_ppo,
+    worker_cpu_seconds,
+)
 
 #: Columns of the comparison table: (record key, header, format).
 COLUMNS: tuple[tuple[str, str, str], ...] = (
@@ -75,6 +82,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help="episode step limit (scenario default)")
     p.add_argument("--n-worlds", type=int, default=None,
                    help="worlds side by side (default: PPO_DEFAULTS of the control)")
+    p.add_argument("--n-processes", type=int, default=1,
+                   help="worker processes the worlds are split over (cores for rollouts)")
     p.add_argument("--eval-seeds", type=int, default=10, help="evaluation episodes")
     p.add_argument("--eval-seed-start", type=int, default=10_000,
                    help="first evaluation seed (held out from training)")
@@ -145,8 +154,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, list[dict[str, Any]]]:
     load = os.getloadavg()[0]
     t0, c0 = time.perf_counter(), time.process_time()
     model = train_ppo(args.scenario, args.control, total_timesteps=args.timesteps,
-                      seed=args.seed, n_worlds=n_worlds, verbose=args.verbose, **kwargs)
+                      seed=args.seed, n_worlds=n_worlds, verbose=args.verbose,
+                      n_processes=args.n_processes, **kwargs)
     elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+    cpu += worker_cpu_seconds(model)
     # the machine may be shared: the CPU-second rate is what one free core would give
     print(f"trained {model.num_timesteps} agent-steps in {elapsed:.1f} s: "
           f"{model.num_timesteps / elapsed:.0f} agent-steps/s "

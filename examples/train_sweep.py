@@ -47,7 +47,14 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from baselines import scripted
-from baselines.sb3 import PPO_DEFAULTS, SB3Policy, evaluate, save, train_ppo
+from baselines.sb3 import (
+    PPO_DEFAULTS,
+    SB3Policy,
+    evaluate,
+    save,
+    train_ppo,
+    worker_cpu_seconds,
+)
 from swarm_envs.env import parallel_env
 from swarm_envs.leaderboard.canonical import json_safe
 from swarm_envs.leaderboard.statistics import bootstrap_ci, iqm
@@ -101,6 +108,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help="episode step limit (scenario default)")
     p.add_argument("--n-worlds", type=int, default=None,
                    help="worlds side by side (default: PPO_DEFAULTS of the control)")
+    p.add_argument("--n-processes", type=int, default=1,
+                   help="worker processes the worlds are split over (cores for rollouts)")
     for name in ("n_steps", "batch_size", "n_epochs"):
         p.add_argument(f"--{name.replace('_', '-')}", type=int, default=None,
                        help=f"PPO {name} (default: PPO_DEFAULTS of the control)")
@@ -118,7 +127,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help="only redraw the plot of a sweep's JSON (beside it)")
     args = p.parse_args(argv)
     for name in ("timesteps", "n_robots", "eval_seeds", "curve_points", "n_worlds",
-                 "n_steps", "batch_size", "n_epochs"):
+                 "n_processes", "n_steps", "batch_size", "n_epochs"):
         if getattr(args, name) is not None and getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
     try:
@@ -295,8 +304,9 @@ def train_one(args: argparse.Namespace, seed: int, env_kwargs: dict[str, Any],
     t0, c0 = time.perf_counter(), time.process_time()
     model = train_ppo(args.scenario, args.control, total_timesteps=args.timesteps, seed=seed,
                       n_worlds=args.n_worlds, ppo_kwargs=ppo_overrides(args), callback=log,
-                      **env_kwargs)
+                      n_processes=args.n_processes, **env_kwargs)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    cpu += worker_cpu_seconds(model)
     steps = int(model.num_timesteps)
     path = save(model, args.checkpoints / f"ppo_{args.scenario}_{args.control}_"
                 f"n{args.n_robots}_s{seed}.zip")
@@ -407,7 +417,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     result = {
         "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
         "ppo_settings": {**PPO_DEFAULTS[args.control], **ppo_overrides(args),
-                         "n_worlds": args.n_worlds},
+                         "n_worlds": args.n_worlds, "n_processes": args.n_processes},
         "machine": machine(), "eval_seeds": eval_seeds, "runs": runs, "scripted": baselines,
         "curves": {key: curve_band(runs, key) for key, _ in CURVE_KEYS},
         "summary": summarise(runs, baselines),

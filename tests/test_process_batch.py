@@ -163,3 +163,23 @@ def test_render_reaches_the_worker_of_the_world():
         assert np.array_equal(frames[0], expected[0])
     finally:
         venv.close()
+
+
+def test_ppo_over_worker_processes_is_deterministic():
+    import torch
+
+    from baselines.sb3 import train_ppo, worker_cpu_seconds
+
+    def run():
+        model = train_ppo("headon", "groups", total_timesteps=1024, seed=3, n_worlds=4,
+                          n_processes=2, ppo_kwargs={"n_steps": 128, "batch_size": 256,
+                                                     "n_epochs": 2}, n_robots=6)
+        try:
+            assert model.swarm_envs_meta["n_processes"] == 2
+            assert worker_cpu_seconds(model) > 0.0
+            return [p.detach().clone() for p in model.policy.parameters()]
+        finally:
+            model.get_env().close()
+
+    for a, b in zip(run(), run(), strict=True):
+        assert torch.equal(a, b)
