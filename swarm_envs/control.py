@@ -129,6 +129,8 @@ class GroupGains:
     max_accel : norm cap of the group acceleration (m/s^2), applied to scripted and
         external group actions alike.
     avoidance : False gives groups that go straight to their goals (no eq. (5)-(6)).
+    confine : keep the abstractions inside the arena (``confine_groups``); False lets
+        them leave it.
     """
 
     k3: float = 1.0
@@ -139,11 +141,13 @@ class GroupGains:
     speed_ratio: float = 0.9
     max_accel: float = 2.0
     avoidance: bool = True
+    confine: bool = True
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k3", "k4", "k_goal", "goal_saturation", "r_goal", "speed_ratio",
                                "max_accel"), allow_zero=("k3", "k4", "r_goal"))
         _check_flag(self, "avoidance")
+        _check_flag(self, "confine")
 
 
 def replace_gains(gains, **changes):
@@ -899,6 +903,67 @@ def integrate_groups(
     new = np.array(ellipses, dtype=float)
     new[:, :2] += new_velocities * dt
     return new, new_velocities
+
+
+def ellipse_half_extents(ellipses: np.ndarray) -> np.ndarray:
+    """(G, 2) half-widths of each ellipse's axis-aligned bounding box:
+    ``h_x = sqrt(s^2 cos^2 theta + t^2 sin^2 theta)``, ``h_y = sqrt(s^2 sin^2 theta +
+    t^2 cos^2 theta)`` (the support function along the world axes)."""
+    c, s = np.cos(ellipses[:, 2]), np.sin(ellipses[:, 2])
+    a, b = ellipses[:, 3], ellipses[:, 4]
+    out = np.empty((len(ellipses), 2))
+    out[:, 0] = _norm(a * c, b * s)
+    out[:, 1] = _norm(a * s, b * c)
+    return out
+
+
+def confine_groups(
+    ellipses: np.ndarray,
+    velocities: np.ndarray,
+    arena: Sequence[float],
+    margin: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Keep the abstractions inside the arena (docs/design.md section 5.5): each centre is
+    projected onto the box where the ellipse's bounding box lies ``margin`` inside the
+    walls, and the velocity component that pointed out through a wall is set to zero (an
+    inelastic wall).
+
+    Per axis, with the arena ``[lo, hi]`` and the half-extent ``h`` of
+    ``ellipse_half_extents``: ``x <- clip(x, lo + margin + h, hi - margin - h)``; an
+    ellipse too wide for that (``2 (h + margin) > hi - lo``) is centred, ``x <- (lo +
+    hi) / 2``, its velocity along the axis zero. A group whose ellipse already lies within
+    the box is returned bit for bit as it was: the rule acts only at the walls.
+
+    Parameters
+    ----------
+    ellipses : (G, 5) the groups after the step.
+    velocities : (G, 2) their velocities.
+    arena : (xmin, ymin, xmax, ymax).
+    margin : clearance between the ellipse and the walls (m), >= 0.
+
+    Returns
+    -------
+    The (G, 5) ellipses and (G, 2) velocities: the arguments themselves when no group
+    touches the box's border, else new arrays.
+    """
+    xmin, ymin, xmax, ymax = (float(v) for v in arena)
+    half = ellipse_half_extents(ellipses)
+    half += margin
+    lo = np.array([xmin, ymin]) + half
+    hi = np.array([xmax, ymax]) - half
+    centre = ellipses[:, :2]
+    below, above = centre < lo, centre > hi
+    if not (below.any() or above.any()):
+        return ellipses, velocities
+    ellipses = np.array(ellipses, dtype=float)
+    velocities = np.array(velocities, dtype=float)
+    wide = lo > hi
+    mid = np.broadcast_to(np.array([(xmin + xmax) / 2, (ymin + ymax) / 2]), lo.shape)
+    ellipses[:, :2] = np.where(wide, mid, np.clip(centre, lo, np.maximum(lo, hi)))
+    # only the outward part of the velocity is lost: a group at a wall may leave it
+    outward = (below & (velocities < 0.0)) | (above & (velocities > 0.0)) | wide
+    velocities[outward] = 0.0
+    return ellipses, velocities
 
 
 #: Rate limits and bounds of the groups' shape control (the paper's future work:

@@ -614,6 +614,10 @@ class SwarmSim:
         self.ellipses, self.group_velocities = control.integrate_groups(
             ellipses, self.group_velocities, u_groups, self.group_max_speed, self.dt,
             self.group_gains.max_accel)
+        if self.group_gains.confine:
+            # the groups track cannot leave the arena (docs/design.md section 5.5)
+            self.ellipses, self.group_velocities = control.confine_groups(
+                self.ellipses, self.group_velocities, self.scenario.arena, self.radius)
         w = self.world
         vel_cmd, omega_cmd = self.model.command(u_robots, w.velocities, w.headings,
                                                 w.angular_velocities, self.dt, check=False)

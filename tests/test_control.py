@@ -666,6 +666,7 @@ def test_invalid_gain_values_are_value_errors_naming_the_field(field, value):
     (HierarchicalGains, "k1", "12"), (HierarchicalGains, "k2", None),
     (HierarchicalGains, "k1", True), (HierarchicalGains, "relative_damping", "no"),
     (HierarchicalGains, "relative_damping", 1), (GroupGains, "avoidance", "yes"),
+    (GroupGains, "confine", 1),
     (GroupGains, "k3", [2.0]), (RepulsionGains, "cap", "16"), (FlatGains, "k_goal", "4"),
 ])
 def test_gains_of_the_wrong_type_are_type_errors_naming_the_field(cls, field, value):

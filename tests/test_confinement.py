@@ -1,0 +1,115 @@
+"""The groups track cannot leave the arena (docs/design.md section 5.5): the projection of
+``control.confine_groups`` and the sim under group actions that push outwards."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm_envs import SwarmSim, control, geometry
+
+ARENA = (-10.0, -5.0, 10.0, 5.0)
+
+
+def _bbox_half_widths(ellipse: np.ndarray) -> np.ndarray:
+    """Half-widths of the bounding box from many border points (an independent reference
+    for ``ellipse_half_extents``)."""
+    border = geometry.Ellipse.from_array(ellipse).boundary(20000)
+    return (border.max(axis=0) - border.min(axis=0)) / 2.0
+
+
+@pytest.mark.parametrize("theta", [0.0, 0.3, np.pi / 2, -1.2, 2.5])
+def test_half_extents_match_the_border(theta: float) -> None:
+    e = np.array([[1.0, -2.0, theta, 3.0, 1.2]])
+    np.testing.assert_allclose(control.ellipse_half_extents(e)[0], _bbox_half_widths(e[0]),
+                               rtol=1e-6)
+
+
+def test_groups_well_inside_are_returned_as_they_were() -> None:
+    e = np.array([[0.0, 0.0, 0.4, 2.0, 1.0], [5.0, 1.0, 0.0, 1.0, 1.0]])
+    v = np.array([[1.0, -0.5], [-2.0, 3.0]])
+    out_e, out_v = control.confine_groups(e, v, ARENA, margin=0.25)
+    assert out_e is e and out_v is v
+
+
+def test_a_group_past_a_wall_is_projected_and_loses_its_outward_velocity() -> None:
+    # group 0 past the right wall moving out and up; group 1 past the bottom wall moving
+    # back in; group 2 inside
+    e = np.array([[9.5, 0.0, 0.0, 2.0, 1.0], [0.0, -4.8, np.pi / 2, 2.0, 1.0],
+                  [0.0, 0.0, 0.0, 1.0, 1.0]])
+    v = np.array([[0.8, 0.3], [-0.2, 0.5], [0.1, 0.1]])
+    margin = 0.25
+    out_e, out_v = control.confine_groups(e, v, ARENA, margin)
+    np.testing.assert_allclose(out_e[0, :2], [10.0 - margin - 2.0, 0.0])
+    np.testing.assert_allclose(out_e[1, :2], [0.0, -5.0 + margin + 2.0])
+    np.testing.assert_array_equal(out_e[:, 2:], e[:, 2:])
+    np.testing.assert_array_equal(out_e[2], e[2])
+    # the outward component is gone, the rest kept (group 1 was already moving back in)
+    np.testing.assert_array_equal(out_v, [[0.0, 0.3], [-0.2, 0.5], [0.1, 0.1]])
+    # the inputs are untouched
+    assert e[0, 0] == 9.5 and v[0, 0] == 0.8
+
+
+def test_a_rotated_group_touches_the_wall_with_its_border() -> None:
+    e = np.array([[12.0, 6.0, 0.7, 3.0, 1.0]])
+    out_e, _ = control.confine_groups(e, np.zeros((1, 2)), ARENA, margin=0.0)
+    border = geometry.Ellipse.from_array(out_e[0]).boundary(20000)
+    np.testing.assert_allclose(border.max(axis=0), [10.0, 5.0], atol=1e-6)
+
+
+def test_a_group_wider_than_the_arena_is_centred_on_that_axis() -> None:
+    # 7 m tall in an arena 10 m tall (with the margin), so it fits along x only
+    e = np.array([[9.0, 4.0, 0.0, 2.0, 5.5]])
+    v = np.array([[0.5, 0.5]])
+    out_e, out_v = control.confine_groups(e, v, ARENA, margin=0.25)
+    np.testing.assert_allclose(out_e[0, :2], [10.0 - 0.25 - 2.0, 0.0])
+    np.testing.assert_array_equal(out_v, [[0.0, 0.0]])
+
+
+def _outward(sim: SwarmSim, step: int) -> np.ndarray:
+    """Group accelerations far beyond the cap that push each group out: away from the
+    arena's centre, towards its nearest corner every other 50 steps."""
+    xmin, ymin, xmax, ymax = sim.scenario.arena
+    centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2])
+    d = sim.ellipses[:, :2] - centre
+    if (step // 50) % 2:
+        d = np.sign(d) + (d == 0)
+    return 100.0 * d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+
+
+@pytest.mark.parametrize("shape", [False, True])
+@pytest.mark.parametrize("name, kwargs", [
+    ("headon", {"n_robots": 20}),
+    ("crossing", {"n_robots": 8, "n_groups": 4}),
+])
+def test_groups_pushed_outwards_every_step_stay_in_the_arena(name: str, kwargs: dict,
+                                                             shape: bool) -> None:
+    sim = SwarmSim(name, n_worlds=2, **kwargs)
+    sim.reset(3)
+    xmin, ymin, xmax, ymax = sim.scenario.arena
+    lo, hi = np.array([xmin, ymin]), np.array([xmax, ymax])
+    touched = np.zeros(len(sim.ellipses), dtype=bool)
+    # shape actions that turn every group and stretch it as far as allowed
+    grow = np.tile([1.0, 1.0, 1.0], (len(sim.ellipses), 1)) if shape else None
+    for step in range(300):
+        sim.step(group_actions=_outward(sim, step), shape_actions=grow)
+        e = sim.ellipses
+        half = control.ellipse_half_extents(e) + sim.radius
+        centre = e[:, :2]
+        assert ((centre >= lo) & (centre <= hi)).all(), f"step {step}: a centre is outside"
+        fits = 2.0 * half <= hi - lo
+        tol = 1e-9
+        inside = (centre - half >= lo - tol) & (centre + half <= hi + tol)
+        assert (inside | ~fits).all(), f"step {step}: an ellipse reaches past the walls"
+        touched |= np.isclose(centre - half, lo).any(axis=1) | np.isclose(centre + half,
+                                                                          hi).any(axis=1)
+    assert touched.all()  # every group was driven onto the walls
+
+
+def test_confine_false_lets_the_groups_leave() -> None:
+    sim = SwarmSim("headon", n_robots=20, group={"confine": False})
+    sim.reset(3)
+    xmax = sim.scenario.arena[2]
+    for step in range(400):
+        sim.step(group_actions=_outward(sim, 0))
+    assert sim.ellipses[:, 0].max() > xmax
