@@ -110,6 +110,6 @@ def test_confine_false_lets_the_groups_leave() -> None:
     sim = SwarmSim("headon", n_robots=20, group={"confine": False})
     sim.reset(3)
     xmax = sim.scenario.arena[2]
-    for step in range(400):
+    for _ in range(400):
         sim.step(group_actions=_outward(sim, 0))
     assert sim.ellipses[:, 0].max() > xmax
