@@ -53,6 +53,7 @@ STEP_KEYS: tuple[str, ...] = (
     "blocked_fraction",
     "mean_accel",
     "arrivals",
+    "out_of_group_fraction",
 )
 
 #: Keys of the dict returned by :meth:`MetricsTracker.summary`.
@@ -78,6 +79,8 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "stall_fraction",
     "blocked_fraction",
     "smoothness",
+    "out_of_group_fraction",
+    "out_of_group_longest",
 )
 
 # A unit direction is checked with this tolerance: callers normalise in float64, so any
@@ -328,6 +331,10 @@ class MetricsTracker:
         self._stall_count = np.zeros(b, dtype=np.int64)
         self._blocked_count = np.zeros(b, dtype=np.int64)
         self._accel_sum = np.zeros(b)
+        # steps each robot has been outside its own ellipse without a break, and the
+        # longest such stretch of each world's episode
+        self._outside_run = np.zeros(rows, dtype=np.int64)
+        self._outside_longest = np.zeros(b, dtype=np.int64)
         self.events: RobotEvents | None = None
 
     # ------------------------------------------------------------------ episode state
@@ -363,11 +370,11 @@ class MetricsTracker:
         rows = np.repeat(mask, self.n_robots)
         self._prev_vel[rows] = 0.0 if vel is None else vel
         for name in ("_pass_iter", "_arrive_iter", "_passed_ever", "_arrived_ever",
-                     "_last_at_goal"):
+                     "_last_at_goal", "_outside_run"):
             getattr(self, name)[rows] = 0
         for name in ("_steps", "_n_passed", "_n_arrived", "_paper_time", "_makespan",
                      "_collisions", "_intergroup", "_cohesion_sum", "_overlap_integral",
-                     "_stall_count", "_blocked_count", "_accel_sum"):
+                     "_stall_count", "_blocked_count", "_accel_sum", "_outside_longest"):
             getattr(self, name)[mask] = 0
         self._min_clearance[mask] = math.inf
         keys = self._prev_keys
@@ -521,6 +528,8 @@ class MetricsTracker:
             - ``mean_accel``: mean over robots of ``|v_k - v_{k-1}| / dt`` (m/s^2); the
               first update compares with the velocities given to :meth:`reset`.
             - ``arrivals``: robots at their goal for the first time this episode.
+            - ``out_of_group_fraction``: fraction of robots outside their own ellipse
+              (``1 - cohesion``).
 
             The per-robot findings are kept as :attr:`events` (:class:`RobotEvents`).
 
@@ -638,6 +647,11 @@ class MetricsTracker:
 
         cohesion = n_inside / n
         self._cohesion_sum += cohesion
+        run = self._outside_run
+        run += 1
+        run *= ~inside
+        np.maximum(self._outside_longest, run.max(keepdims=True) if b == 1
+                   else run.reshape(b, n).max(axis=1), out=self._outside_longest)
         self._overlap_integral += area * self.dt
         np.minimum(self._min_clearance, gap, out=self._min_clearance)
 
@@ -654,6 +668,7 @@ class MetricsTracker:
             "blocked_fraction": n_blocked / n,
             "mean_accel": accel,
             "arrivals": n_arrivals.astype(float),
+            "out_of_group_fraction": (n - n_inside) / n,
         }
         if self.batched:
             return values
@@ -705,6 +720,10 @@ class MetricsTracker:
               ``N * steps``; ``blocked_fraction`` (float): stall-flag robot-steps over
               ``N * steps``.
             - ``smoothness`` (float): mean over steps of ``mean_accel`` (m/s^2).
+            - ``out_of_group_fraction`` (float): mean over steps of the step's
+              ``out_of_group_fraction`` (``1 - cohesion``).
+            - ``out_of_group_longest`` (int): the most consecutive updates any robot
+              spent outside its own ellipse (0 if none ever was).
         """
         if world is not None:
             if isinstance(world, (bool, np.bool_)) or not isinstance(world, (int, np.integer)) \
@@ -774,4 +793,7 @@ class MetricsTracker:
             "stall_fraction": int(self._stall_count[w]) / robot_steps if steps else nan,
             "blocked_fraction": int(self._blocked_count[w]) / robot_steps if steps else nan,
             "smoothness": float(self._accel_sum[w]) / steps if steps else nan,
+            "out_of_group_fraction": (1.0 - float(self._cohesion_sum[w]) / steps) if steps
+            else nan,
+            "out_of_group_longest": int(self._outside_longest[w]),
         }

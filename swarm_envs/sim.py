@@ -490,6 +490,7 @@ class SwarmSim:
             "blocked_fraction": zeros,
             "mean_accel": zeros,
             "arrivals": zeros,
+            "out_of_group_fraction": (n - count(own)) / n,
         }
         if self.batched:
             return values

@@ -39,6 +39,20 @@ SEED = 3
 PATH = Path(__file__).with_name("reference_trajectories.npz")
 
 
+#: The metrics the reference holds: those of the step and the summary when it was
+#: recorded. Metrics added since are not in it, and the comparison leaves them out.
+RECORDED_STEP_KEYS = ("arrivals", "at_goal_fraction", "blocked_fraction", "cohesion",
+                      "contacts", "contacts_begun", "intergroup_contacts_begun",
+                      "mean_accel", "min_clearance", "overlap_area", "passed_fraction",
+                      "stall_fraction")
+RECORDED_SUMMARY_KEYS = ("blocked_fraction", "censored", "cohesion", "collisions",
+                         "collisions_per_robot_minute", "intergroup_collisions",
+                         "makespan", "makespan_censored", "mean_arrival_time",
+                         "min_clearance", "n_arrived", "n_not_passed", "overlap_integral",
+                         "paper_time", "smoothness", "stall_fraction", "steps",
+                         "success_rate", "throughput")
+
+
 def sim_trajectory(case: str) -> dict[str, np.ndarray]:
     from swarm_envs.sim import SwarmSim
 
@@ -51,9 +65,9 @@ def sim_trajectory(case: str) -> dict[str, np.ndarray]:
         if t % every == 0:
             pos.append(np.array(sim.positions))
             ell.append(np.array(sim.ellipses))
-            met.append([out.metrics[k] for k in sorted(out.metrics)])
+            met.append([out.metrics[k] for k in RECORDED_STEP_KEYS])
     summary = sim.summary()
-    keys = sorted(k for k, v in summary.items() if isinstance(v, float | int))
+    keys = RECORDED_SUMMARY_KEYS
     return {"positions": np.stack(pos), "ellipses": np.stack(ell),
             "metrics": np.array(met, dtype=float),
             "summary": np.array([summary[k] for k in keys], dtype=float)}
