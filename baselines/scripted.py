@@ -233,7 +233,7 @@ class _ObservedScene:
         gamma = control.group_gamma(ellipses.reshape(-1, 5), gains).reshape(n, 1 + m)
         # the robot at the origin of its frame, its own group in slot 0
         return control.grouping_force_slots(self.points, ellipses, 0, gamma, gains.k1,
-                                            valid)
+                                            valid, gains.release)
 
     def repulsion(self, gains: control.RepulsionGains) -> np.ndarray:
         neighbors = self.layout.get(self.rows, "neighbors")

@@ -76,6 +76,8 @@ class HierarchicalGains:
     wall_ratio : wall thickness ``1/sqrt(gamma)`` as a fraction of the group's smaller
         semi-axis; gamma is derived from each group's size unless ``gamma`` is given.
     gamma : fixed potential width parameter of eq. (2) for every group, or None.
+    release : a robot outside its own ellipse feels no other group's term, only the
+        pull back into its own (docs/design.md section 4.5).
     repulsion : local repulsion between robots.
     """
 
@@ -84,11 +86,13 @@ class HierarchicalGains:
     wall_ratio: float = 0.25
     gamma: float | None = None
     relative_damping: bool = True
+    release: bool = False
     repulsion: RepulsionGains = RepulsionGains()
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k1", "k2", "wall_ratio"), allow_zero=("k2",))
         _check_flag(self, "relative_damping")
+        _check_flag(self, "release")
         _check_repulsion(self)
         if self.gamma is not None:
             _check_positive(self, ("gamma",))
@@ -277,9 +281,10 @@ def _group_table(ellipses: np.ndarray, gamma: np.ndarray) -> np.ndarray:
 
 def _grouping_terms(
     qx: np.ndarray, qy: np.ndarray, table: np.ndarray, own: bool | np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """World-frame terms of eq. (4)'s grouping sum for M (point, group) pairs, each clipped
-    to norm 1, and the points' distances to the groups' centres.
+    to norm 1, the points' distances to the groups' centres and their radial distances
+    phi to the groups' borders.
 
     ``table`` is (M, 12), the group's row of ``_group_table`` for each pair. ``own`` (a
     bool, or an (M,) bool array) selects the one-sided correction: outside the own border
@@ -326,7 +331,7 @@ def _grouping_terms(
         np.copyto(k, unit, where=~own & (phi < 0.0))
         k *= own | (phi < table[:, _REACH])
     lx, ly = k * gx, k * gy
-    return c * lx - s * ly, s * lx + c * ly, r
+    return c * lx - s * ly, s * lx + c * ly, r, phi
 
 
 def _within_reach(
@@ -375,6 +380,16 @@ def _within_reach(
     return rows.take(flat % len(rows)), groups.ravel().take(flat)
 
 
+def _release(fx: np.ndarray, fy: np.ndarray, phi: np.ndarray, own: np.ndarray,
+             m: int) -> None:
+    """Zero, in place, the other groups' terms of every robot outside its own border:
+    ``fx``, ``fy``, ``phi`` and ``own`` are (N m,) rows of N robots times m groups."""
+    outside = (phi.reshape(-1, m) * own.reshape(-1, m)).sum(axis=1) > 0.0
+    drop = (outside[:, None] & ~own.reshape(-1, m)).ravel()
+    fx[drop] = 0.0
+    fy[drop] = 0.0
+
+
 def grouping_force(
     points: np.ndarray,
     own_group: np.ndarray,
@@ -382,6 +397,7 @@ def grouping_force(
     gamma: np.ndarray,
     k1: float,
     groups_per_world: int | None = None,
+    release: bool = False,
 ) -> np.ndarray:
     """The grouping term of eq. (4): ``-k1 sum_j R(theta_j) grad f(psi_j(q_i), a_j)``.
 
@@ -417,6 +433,7 @@ def grouping_force(
     groups_per_world : the groups form worlds of this many groups (groups ``w m`` to
         ``w m + m - 1`` are world w's), and a robot feels only the groups of its own
         world. None: every group is of one world.
+    release : a robot outside its own border feels no other group (its own pull alone).
 
     Returns
     -------
@@ -440,16 +457,21 @@ def grouping_force(
             groups = (own_group // m * m)[:, None] + np.arange(m)
             own = (own_group[:, None] == groups).ravel()
             rows = table.take(groups.ravel(), axis=0)
-        fx, fy, _ = _grouping_terms(np.repeat(px, m), np.repeat(py, m), rows, own)
+        fx, fy, _, phi = _grouping_terms(np.repeat(px, m), np.repeat(py, m), rows, own)
+        if release:
+            _release(fx, fy, phi, own, m)
         np.sum(fx.reshape(n, m), axis=1, out=out[:, 0])
         np.sum(fy.reshape(n, m), axis=1, out=out[:, 1])
     else:
-        fx, fy, r = _grouping_terms(px, py, table.take(own_group, axis=0), own=True)
+        fx, fy, r, phi = _grouping_terms(px, py, table.take(own_group, axis=0), own=True)
         out[:, 0], out[:, 1] = fx, fy
         if m > 1:
             robots, groups = _within_reach(px, py, own_group, r, ellipses, table, m)
+            if release and len(robots):
+                keep = phi.take(robots) <= 0.0
+                robots, groups = robots[keep], groups[keep]
             if len(robots):
-                ox, oy, _ = _grouping_terms(px.take(robots), py.take(robots),
+                ox, oy, _, _ = _grouping_terms(px.take(robots), py.take(robots),
                                             table.take(groups, axis=0), own=False)
                 out[:, 0] += np.bincount(robots, weights=ox, minlength=n)
                 out[:, 1] += np.bincount(robots, weights=oy, minlength=n)
@@ -464,6 +486,7 @@ def grouping_force_slots(
     gamma: np.ndarray,
     k1: float,
     valid: np.ndarray | None = None,
+    release: bool = False,
 ) -> np.ndarray:
     """The grouping term of eq. (4), ``-k1 sum_j R(theta_j) grad f(psi_j(q_i), a_j)``, for
     robots that each see their own list of ellipses.
@@ -488,6 +511,7 @@ def grouping_force_slots(
     valid : (N, S) bool, optional
         Real slots; the others (padding, whose ellipse must still be non-degenerate)
         contribute nothing. Default: every slot.
+    release : a robot outside its own border feels no other group (its own pull alone).
 
     Returns
     -------
@@ -513,8 +537,10 @@ def grouping_force_slots(
         padding = ~np.asarray(valid, dtype=bool).ravel()
         table[padding, _REACH] = -np.inf
         own.ravel()[padding] = False
-    fx, fy, _ = _grouping_terms(points[:, 0].repeat(s), points[:, 1].repeat(s), table,
-                                own.ravel())
+    fx, fy, _, phi = _grouping_terms(points[:, 0].repeat(s), points[:, 1].repeat(s), table,
+                                     own.ravel())
+    if release:
+        _release(fx, fy, phi, own.ravel(), s)
     np.add.reduce(fx.reshape(n, s), axis=1, out=out[:, 0])
     np.add.reduce(fy.reshape(n, s), axis=1, out=out[:, 1])
     out *= k1
@@ -584,7 +610,7 @@ class ArrayScene:
     def grouping(self, gains: HierarchicalGains) -> np.ndarray:
         gamma = group_gamma(self.ellipses, gains)
         return grouping_force(self.points, self.own_group, self.ellipses, gamma, gains.k1,
-                              self.groups_per_world)
+                              self.groups_per_world, gains.release)
 
     def repulsion(self, gains: RepulsionGains) -> np.ndarray:
         return local_repulsion(self.points, self.pairs, self.radius, gains)
