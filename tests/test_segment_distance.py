@@ -7,10 +7,9 @@ import numpy as np
 import pytest
 
 from swarm_envs import geometry
-from swarm_envs.geometry.segment_distance import (
-    segment_radial_distance,
-    segment_radial_distance_gradient,
-)
+
+segment_radial_distance = geometry.segment_radial_distance
+segment_radial_distance_gradient = geometry.segment_radial_distance_gradient
 
 
 def _dense(ellipse: np.ndarray, segment: np.ndarray, k: int = 20001) -> float:

@@ -23,6 +23,7 @@ Modules
 ``one_pair``         the same for one pair in Python floats (Ferrari's roots)
 ``intersections``    ``intersect_batched`` and ``intersect``: which of the two to use
 ``overlap``          overlap area of two filled ellipses
+``segment_distance`` the radial distance of a wall segment to an ellipse, its gradient
 ``ellipses``         the scalar ``Ellipse``
 
 Every name is used through this package (``from swarm_envs import geometry;
@@ -46,6 +47,7 @@ from swarm_envs.geometry import (
     overlap,
     potential_field,
     quartic,
+    segment_distance,
 )
 from swarm_envs.geometry.abstraction import abstraction_from_points, coverage_constant
 from swarm_envs.geometry.ellipses import Ellipse
@@ -80,6 +82,10 @@ from swarm_envs.geometry.potential_field import (
     radial_distance_gradient_local,
     radial_distance_local,
 )
+from swarm_envs.geometry.segment_distance import (
+    segment_radial_distance,
+    segment_radial_distance_gradient,
+)
 
 __all__ = [
     "ELLIPSE_FIELDS",
@@ -105,13 +111,15 @@ __all__ = [
     "radial_distance_gradient_local",
     "radial_distance_local",
     "rotation_matrix",
+    "segment_radial_distance",
+    "segment_radial_distance_gradient",
     "squared_pair_distances",
     "to_local",
     "to_world_vectors",
 ]
 
 _SUBMODULES = (frames, potential_field, abstraction, quartic, one_pair, intersections,
-               overlap, ellipses)
+               overlap, ellipses, segment_distance)
 
 
 class _Package(types.ModuleType):
