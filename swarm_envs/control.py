@@ -117,6 +117,10 @@ class FlatGains:
         _check_repulsion(self)
 
 
+#: When ``GroupGains.confine`` keeps the abstractions inside the arena.
+CONFINE_MODES: tuple[str, ...] = ("external", "always", "never")
+
+
 @dataclass(frozen=True)
 class GroupGains:
     """Group-level gains of eq. (7) and the group's motion limits.
@@ -133,8 +137,12 @@ class GroupGains:
     max_accel : norm cap of the group acceleration (m/s^2), applied to scripted and
         external group actions alike.
     avoidance : False gives groups that go straight to their goals (no eq. (5)-(6)).
-    confine : keep the abstractions inside the arena (``confine_groups``); False lets
-        them leave it.
+    confine : when the abstractions are kept inside the arena (``confine_groups``):
+        ``"external"`` (default) when the group level is driven from outside (group
+        actions or shape control: the groups track), ``"always"`` (the scripted group
+        controller too), ``"never"``. The scripted controller is not confined by default:
+        it has no term for walls, and in ``bottleneck`` confining it made the two
+        ellipses unable to pass (docs/design.md section 5.5).
     """
 
     k3: float = 1.0
@@ -145,13 +153,13 @@ class GroupGains:
     speed_ratio: float = 0.9
     max_accel: float = 2.0
     avoidance: bool = True
-    confine: bool = True
+    confine: str = "external"
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k3", "k4", "k_goal", "goal_saturation", "r_goal", "speed_ratio",
                                "max_accel"), allow_zero=("k3", "k4", "r_goal"))
         _check_flag(self, "avoidance")
-        _check_flag(self, "confine")
+        validation.choice(f"{type(self).__name__}.confine", self.confine, CONFINE_MODES)
 
 
 def replace_gains(gains, **changes):

@@ -626,7 +626,9 @@ class SwarmSim:
         self.ellipses, self.group_velocities = control.integrate_groups(
             ellipses, self.group_velocities, u_groups, self.group_max_speed, self.dt,
             self.group_gains.max_accel)
-        if self.group_gains.confine:
+        confine = self.group_gains.confine
+        if confine == "always" or (confine == "external" and (
+                group_actions is not None or shape_actions is not None)):
             # the groups track cannot leave the arena (docs/design.md section 5.5)
             self.ellipses, self.group_velocities = control.confine_groups(
                 self.ellipses, self.group_velocities, self.scenario.arena, self.radius)

@@ -106,10 +106,43 @@ def test_groups_pushed_outwards_every_step_stay_in_the_arena(name: str, kwargs: 
     assert touched.all()  # every group was driven onto the walls
 
 
-def test_confine_false_lets_the_groups_leave() -> None:
-    sim = SwarmSim("headon", n_robots=20, group={"confine": False})
+def test_confine_never_lets_the_groups_leave() -> None:
+    sim = SwarmSim("headon", n_robots=20, group={"confine": "never"})
     sim.reset(3)
     xmax = sim.scenario.arena[2]
     for _ in range(400):
         sim.step(group_actions=_outward(sim, 0))
     assert sim.ellipses[:, 0].max() > xmax
+
+
+def _farthest_past_the_walls(sim: SwarmSim, steps: int) -> float:
+    """How far (m) any ellipse reached past the arena's walls over ``steps`` scripted
+    steps."""
+    xmin, ymin, xmax, ymax = sim.scenario.arena
+    lo, hi = np.array([xmin, ymin]), np.array([xmax, ymax])
+    worst = -np.inf
+    for _ in range(steps):
+        sim.step()
+        half = control.ellipse_half_extents(sim.ellipses)
+        centre = sim.ellipses[:, :2]
+        worst = max(worst, float(np.max(np.maximum(lo - (centre - half),
+                                                   centre + half - hi))))
+    return worst
+
+
+def test_the_scripted_group_level_is_confined_only_when_asked() -> None:
+    # bottleneck's scripted groups swerve past the side walls; by default only the
+    # groups track is confined, so the scripted trajectories are the paper's method's
+    # (40 robots, seed 0: 3.7 m past the walls within the first 400 steps)
+    free = SwarmSim("bottleneck", n_robots=40)
+    free.reset(0)
+    assert free.group_gains.confine == "external"
+    assert _farthest_past_the_walls(free, 400) > 2.0
+    held = SwarmSim("bottleneck", n_robots=40, group={"confine": "always"})
+    held.reset(0)
+    assert _farthest_past_the_walls(held, 400) <= -held.radius + 1e-9
+
+
+def test_confine_must_be_a_mode() -> None:
+    with pytest.raises(ValueError, match="GroupGains.confine must be one of"):
+        SwarmSim("headon", n_robots=20, group={"confine": "sometimes"})
