@@ -163,10 +163,39 @@ def test_torchrl_wrapper_reads_flat_infos() -> None:
     assert td["next", "group", "info", "reward_terms/group_progress"].shape == (10, 2)
 
 
-def test_benchmarl_task_trains() -> None:
+@pytest.mark.parametrize("batched", [True, False])
+def test_benchmarl_task_trains_and_logs_the_episode_metrics(batched: bool) -> None:
     pytest.importorskip("benchmarl")
-    out = _example("benchmarl_mappo").main(frames=200, frames_per_batch=100)
+    # 2 worlds x 100 steps: every episode (max_cycles=100) ends in the second batch
+    out = _example("benchmarl_mappo").main(frames=200, frames_per_batch=100, n_envs=2,
+                                           batched=batched)
     assert out["frames"] == 200
+    logged = out["logged"]
+    assert logged["collection/episode_metrics/steps"] == 100
+    assert logged["collection/episode_metrics/paper_time_per_group/1"] <= 100
+    assert "collection/group/info/reward_terms/group_progress" in logged
+
+
+def test_benchmarl_batched_task_builds_one_env_of_num_envs_worlds() -> None:
+    pytest.importorskip("benchmarl")
+    from swarm_envs.integrations.benchmarl import swarm_task
+    from swarm_envs.integrations.torchrl import SwarmTorchRLEnv
+
+    task = swarm_task("headon", "both", n_robots=6, max_cycles=9)
+    env = task.get_env_fun(num_envs=5, continuous_actions=True, seed=0, device="cpu")()
+    assert isinstance(env, SwarmTorchRLEnv) and env.batch_size == (5,)
+    assert task.max_steps(env) == 9
+    assert task.group_map(env) == {"robot": [f"robot_{i}" for i in range(6)],
+                                   "group": ["group_0", "group_1"]}
+    assert task.observation_spec(env)["robot", "observation"].shape == (6, 91)
+    assert set(task.info_spec(env)["group", "info"].keys()) == {
+        "reward_terms/group_progress", "reward_terms/overlap", "reward_terms/robot_mean"}
+    with pytest.raises(ValueError, match="continuous"):
+        task.get_env_fun(num_envs=5, continuous_actions=False, seed=0, device="cpu")
+    with pytest.raises(ValueError, match="n_robots"):
+        swarm_task("headon", n_robots=-1)
+    with pytest.raises(ValueError, match="batched"):
+        swarm_task("headon", batched="yes")
 
 
 def test_skrl_ippo_trains() -> None:
@@ -242,6 +271,81 @@ def test_batched_torchrl_env_steps_like_the_pettingzoo_env() -> None:
                            [rewards[a] for a in plain.possible_agents])
         td = out["next"]
     assert td["truncated"].item() and all(truncs.values())
+
+
+def _expected_episode_metrics(summary: dict | None, keys: tuple[str, ...]) -> list[float]:
+    """The flat floats a finished world's summary should give (NaN for no episode end and
+    for undefined values, list entries one key each, booleans 0 / 1)."""
+    if summary is None:
+        return [math.nan] * len(keys)
+    flat = {}
+    for key, value in summary.items():
+        for k, v in ([(f"{key}/{i}", x) for i, x in enumerate(value)]
+                     if isinstance(value, list) else [(key, value)]):
+            flat[k] = math.nan if v is None else float(v)
+    assert set(flat) == set(keys)
+    return [flat[k] for k in keys]
+
+
+def test_batched_torchrl_env_infos_are_the_batched_envs() -> None:
+    pytest.importorskip("torchrl")
+    import torch
+
+    from swarm_envs.batched import BatchedSwarmEnv
+    from swarm_envs.integrations.torchrl import SwarmTorchRLEnv
+    from swarm_envs.metrics import STEP_KEYS
+    from swarm_envs.rewards import GROUP_TERMS, ROBOT_TERMS
+
+    kwargs = dict(n_robots=6, max_cycles=7)
+    env = SwarmTorchRLEnv("headon", "both", n_worlds=3, seed=5, **kwargs)
+    ref = BatchedSwarmEnv("headon", "both", 3, seed=5, **kwargs)
+    td = env.reset()
+    _, info = ref.reset()
+    for k in STEP_KEYS:
+        assert np.array_equal(td["info", f"metrics/{k}"].numpy(), info["metrics"][k],
+                              equal_nan=True)
+    assert (td["robot", "info", "reward_terms/progress"] == 0).all()
+    assert td["episode_metrics", "paper_time"].isnan().all()
+    rng = np.random.default_rng(3)
+    ends = 0
+    for _ in range(16):  # two episode ends, each followed by TorchRL's partial reset
+        actions = {"robots": rng.uniform(-1, 1, (3, 6, 2)).astype(np.float32),
+                   "groups": rng.uniform(-1, 1, (3, 2, 2)).astype(np.float32)}
+        td["robot", "action"] = torch.from_numpy(actions["robots"])
+        td["group", "action"] = torch.from_numpy(actions["groups"])
+        out, td = env.step_and_maybe_reset(td)
+        obs, _, _, _, info = ref.step(actions)
+        nxt = out["next"]
+        assert np.array_equal(nxt["group", "observation"].numpy(), obs["groups"])
+        for name, kind, terms in (("robot", "robots", ROBOT_TERMS),
+                                  ("group", "groups", GROUP_TERMS)):
+            for i, t in enumerate(terms):
+                assert np.array_equal(nxt[name, "info", f"reward_terms/{t}"].numpy(),
+                                      info["reward_terms"][kind][..., i])
+        for k in STEP_KEYS:
+            assert np.array_equal(nxt["info", f"metrics/{k}"].numpy(), info["metrics"][k],
+                                  equal_nan=True)
+        got = np.stack([nxt["episode_metrics", k].numpy() for k in env.episode_keys], 1)
+        want = [_expected_episode_metrics(s, env.episode_keys)
+                for s in info["episode_metrics"]]
+        assert np.array_equal(got, np.array(want), equal_nan=True)
+        assert np.array_equal(nxt["done"].squeeze(-1).numpy(), info["ended"])
+        if info["ended"].any():
+            ends += 1
+            assert (nxt["episode_metrics", "steps"][info["ended"]] == 7).all()
+            ref.reset(worlds=info["ended"])
+    assert ends == 2
+    assert set(env.episode_keys) >= {"paper_time", "success_rate", "collisions",
+                                     "intergroup_collisions", "paper_time_per_group/1"}
+
+
+def test_batched_torchrl_env_names_agents_like_the_pettingzoo_env() -> None:
+    pytest.importorskip("torchrl")
+    from swarm_envs.integrations.torchrl import SwarmTorchRLEnv
+
+    env = SwarmTorchRLEnv("headon", "both", n_worlds=2, n_robots=6)
+    plain = swarm_envs.parallel_env("headon", "both", n_robots=6)
+    assert [a for agents in env.group_map.values() for a in agents] == plain.possible_agents
 
 
 def test_the_integrations_package_imports_no_torch() -> None:

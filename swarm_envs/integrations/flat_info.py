@@ -34,14 +34,16 @@ def _number(value: object) -> float:
 
 
 def flatten(prefix: str, values: Mapping[str, Any]) -> dict[str, float]:
-    """``values`` as ``{prefix/key: float}``, list entries as ``prefix/key/i``."""
+    """``values`` as ``{prefix/key: float}``, list entries as ``prefix/key/i`` (no
+    ``prefix/`` when ``prefix`` is empty)."""
+    head = f"{prefix}{SEP}" if prefix else ""
     out: dict[str, float] = {}
     for key, value in values.items():
         if isinstance(value, list | tuple):
             for i, v in enumerate(value):
-                out[f"{prefix}{SEP}{key}{SEP}{i}"] = _number(v)
+                out[f"{head}{key}{SEP}{i}"] = _number(v)
         else:
-            out[f"{prefix}{SEP}{key}"] = _number(value)
+            out[f"{head}{key}"] = _number(value)
     return out
 
 
