@@ -47,8 +47,9 @@ def make_experiment(task: TaskClass, frames: int, frames_per_batch: int, n_envs:
 
 
 def run(experiment: Experiment) -> dict[str, Any]:
-    """Run ``experiment``; its frames, seconds, and the last value of every key BenchMARL
-    logged (collected even with no logger attached), summed collection seconds under
+    """Run ``experiment``; its frames, wall and CPU seconds (``time.process_time``, steadier
+    than wall time on a shared machine), and the last value of every key BenchMARL logged
+    (collected even with no logger attached), summed collection seconds under
     ``collection_seconds``."""
     logged: dict[str, float] = {}
     collection = 0.0
@@ -61,10 +62,11 @@ def run(experiment: Experiment) -> dict[str, Any]:
         log(values, step=step)
 
     experiment.logger.log = record
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     experiment.run()
     return {"frames": float(experiment.total_frames), "seconds": time.perf_counter() - start,
-            "collection_seconds": collection, "logged": logged}
+            "cpu_seconds": time.process_time() - cpu, "collection_seconds": collection,
+            "logged": logged}
 
 
 def main(frames: int = 1200, frames_per_batch: int = 400, n_envs: int = 4,
