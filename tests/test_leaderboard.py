@@ -175,6 +175,24 @@ def test_bootstrap_ci_hand_computed():
     assert rlo <= 2.0 <= rhi
 
 
+@pytest.mark.parametrize("n", [4, 10])
+@pytest.mark.parametrize("statistic", ["mean", "iqm"])
+def test_bootstrap_cis_is_bootstrap_ci_of_each_sample_bit_for_bit(n, statistic):
+    """One resampling for several samples (what the tables use) gives every sample the
+    interval of its own call, to the last bit, constant and short samples included."""
+    from swarm_envs.leaderboard.statistics import bootstrap_cis
+
+    rng = np.random.default_rng(n)
+    rows = rng.normal(500.0, 80.0, (6, n)).tolist()
+    rows[2] = [7.0] * n  # constant: (v, v)
+    rows[4] = np.round(rows[4]).tolist()  # ties
+    got = bootstrap_cis(rows, statistic)
+    assert got == [lb.bootstrap_ci(r, statistic) for r in rows]
+    assert got[2] == (7.0, 7.0)
+    lone = bootstrap_cis([[1.0]], statistic)
+    assert len(lone) == 1 and all(math.isnan(v) for v in lone[0])
+
+
 def test_compute_leaderboard_score_and_ranking():
     cfg = TINY.configs[0]
     suite = lb.Suite("_one", 0, (cfg,), (0, 1))

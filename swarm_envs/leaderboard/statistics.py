@@ -62,17 +62,25 @@ def _stat_fn(name: str) -> Callable[..., np.ndarray]:
     raise ValueError(f"unknown statistic {name!r}; valid: mean, iqm")
 
 
-def _bootstrap(data: tuple[np.ndarray, ...], statistic: Callable[..., np.ndarray],
-               confidence: float, n_resamples: int, seed: int) -> tuple[float, float]:
+def _bootstrap_arrays(data: tuple[np.ndarray, ...], statistic: Callable[..., np.ndarray],
+                      confidence: float, n_resamples: int, seed: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The percentile interval's bounds over the samples' last axis (any leading axes
+    are samples resampled with the same indices)."""
     from scipy import stats
 
     params = inspect.signature(stats.bootstrap).parameters
     rng_arg = "rng" if "rng" in params else "random_state"
     res = stats.bootstrap(data, statistic, n_resamples=n_resamples, vectorized=True,
-                          confidence_level=confidence, method="percentile",
+                          confidence_level=confidence, method="percentile", axis=-1,
                           **{rng_arg: np.random.default_rng(seed)})
-    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    return lo, hi
+    return np.asarray(res.confidence_interval.low), np.asarray(res.confidence_interval.high)
+
+
+def _bootstrap(data: tuple[np.ndarray, ...], statistic: Callable[..., np.ndarray],
+               confidence: float, n_resamples: int, seed: int) -> tuple[float, float]:
+    lo, hi = _bootstrap_arrays(data, statistic, confidence, n_resamples, seed)
+    return float(lo), float(hi)
 
 
 def bootstrap_ci(values: Iterable[float], statistic: str = "iqm",
@@ -89,6 +97,33 @@ def bootstrap_ci(values: Iterable[float], statistic: str = "iqm",
     if np.all(x == x[0]):
         return float(x[0]), float(x[0])
     return _bootstrap((x,), _stat_fn(statistic), confidence, n_resamples, seed)
+
+
+def bootstrap_cis(rows: Sequence[Sequence[float]], statistic: str = "iqm",
+                  confidence: float = CONFIDENCE, n_resamples: int = N_RESAMPLES,
+                  seed: int = 0) -> list[tuple[float, float]]:
+    """``bootstrap_ci`` of each of several samples of one length, bit for bit, from one
+    resampling: the generator's draws are the (n_resamples, n) episode indices alone,
+    the same for every sample of length n, so one ``scipy.stats.bootstrap`` over the
+    stacked samples (resampled together along the last axis) gives each sample's
+    interval at a fraction of the cost of one call per sample (whose validation and
+    draws dominate for a few episodes)."""
+    x = np.asarray(rows, dtype=np.float64).reshape(len(rows), -1)
+    out = [bootstrap_ci(r, statistic, confidence, n_resamples, seed) if r.size < 2
+           or np.all(r == r[0]) else None for r in x]
+    todo = [i for i, ci in enumerate(out) if ci is None]
+    if todo:
+        fn = _stat_fn(statistic)
+
+        def per_sample(a: np.ndarray, axis: int = -1) -> np.ndarray:
+            # numpy sums a (k, B, n) block in another order than a (B, n) one (the last
+            # bit of a mean of ten values differs): one sample at a time
+            return np.stack([fn(row, axis=axis) for row in a])
+
+        lo, hi = _bootstrap_arrays((x[todo],), per_sample, confidence, n_resamples, seed)
+        for i, low, high in zip(todo, lo.tolist(), hi.tolist(), strict=True):
+            out[i] = (low, high)
+    return out  # type: ignore[return-value]
 
 
 def ratio_ci(reference: Iterable[float], values: Iterable[float],
@@ -112,13 +147,25 @@ def ratio_ci(reference: Iterable[float], values: Iterable[float],
     return _bootstrap((ref, x), ratio, confidence, n_resamples, seed)
 
 
-def _metric_stats(values: list[float]) -> dict[str, Any]:
-    x = [v for v in values if v is not None and math.isfinite(v)]
-    if not x:
-        return {"n": 0, "mean": None, "mean_ci": [None, None], "iqm": None,
-                "iqm_ci": [None, None]}
-    return {"n": len(x), "mean": float(np.mean(x)), "mean_ci": list(bootstrap_ci(x, "mean")),
-            "iqm": iqm(x), "iqm_ci": list(bootstrap_ci(x, "iqm"))}
+def _metric_stats(columns: Mapping[str, list[float]]) -> dict[str, dict[str, Any]]:
+    """Per metric: the count, mean and IQM of its finite values, with their bootstrap
+    intervals (``bootstrap_cis`` over the metrics with as many values)."""
+    finite = {m: [v for v in values if v is not None and math.isfinite(v)]
+              for m, values in columns.items()}
+    out: dict[str, dict[str, Any]] = {}
+    for n in sorted({len(x) for x in finite.values()}):
+        names = [m for m, x in finite.items() if len(x) == n]
+        if n == 0:
+            out.update({m: {"n": 0, "mean": None, "mean_ci": [None, None], "iqm": None,
+                            "iqm_ci": [None, None]} for m in names})
+            continue
+        rows = [finite[m] for m in names]
+        cis = {s: bootstrap_cis(rows, s) for s in ("mean", "iqm")}
+        for k, m in enumerate(names):
+            x = finite[m]
+            out[m] = {"n": n, "mean": float(np.mean(x)), "mean_ci": list(cis["mean"][k]),
+                      "iqm": iqm(x), "iqm_ci": list(cis["iqm"][k])}
+    return {m: out[m] for m in columns}
 
 
 def _cells(records: Iterable[Mapping[str, Any]], suite: Suite, track: str,
@@ -150,7 +197,7 @@ def _config_results(config: Any, policies: Sequence[str],
         recs = sorted(by_cell.get((config.id, policy), []), key=lambda r: r["seed"])
         ok = [r for r in recs if r.get("status") == "ok"]
         failed = [r for r in recs if r.get("status") != "ok"]
-        metrics = {m: _metric_stats([r["metrics"].get(m) for r in ok]) for m in METRICS}
+        metrics = _metric_stats({m: [r["metrics"].get(m) for r in ok] for m in METRICS})
         primary[policy] = [float(r["metrics"][PRIMARY_METRIC]) for r in ok] + \
             [float(horizon)] * len(failed)
         results[policy] = {
