@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hostile_policies import HOSTILE, SALT
+from hostile_policies import EPISODE_TIMEOUT, HOSTILE, SALT, STEP_TIMEOUT
 
 import swarm_envs.leaderboard as lb
 
@@ -31,7 +31,8 @@ CLI = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "swarm_envs
 #: the test seeds of the salt the hostile read_salt looks for (given on standard input)
 FLAGS = ["--suite", "_smoke", "--seeds", "test", "--salt", "-", "--module-path", TESTS,
          "--no-plots"]
-LIMITS = ["--step-timeout", "1", "--episode-timeout", "3"]
+#: a hang is caught within STEP_TIMEOUT s; the baselines of the same run have EPISODE_TIMEOUT s
+LIMITS = ["--step-timeout", str(STEP_TIMEOUT), "--episode-timeout", str(EPISODE_TIMEOUT)]
 
 
 def _comparable(records):

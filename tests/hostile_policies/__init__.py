@@ -3,7 +3,8 @@ must record its episodes ``failed`` with the reason while every other episode, t
 reference's first, stays as in a clean run (tests/test_leaderboard_isolation.py).
 
 Loaded as ``hostile_policies:<name>`` with ``--module-path tests``. ``HOSTILE`` maps each
-factory to a part of the error its episodes must be recorded with.
+factory to a part of the error its episodes must be recorded with under the time limits
+``STEP_TIMEOUT`` and ``EPISODE_TIMEOUT``.
 """
 
 from __future__ import annotations
@@ -14,6 +15,12 @@ import sys
 import time
 
 import numpy as np
+
+#: ``--step-timeout`` of the hostile runs: a hang is caught within this many seconds.
+STEP_TIMEOUT = 2
+#: ``--episode-timeout`` of the hostile runs: generous, because it bounds the baselines'
+#: episodes of the same run too, which may take seconds on a loaded machine.
+EPISODE_TIMEOUT = 15
 
 
 def _zeros(observations):
@@ -87,9 +94,10 @@ def sleep_in_factory(info):
 
 
 def slow_steps(info):
-    """0.05 s per step: under the per-call limit, over the per-episode one."""
+    """A quarter of ``STEP_TIMEOUT`` per step: under the per-call limit, over the
+    per-episode one (the smoke episode's 200 steps would take 100 s)."""
     def policy(observations):
-        time.sleep(0.05)
+        time.sleep(STEP_TIMEOUT / 4)
         return _zeros(observations)
 
     return policy
@@ -190,9 +198,10 @@ HOSTILE: dict[str, str] = {
     "sys_exit": "SystemExit: 3",
     "keyboard_interrupt": "KeyboardInterrupt",
     "base_exception_in_reset": "Escape: out of reset",
-    "sleep_in_step": "did not answer within 1 s (--step-timeout) at step 1",
-    "sleep_in_factory": "did not answer within 1 s (--step-timeout) in its factory",
-    "slow_steps": "the episode took longer than 3 s (--episode-timeout)",
+    "sleep_in_step": f"did not answer within {STEP_TIMEOUT} s (--step-timeout) at step 1",
+    "sleep_in_factory": f"did not answer within {STEP_TIMEOUT} s (--step-timeout) in its "
+                        "factory",
+    "slow_steps": f"the episode took longer than {EPISODE_TIMEOUT} s (--episode-timeout)",
     "numpy_raise": "FloatingPointError",
     "patch_reference": "RuntimeError: patched HierarchicalPolicy",
     "tamper_sim": "AttributeError: 'SimConfig' object has no attribute 'world'",
