@@ -191,6 +191,9 @@ def test_bootstrap_cis_is_bootstrap_ci_of_each_sample_bit_for_bit(n, statistic):
     assert got[2] == (7.0, 7.0)
     lone = bootstrap_cis([[1.0]], statistic)
     assert len(lone) == 1 and all(math.isnan(v) for v in lone[0])
+    assert bootstrap_cis([], statistic) == []
+    with pytest.raises(ValueError, match=r"one length, got lengths \[2, 3\]"):
+        bootstrap_cis([[1.0, 2.0], [1.0, 2.0, 3.0]], statistic)
 
 
 def test_compute_leaderboard_score_and_ranking():

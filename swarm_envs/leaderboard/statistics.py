@@ -108,6 +108,11 @@ def bootstrap_cis(rows: Sequence[Sequence[float]], statistic: str = "iqm",
     stacked samples (resampled together along the last axis) gives each sample's
     interval at a fraction of the cost of one call per sample (whose validation and
     draws dominate for a few episodes)."""
+    lengths = sorted({len(r) for r in rows})
+    if len(lengths) > 1:
+        raise ValueError(f"bootstrap_cis needs samples of one length, got lengths {lengths}")
+    if not lengths:
+        return []
     x = np.asarray(rows, dtype=np.float64).reshape(len(rows), -1)
     out = [bootstrap_ci(r, statistic, confidence, n_resamples, seed) if r.size < 2
            or np.all(r == r[0]) else None for r in x]
