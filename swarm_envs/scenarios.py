@@ -47,6 +47,7 @@ __all__ = [
     "ScenarioDefinition",
     "build_scenario",
     "common_parameters",
+    "headon_distance",
     "make_scenario",
     "place_robots",
     "register_scenario",
@@ -393,29 +394,62 @@ def build_scenario(name: str, common: dict, starts: np.ndarray, goals: np.ndarra
                    paper="Fig. 3-5", test_size={"n_robots": 6})
 def headon(*, n_robots: int = 48, n_groups: int = 2, robot_radius: float = 0.25,
            robot_model: str = "holonomic", contact: str = "slide", max_cycles: int = 1500,
-           dt: float = 0.05, distance: float = 24.0, start_spread: float | None = None,
-           start_aspect: float = 1.0, spacing: float | None = None,
-           max_speed: float | None = None, checkpoint_fraction: float = 0.75) -> Scenario:
+           dt: float = 0.05, distance: float | None = None,
+           start_spread: float | None = None, start_aspect: float = 1.0,
+           spacing: float | None = None, max_speed: float | None = None,
+           checkpoint_fraction: float = 0.75) -> Scenario:
     """Two groups swap places moving in opposite directions (the paper's Fig. 3-5).
 
-    Extras: ``distance`` between the start centres (m), ``start_spread`` (m, the normal
-    distribution's standard deviation; default from the group size), ``start_aspect``
-    (> 1 stretches the start areas across the direction of travel), ``spacing`` (lattice
-    spacing of the placement), ``max_speed``, ``checkpoint_fraction``.
+    Extras: ``distance`` between the start centres (m; default ``headon_distance``: 24 m,
+    longer for large groups so that the checkpoint line at ``checkpoint_fraction`` of the
+    way lies before the goal region), ``start_spread`` (m, the normal distribution's
+    standard deviation; default from the group size), ``start_aspect`` (> 1 stretches the
+    start areas across the direction of travel), ``spacing`` (lattice spacing of the
+    placement), ``max_speed``, ``checkpoint_fraction``.
     """
     common = common_parameters(n_robots=n_robots, n_groups=n_groups, robot_radius=robot_radius,
                                robot_model=robot_model, contact=contact,
                                max_cycles=max_cycles, dt=dt)
     if common["n_groups"] != 2:
         raise ValueError(f"n_groups must be 2 for headon, got {common['n_groups']}")
-    d = validation.positive("distance", distance)
+    fraction = validation.positive("checkpoint_fraction", checkpoint_fraction, high=1.0)
+    if distance is None:
+        r = common["robot_radius"]
+        sp = validation.positive("spacing", spacing) if spacing is not None else 2.0 * r + 0.3
+        sigma = (validation.positive("start_spread", start_spread) if start_spread is not None
+                 else _default_spread(int(_split(common["n_robots"], 2).max()), sp))
+        # the larger of the spreads along and across travel (build_scenario's)
+        root = math.sqrt(validation.positive("start_aspect", start_aspect))
+        sigma *= max(root, 1.0 / root)
+        d = headon_distance(sigma, r, fraction)
+    else:
+        d = validation.positive("distance", distance)
     starts = np.array([[-d / 2, 0.0], [d / 2, 0.0]])
     # room to swerve: the arena reaches a third of the distance to each side
     return build_scenario(
         "headon", common, starts, starts[::-1].copy(), spread=start_spread,
         aspect=start_aspect, spacing=spacing, margin=d / 3.0, max_speed=max_speed,
-        checkpoint_fraction=validation.positive("checkpoint_fraction", checkpoint_fraction,
-                                                high=1.0))
+        checkpoint_fraction=fraction)
+
+
+def headon_distance(spread: float, robot_radius: float, checkpoint_fraction: float = 0.75
+                    ) -> float:
+    """The default start-to-start distance of ``headon`` (m): 24 m, or more where a group
+    is large enough that its goal region would reach back over the checkpoint line.
+
+    The line at ``checkpoint_fraction`` ``f`` of the way ``d`` lies before the goal region
+    when ``(1 - f) d`` exceeds the region's extent behind the goal along the direction of
+    travel plus a robot radius (docs/design.md section 10.1): the abstraction's semi-axis
+    along travel, plus ``r`` (the region is the abstraction grown by ``r``), plus ``r``.
+    That semi-axis is at most ``4.1 spread + 0.5 r`` over seeds 0-99 at every group of 20
+    to 500 robots (``tests/test_scenarios.py``); the bound used, ``4.25 spread + r``, keeps
+    the 24 m of the paper-sized runs up to about 50 robots and makes
+    ``SwarmSim``'s guard (the line moved back before the goal region) never bind.
+    A fraction above 0.75 gets the distance of 0.75: the line at the goal (``f = 1``)
+    needs no distance, the guard moves it back.
+    """
+    behind = 4.25 * spread + 3.0 * robot_radius
+    return max(24.0, behind / (1.0 - min(checkpoint_fraction, 0.75)))
 
 
 @register_scenario("crossing", summary="K groups on a circle swap to antipodal points, "

@@ -445,3 +445,56 @@ def test_whether_a_scenario_can_be_placed_does_not_depend_on_the_seed():
         except ValueError:
             outcomes.add("rejected")
     assert len(outcomes) == 1, outcomes
+
+
+# ------------------------------------------------------------- one time measure at every N
+@pytest.mark.parametrize("n_robots", [20, 50, 100, 200, 500])
+def test_headon_checkpoint_lies_at_three_quarters_of_the_way_at_every_size(n_robots):
+    """The paper's time measure is one definition at every N: with the default distance
+    each group's checkpoint line lies at exactly 3/4 of its start-to-goal way (the sim's
+    guard, which moves the line back before the goal region, never binds), for every
+    seed tried; and 500 robots are placed (the distance grows with the groups)."""
+    sim = SwarmSim("headon", n_robots=n_robots, robot_model="unicycle", contact="stall")
+    for seed in range(5):
+        sim.reset(seed)
+        way = np.linalg.norm(sim.group_goals - sim.checkpoint_origin, axis=1)
+        np.testing.assert_allclose(sim.checkpoint_distance / way, 0.75, rtol=1e-12)
+        first = sim.group_of == 0
+        assert cdist(sim.positions[first], sim.positions[~first]).min() >= 2 * sim.radius
+
+
+@pytest.mark.parametrize("n_robots", [20, 50, 100, 200, 500])
+def test_headon_distance_bounds_the_goal_regions_reach_with_room(n_robots):
+    """``headon_distance`` takes the abstraction's semi-axis along travel to be at most
+    ``4.25 spread + r``; over seeds 0-99 it is below that (the default distance holds the
+    3/4 line before the goal region for seeds not tried above too)."""
+    from swarm_envs import geometry
+
+    sc = make_scenario("headon", n_robots=n_robots)
+    spread, r = sc.spreads.max(), sc.robot_radius
+    d = 2 * sc.starts[1, 0]
+    assert d == scenarios.headon_distance(spread, r)
+    worst = 0.0
+    for seed in range(100):
+        e = geometry.abstraction_from_points(
+            place_robots(sc, np.random.default_rng(seed)), sc.group_of, 2,
+            margin=scenarios.ABSTRACTION_MARGIN_RADII * r)
+        along = np.hypot(e[:, 3] * np.cos(e[:, 2]), e[:, 4] * np.sin(e[:, 2]))
+        worst = max(worst, along.max())
+    # the goal region reaches worst + r behind the goal; the guard wants one more r
+    assert worst + 2 * r < 0.25 * d
+    if d > 24.0:
+        assert worst < 4.25 * spread + r
+
+
+def test_headon_distance_keeps_24_m_for_paper_sized_groups_and_grows_beyond():
+    """24 m up to about 50 robots (the paper's distance for its sizes), then 4 times the
+    reach behind the goal; an explicit distance is kept as given."""
+    assert 2 * make_scenario("headon", n_robots=48).starts[1, 0] == 24.0
+    assert 2 * make_scenario("headon", n_robots=100).starts[1, 0] > 24.0
+    assert 2 * make_scenario("headon", n_robots=100, distance=24.0).starts[1, 0] == 24.0
+    small = scenarios.headon_distance(1.0, 0.25)
+    assert small == 24.0
+    assert scenarios.headon_distance(5.0, 0.25) == pytest.approx(4 * (4.25 * 5.0 + 0.75))
+    assert scenarios.headon_distance(5.0, 0.25, 0.5) == pytest.approx(2 * (4.25 * 5.0 + 0.75))
+    assert scenarios.headon_distance(5.0, 0.25, 1.0) == scenarios.headon_distance(5.0, 0.25)
