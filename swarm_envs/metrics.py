@@ -67,10 +67,14 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "makespan_censored",
     "n_arrived",
     "mean_arrival_time",
+    "sum_of_costs",
     "success_rate",
     "throughput",
+    "throughput_makespan",
     "collisions",
     "intergroup_collisions",
+    "contacts_begun",
+    "blocked_moves",
     "collisions_per_robot_minute",
     "min_clearance",
     "cohesion",
@@ -235,6 +239,9 @@ class MetricsTracker:
     slow_fraction : float, default 0.1
         Fraction of ``max_speed`` below which a robot counts as stalled, in ``[0, 1]``
         (the design's "below 10 % of top speed").
+    contact_tolerance : float, optional
+        Surface gap (m) below which a contact pair counts as touching for
+        ``contacts_begun``; default ``0.01 radius``, the world's.
     n_worlds : int or None
         None (default): one world; :meth:`update` returns floats and :meth:`summary` one
         dict. An integer B >= 1: B worlds of ``n`` robots each (robot ``w n + i`` is
@@ -266,6 +273,7 @@ class MetricsTracker:
         radius: float,
         slow_fraction: float = 0.1,
         n_worlds: int | None = None,
+        contact_tolerance: float | None = None,
     ) -> None:
         n_groups = validation.integer("n_groups", n_groups, low=1)
         groups = np.asarray(group_of)
@@ -292,6 +300,10 @@ class MetricsTracker:
         self.max_speed: float = validation.positive("max_speed", max_speed)
         self.radius: float = validation.positive("radius", radius)
         self.slow_fraction: float = slow
+        #: Surface gap below which two robots touch (m): the world's, ``0.01 radius``.
+        self.contact_tolerance: float = (0.01 * self.radius if contact_tolerance is None
+                                         else validation.positive("contact_tolerance",
+                                                                  contact_tolerance))
         b, n, g = self.n_worlds, self.n_robots, self.n_groups
         #: (n,) group of each robot of one world.
         self.group_of: NDArray[np.int64] = groups.astype(np.int64)
@@ -322,6 +334,8 @@ class MetricsTracker:
         self._last_at_goal = np.zeros(rows, dtype=bool)
         self._collisions = np.zeros(b, dtype=np.int64)
         self._intergroup = np.zeros(b, dtype=np.int64)
+        self._touches = np.zeros(b, dtype=np.int64)  # touching pairs begun
+        self._prev_touch = np.empty(0, dtype=np.int64)
         self._min_clearance = np.full(b, math.inf)
         self._cohesion_sum = np.zeros(b)
         self._overlap_integral = np.zeros(b)
@@ -366,13 +380,17 @@ class MetricsTracker:
                      "_last_at_goal"):
             getattr(self, name)[rows] = 0
         for name in ("_steps", "_n_passed", "_n_arrived", "_paper_time", "_makespan",
-                     "_collisions", "_intergroup", "_cohesion_sum", "_overlap_integral",
+                     "_collisions", "_intergroup", "_touches", "_cohesion_sum",
+                     "_overlap_integral",
                      "_stall_count", "_blocked_count", "_accel_sum"):
             getattr(self, name)[mask] = 0
         self._min_clearance[mask] = math.inf
         keys = self._prev_keys
         if keys.size:
             self._prev_keys = keys[~mask[keys // self._rows // self.n_robots]]
+        keys = self._prev_touch
+        if keys.size:
+            self._prev_touch = keys[~mask[keys // self._rows // self.n_robots]]
 
     def _world_mask(self, worlds: ArrayLike | None) -> NDArray[np.bool_]:
         if worlds is None:
@@ -493,7 +511,10 @@ class MetricsTracker:
             Minimum gap between robot surfaces this step (m); negative for penetration,
             ``inf`` when there is no pair to measure.
         positions : array_like, shape (B n, 2), optional
-            Robot positions after the step (m); validated if given, otherwise unused.
+            Robot positions after the step (m). Given, the contact pairs whose surface
+            gap is below ``contact_tolerance`` are the touching ones that
+            ``contacts_begun`` counts (under ``stall`` the world's pairs also hold
+            blocked moves); without them every contact pair counts as touching.
         check : bool
             Validate the arguments (default). ``False`` is for callers that build them
             themselves (the simulation): boolean and float64 arrays of the shapes above,
@@ -532,7 +553,7 @@ class MetricsTracker:
         if check:
             rows = self._rows
             if positions is not None:
-                _float_array("positions", positions, (rows, 2))
+                positions = _float_array("positions", positions, (rows, 2))
             velocities = _float_array("velocities", velocities, (rows, 2))
             passed = validation.bool_array("passed", passed, (rows,))
             at_goal = validation.bool_array("at_goal", at_goal, (rows,))
@@ -546,12 +567,13 @@ class MetricsTracker:
         else:
             keys = _sorted_pair_keys(np.asarray(contact_pairs), self._rows)
         return self._record(velocities, passed, at_goal, inside_own, keys, stalled,
-                            overlap_area, clearance)
+                            overlap_area, clearance, positions)
 
     def _record(self, vel: NDArray[np.float64], passed_now: NDArray[np.bool_],
                 goal_now: NDArray[np.bool_], inside: NDArray[np.bool_],
                 keys: NDArray[np.int64], blocked: NDArray[np.bool_],
-                area: NDArray[np.float64], gap: NDArray[np.float64]
+                area: NDArray[np.float64], gap: NDArray[np.float64],
+                positions: NDArray[np.float64] | None = None
                 ) -> dict[str, float] | dict[str, NDArray[np.float64]]:
         b, n, rows = self.n_worlds, self.n_robots, self._rows
         # np.linalg.norm(., axis=1) as x * x + y * y (the same sums), squares taken on
@@ -622,6 +644,11 @@ class MetricsTracker:
         self._prev_keys = keys
         self._collisions += n_begun
         self._intergroup += n_inter
+        touch = self._touching(keys, positions)
+        touch_begun = _new_keys(touch, self._prev_touch)
+        if touch_begun.size:
+            self._touches += np.bincount(touch_begun // rows // n, minlength=b)
+        self._prev_touch = touch
         if not keys.size:
             n_contacts = np.zeros(b, dtype=np.int64)
         elif b == 1:
@@ -659,6 +686,17 @@ class MetricsTracker:
             return values
         return {key: float(v[0]) for key, v in values.items()}
 
+    def _touching(self, keys: NDArray[np.int64], positions: NDArray[np.float64] | None
+                  ) -> NDArray[np.int64]:
+        """The keys of the pairs whose surface gap is below the contact tolerance (every
+        key without positions)."""
+        if positions is None or not keys.size:
+            return keys
+        i, k = np.divmod(keys, self._rows)
+        d = positions[i] - positions[k]
+        gap = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) - 2.0 * self.radius
+        return keys[gap < self.contact_tolerance]
+
     # ------------------------------------------------------------------ per episode
 
     def summary(self, world: int | None = None
@@ -688,14 +726,28 @@ class MetricsTracker:
             - ``makespan_censored`` (bool), ``n_arrived`` (int): robots that ever arrived.
             - ``mean_arrival_time`` (float): mean first-arrival iteration over robots
               that arrived; NaN if none did.
+            - ``sum_of_costs`` (int): the sum over robots of the first-arrival iteration,
+              a robot that never arrived counted at ``steps`` (then a lower bound, with
+              ``makespan_censored``).
             - ``success_rate`` (float): fraction of robots at their goal at the last
               update.
             - ``throughput`` (float): arrivals per second, ``(k - 1) / max(t_last -
               t_first, dt)`` over the k first arrivals at times ``iteration * dt``
               (Marcolino et al.). The ``dt`` floor makes simultaneous arrivals finite
               (``(k - 1) / dt``: all arrived within one step). NaN if ``k < 2``.
-            - ``collisions`` (int): robot-robot contacts begun; ``intergroup_collisions``
+              It rewards arriving together rather than early.
+            - ``throughput_makespan`` (float): arrivals per second over the makespan,
+              ``n_arrived / (makespan * dt)`` (over ``steps`` if censored); NaN before
+              any update.
+            - ``collisions`` (int): contact pairs begun, the world's contact pairs: under
+              ``slide`` pairs that start touching (``contacts_begun``); under ``stall``
+              pairs that start touching or in which one robot's move is blocked by the
+              other (not comparable across contact models); ``intergroup_collisions``
               (int): those between groups.
+            - ``contacts_begun`` (int): pairs that start touching (surface gap below
+              ``contact_tolerance``), under both contact models.
+            - ``blocked_moves`` (int): robot-steps whose move the ``stall`` rule
+              blocked (0 under ``slide``).
             - ``collisions_per_robot_minute`` (float): ``collisions / (N * steps * dt /
               60)``.
             - ``min_clearance`` (float): minimum ``clearance`` over the episode (m).
@@ -743,6 +795,7 @@ class MetricsTracker:
         makespan = steps if makespan_censored else int(self._makespan[w])
         arrival_iters = arrive_iter[arrived]
         mean_arrival = float(arrival_iters.mean()) if n_arrived else nan
+        sum_of_costs = int(arrival_iters.sum()) + (n - n_arrived) * steps
         if n_arrived >= 2:
             span = float(arrival_iters.max() - arrival_iters.min()) * self.dt
             throughput = (n_arrived - 1) / max(span, self.dt)
@@ -763,10 +816,14 @@ class MetricsTracker:
             "makespan_censored": makespan_censored,
             "n_arrived": n_arrived,
             "mean_arrival_time": mean_arrival,
+            "sum_of_costs": sum_of_costs,
             "success_rate": float(np.count_nonzero(self._last_at_goal[rows])) / n,
             "throughput": float(throughput),
+            "throughput_makespan": n_arrived / (makespan * self.dt) if steps else nan,
             "collisions": collisions,
             "intergroup_collisions": int(self._intergroup[w]),
+            "contacts_begun": int(self._touches[w]),
+            "blocked_moves": int(self._blocked_count[w]),
             "collisions_per_robot_minute": (collisions / (n * minutes)) if steps else nan,
             "min_clearance": float(self._min_clearance[w]),
             "cohesion": float(self._cohesion_sum[w]) / steps if steps else nan,

@@ -662,7 +662,7 @@ class SwarmSim:
         metrics = self.tracker.update(
             velocities=w.velocities, passed=passed, at_goal=at_goal, inside_own=inside,
             contact_pairs=contacts, stalled=result.stalled, overlap_area=area,
-            clearance=clearance, check=False)
+            clearance=clearance, positions=pos, check=False)
         return metrics, pair_areas
 
     def _inside_own_and_goal(self, pos: np.ndarray) -> np.ndarray:

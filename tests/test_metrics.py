@@ -236,6 +236,81 @@ def test_arrivals_makespan_success_and_throughput():
     assert s["throughput"] == pytest.approx(1.5)
 
 
+def test_sum_of_costs_and_throughput_over_the_makespan():
+    """Arrivals at iterations 2, 4, 4 and never, then the last at 6: the sum of costs
+    counts a robot still out at the steps run (a lower bound); arrivals per second over
+    the makespan beside the span-based throughput."""
+    tr = make_tracker(group_of=(0, 0, 1, 1), dt=0.5)
+    for f in [(0, 0, 0, 0), (1, 0, 0, 0), (1, 0, 0, 0), (0, 1, 1, 0), (0, 1, 1, 0)]:
+        step(tr, at_goal=bools(*f))
+    s = tr.summary()
+    assert s["sum_of_costs"] == 2 + 4 + 4 + 5
+    # 3 arrivals over 5 steps of 0.5 s (censored: over the steps run)
+    assert s["throughput_makespan"] == pytest.approx(3 / 2.5)
+    step(tr, at_goal=bools(0, 0, 0, 1))
+    s = tr.summary()
+    assert s["sum_of_costs"] == 2 + 4 + 4 + 6
+    # 4 arrivals over a makespan of 6 iterations = 3 s; the span-based one is 3 / 2 s
+    assert s["throughput_makespan"] == pytest.approx(4 / 3.0)
+    assert s["throughput"] == pytest.approx(1.5)
+
+
+def test_arriving_together_late_beats_early_on_span_throughput_only():
+    """Two robots arriving together at iteration 10 against two at 2 and 4: the span
+    throughput favours the late pair, arrivals over the makespan the early one."""
+    late, early = make_tracker(group_of=(0, 1), dt=1.0), make_tracker(group_of=(0, 1), dt=1.0)
+    for k in range(1, 11):
+        step(late, at_goal=bools(k >= 10, k >= 10))
+        step(early, at_goal=bools(k >= 2, k >= 4))
+    a, b = late.summary(), early.summary()
+    assert a["throughput"] == pytest.approx(1.0) and b["throughput"] == pytest.approx(0.5)
+    assert a["throughput_makespan"] == pytest.approx(0.2)
+    assert b["throughput_makespan"] == pytest.approx(0.5)
+
+
+def test_contacts_begun_counts_touches_and_blocked_moves_the_stall_flags():
+    """Under stall the world's contact pairs hold touching pairs and blocked pairs:
+    ``collisions`` counts both, ``contacts_begun`` only the pairs whose surface gap is
+    below the tolerance (from the positions), ``blocked_moves`` the stall flags."""
+    r = 0.2
+    tr = make_tracker(group_of=(0, 0, 1), radius=r)  # tolerance 0.002
+    apart = np.array([[0.0, 0.0], [0.5, 0.0], [5.0, 0.0]])  # gap 0.1 between 0 and 1
+    touch = np.array([[0.0, 0.0], [0.401, 0.0], [5.0, 0.0]])  # gap 0.001
+    # step 1: 1 blocked by 0 while 0.1 apart; step 2: they touch (the pair continues in
+    # the world's list, so no new collision, but a touch begins); step 3: apart, 2 blocked
+    # by a wall (no pair)
+    step(tr, positions=apart, contact_pairs=[[0, 1]], stalled=bools(0, 1, 0))
+    step(tr, positions=touch, contact_pairs=[[0, 1]])
+    step(tr, positions=apart, stalled=bools(0, 0, 1))
+    s = tr.summary()
+    assert (s["collisions"], s["contacts_begun"], s["blocked_moves"]) == (1, 1, 2)
+    # without positions every contact pair counts as touching
+    tr = make_tracker(group_of=(0, 0, 1), radius=r)
+    args = {"velocities": np.zeros((3, 2)), "passed": bools(0, 0, 0),
+            "at_goal": bools(0, 0, 0), "inside_own": bools(1, 1, 1),
+            "stalled": bools(0, 1, 0), "overlap_area": 0.0, "clearance": 0.1}
+    tr.update(contact_pairs=np.array([[0, 1]]), **args)
+    assert (tr.summary()["contacts_begun"], tr.summary()["collisions"]) == (1, 1)
+
+
+def test_contacts_begun_per_world_and_reset_of_one_world():
+    """Two worlds: a touch begun in each is counted in its own world; resetting world 0
+    forgets its touching pairs only (a pair still touching in world 1 does not count
+    again)."""
+    tr = MetricsTracker(np.array([0, 1]), 2, 0.5, 1.0, 0.2, n_worlds=2)
+    pos = np.array([[0.0, 0.0], [0.4, 0.0], [0.0, 0.0], [0.4, 0.0]])
+    args = {"velocities": np.zeros((4, 2)), "passed": np.zeros(4, bool),
+            "at_goal": np.zeros(4, bool), "inside_own": np.ones(4, bool),
+            "stalled": np.zeros(4, bool), "overlap_area": np.zeros(2),
+            "clearance": np.zeros(2), "positions": pos}
+    pairs = np.array([[0, 1], [2, 3]])
+    tr.update(contact_pairs=pairs, **args)
+    assert [s["contacts_begun"] for s in tr.summary()] == [1, 1]
+    tr.reset(worlds=[0])
+    tr.update(contact_pairs=pairs, **args)
+    assert [s["contacts_begun"] for s in tr.summary()] == [1, 1]
+
+
 def test_throughput_edge_cases():
     tr = make_tracker(group_of=(0, 0, 1), dt=0.25)
     step(tr, at_goal=bools(1, 0, 0))
@@ -278,11 +353,13 @@ def test_summary_without_updates_is_well_defined():
     assert (s["paper_time"], s["censored"], s["n_not_passed"]) == (0, True, 3)
     assert (s["makespan"], s["makespan_censored"], s["n_arrived"]) == (0, True, 0)
     assert (s["collisions"], s["intergroup_collisions"]) == (0, 0)
+    assert (s["contacts_begun"], s["blocked_moves"], s["sum_of_costs"]) == (0, 0, 0)
     assert (s["success_rate"], s["overlap_integral"], s["min_clearance"]) == (0.0, 0.0, math.inf)
     assert s["paper_time_per_group"] == [0, 0]
     for key in (
         "mean_arrival_time",
         "throughput",
+        "throughput_makespan",
         "collisions_per_robot_minute",
         "cohesion",
         "stall_fraction",
@@ -351,6 +428,7 @@ def test_update_bad_input_names_argument_and_keeps_state(name, value):
         ({"max_speed": -1.0}, "max_speed"),
         ({"radius": 0.0}, "radius"),
         ({"slow_fraction": 1.5}, "slow_fraction"),
+        ({"contact_tolerance": 0.0}, "contact_tolerance"),
     ],
 )
 def test_constructor_bad_input(kwargs, name):
