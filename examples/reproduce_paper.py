@@ -13,10 +13,20 @@ get the scenario's default gains, tuned with the same effort (docs/design.md
 section 9.3).
 
     python examples/reproduce_paper.py --out results/paper           # the fair comparison
-    python examples/reproduce_paper.py --quick --out results/quick   # about 6 s
+    python examples/reproduce_paper.py --quick --out results/quick   # 94 s on 1 busy core
     python examples/reproduce_paper.py --sensitivity --out results/paper
     python examples/reproduce_paper.py --contact slide --out results/slide
     python examples/reproduce_paper.py --robot-model holonomic --contact slide --out ...
+    python examples/reproduce_paper.py --scale --out results/scale   # N = 200 ... 500
+
+Every episode runs to its end (all robots at their goals, or the horizon), 20 seeds per
+cell by default. The tables give, per method, paper_time and the makespan as restricted
+means up to the horizon (the area under the Kaplan-Meier curve, censored runs as
+right-censored survival data), their censored counts, the sum of costs, the success
+rate, arrivals per second over the makespan; per cell, the gain with a 95 % bootstrap
+interval over seeds (the methods paired on the same seeds) and the ratio of the standard
+deviations with Levene's p-value. The horizon is ``--max-cycles`` or, for long ways,
+3 times the iterations a robot at top speed needs (``horizon``).
 
 Writes ``paper.json``, ``table.md`` and ``fig5.png`` (and ``sensitivity.png``) to --out.
 """
@@ -38,9 +48,13 @@ from swarm_envs.robots import ROBOT_MODELS
 
 PAPER_GAINS = {"headon_100": 0.67, "crossing4_40": 0.51, "crossing8_40": 0.30}
 POLICIES = {"hierarchical": HierarchicalPolicy, "local_repulsion": LocalRepulsionPolicy}
-KEPT = ("paper_time", "censored", "n_not_passed", "stall_fraction", "blocked_fraction",
-        "collisions", "intergroup_collisions", "min_clearance", "cohesion", "overlap_integral",
-        "steps")
+KEPT = ("paper_time", "censored", "n_not_passed", "makespan", "makespan_censored",
+        "n_arrived", "sum_of_costs", "success_rate", "throughput", "throughput_makespan",
+        "stall_fraction", "blocked_fraction", "blocked_moves", "collisions",
+        "contacts_begun", "intergroup_collisions", "min_clearance", "cohesion",
+        "overlap_integral", "steps")
+#: Resamples of the seeds for the gain's bootstrap interval.
+BOOTSTRAP = 10_000
 
 
 def run_one(job: dict) -> dict:
@@ -54,62 +68,192 @@ def run_one(job: dict) -> dict:
             sc.flat, repulsion=replace_gains(sc.flat.repulsion, cap=job["repulsion_cap"]))
     policy = POLICIES[job["policy"]](**overrides)
     start = time.perf_counter()
-    summary = policy.run(job["scenario"], seed=job["seed"], **job["kwargs"])
+    # to the end of the episode (every robot at its goal, or the horizon), so that the
+    # makespan and the sum of costs are measured too; paper_time is latched on the way
+    summary = policy.run(job["scenario"], seed=job["seed"], until="end", **job["kwargs"])
     record = {k: job[k] for k in ("scenario", "n_robots", "n_groups", "policy", "seed")}
     record.update({k: summary[k] for k in KEPT})
+    record["max_cycles"] = job["kwargs"]["max_cycles"]
     if job.get("repulsion_cap") is not None:
         record["repulsion_cap"] = job["repulsion_cap"]
     record["wall_time"] = round(time.perf_counter() - start, 3)
     return record
 
 
+def horizon(scenario: str, n_robots: int, n_groups: int, model: str, contact: str,
+            max_cycles: int, **extra: object) -> int:
+    """The iteration cap of a cell: ``max_cycles``, or 3 times the iterations a robot at
+    top speed needs for its group's way where that is longer (large head-on groups,
+    whose way grows with N)."""
+    from swarm_envs.scenarios import make_scenario
+
+    sc = make_scenario(scenario, n_robots=n_robots, n_groups=n_groups, robot_model=model,
+                       contact=contact, **extra)
+    way = float(np.linalg.norm(sc.goals - sc.starts, axis=1).max())
+    return max(max_cycles, int(np.ceil(3 * way / (sc.max_speed * sc.dt))))
+
+
 def jobs_for(scenario: str, n_robots: int, n_groups: int, seeds: list[int], model: str,
-             contact: str, max_cycles: int, policies=tuple(POLICIES), cap=None) -> list[dict]:
+             contact: str, max_cycles: int, policies=tuple(POLICIES), cap=None,
+             distance: float | None = None) -> list[dict]:
+    extra = {"distance": distance} if distance is not None and scenario == "headon" else {}
     kwargs = {"n_robots": n_robots, "n_groups": n_groups, "robot_model": model,
-              "contact": contact, "max_cycles": max_cycles}
+              "contact": contact, **extra,
+              "max_cycles": horizon(scenario, n_robots, n_groups, model, contact, max_cycles,
+                                    **extra)}
     return [{"scenario": scenario, "n_robots": n_robots, "n_groups": n_groups, "policy": p,
              "seed": s, "kwargs": kwargs, "repulsion_cap": cap}
             for p in policies for s in seeds]
 
 
-def stats(runs: list[dict], **where) -> tuple[float, float, int]:
-    """Mean and standard deviation of paper_time over matching runs, and censored count."""
-    sel = [r for r in runs if all(r.get(k) == v for k, v in where.items())]
-    t = np.array([r["paper_time"] for r in sel], float)
-    return float(t.mean()), float(t.std(ddof=1)) if len(t) > 1 else 0.0, sum(
-        r["censored"] for r in sel)
+def select(runs: list[dict], **where) -> list[dict]:
+    """The runs matching ``where``, in seed order (methods pair up seed by seed)."""
+    return sorted((r for r in runs if all(r.get(k) == v for k, v in where.items())),
+                  key=lambda r: r["seed"])
+
+
+def restricted_mean(times: np.ndarray, censored: np.ndarray, tau: float) -> float:
+    """Restricted mean survival time up to ``tau``: the area under the Kaplan-Meier
+    survival curve of the times (``scipy.stats.ecdf`` on ``CensoredData``, censored runs
+    right-censored at their time) from 0 to ``tau``. With every censored run cut at the
+    horizon ``tau`` it equals the mean of ``min(t, tau)``; it does not assume a censored
+    run would have ended at the horizon, only that it lasted that long."""
+    from scipy import stats as st
+
+    times = np.asarray(times, float)
+    censored = np.asarray(censored, bool)
+    if censored.all():
+        return float(tau)
+    data = st.CensoredData(uncensored=times[~censored], right=times[censored])
+    sf = st.ecdf(data).sf
+    steps = np.unique(np.concatenate([[0.0], sf.quantiles[sf.quantiles < tau], [tau]]))
+    # a right-continuous step function: its value on [t_k, t_k+1) is sf(t_k)
+    return float(np.sum(sf.evaluate(steps[:-1]) * np.diff(steps)))
+
+
+def cell(runs: list[dict], key: str = "paper_time", **where) -> dict:
+    """One method in one cell: the restricted mean of ``key`` (``paper_time`` or
+    ``makespan``) up to the cell's horizon, its standard deviation, the censored count,
+    and the seeds."""
+    sel = select(runs, **where)
+    flag = "censored" if key == "paper_time" else "makespan_censored"
+    t = np.array([r[key] for r in sel], float)
+    c = np.array([r[flag] for r in sel], bool)
+    tau = float(max(r["steps"] for r in sel)) if c.any() else float(t.max())
+    return {"mean": restricted_mean(t, c, tau), "std": float(t.std(ddof=1)) if len(t) > 1
+            else 0.0, "censored": int(c.sum()), "times": t, "flags": c, "tau": tau,
+            "seeds": [r["seed"] for r in sel]}
+
+
+def gain_interval(base: dict, hier: dict, seed: int = 0) -> tuple[float, float, float]:
+    """The gain (baseline - hierarchical) / baseline of the restricted means and its 95 %
+    bootstrap interval: seeds resampled with replacement, the same seeds for both methods
+    (they share their start positions), ``BOOTSTRAP`` resamples, percentile interval."""
+    if base["seeds"] != hier["seeds"]:
+        raise ValueError("the two methods must be run on the same seeds")
+    rng = np.random.default_rng(seed)
+    n = len(base["seeds"])
+    point = 1.0 - hier["mean"] / base["mean"]
+    idx = rng.integers(0, n, size=(BOOTSTRAP, n))
+
+    def means(c: dict) -> np.ndarray:
+        if np.all(c["times"][c["flags"]] >= c["tau"]):
+            # censored only at the horizon: the restricted mean is the mean of min(t, tau)
+            return np.minimum(c["times"], c["tau"])[idx].mean(axis=1)
+        return np.array([restricted_mean(c["times"][i], c["flags"][i], c["tau"]) for i in idx])
+
+    gains = 1.0 - means(hier) / means(base)
+    lo, hi = np.percentile(gains, [2.5, 97.5])
+    return float(point), float(lo), float(hi)
+
+
+def levene_p(base: dict, hier: dict) -> float:
+    """Levene's test (median-centred, Brown-Forsythe) that the two methods' paper_time
+    spreads are equal over the same seeds; NaN with fewer than 3 seeds (two values are
+    equally far from their median) or no spread."""
+    from scipy import stats as st
+
+    if len(base["times"]) < 3 or (np.ptp(base["times"]) == 0 and np.ptp(hier["times"]) == 0):
+        return float("nan")
+    return float(st.levene(hier["times"], base["times"], center="median").pvalue)
 
 
 def gain(runs: list[dict], **where) -> float:
-    base, _, _ = stats(runs, policy="local_repulsion", **where)
-    hier, _, _ = stats(runs, policy="hierarchical", **where)
-    return (base - hier) / base
+    """The gain of the restricted mean paper_times (a lower bound where the baseline is
+    censored)."""
+    base = cell(runs, policy="local_repulsion", **where)
+    hier = cell(runs, policy="hierarchical", **where)
+    return 1.0 - hier["mean"] / base["mean"]
+
+
+def stats(runs: list[dict], **where) -> tuple[float, float, int]:
+    """Restricted mean and standard deviation of paper_time over matching runs, and the
+    censored count."""
+    c = cell(runs, **where)
+    return c["mean"], c["std"], c["censored"]
 
 
 def mean_of(runs: list[dict], key: str, **where) -> float:
-    return float(np.mean([r[key] for r in runs if all(r.get(k) == v for k, v in where.items())]))
+    return float(np.mean([r[key] for r in select(runs, **where)]))
 
 
-def table(runs: list[dict], sizes: list[int], model: str, contact: str) -> str:
-    lines = [f"robot model `{model}`, contact `{contact}`; paper_time in iterations "
-             "(mean ± std over seeds; c = censored runs)", "",
-             "| scenario | N | groups | hierarchical | local repulsion | gain | "
-             "stall frac. (H / LR) | inter-group contacts (H / LR) |",
-             "|---|---|---|---|---|---|---|---|"]
-    cases = [("headon", n, 2) for n in sizes] + [("crossing", 40, 4), ("crossing", 40, 8)]
-    for sc, n, g in cases:
+def cases_for(sizes: list[int], crossing: bool = True) -> list[tuple[str, int, int]]:
+    cases = [("headon", n, 2) for n in sizes]
+    return cases + ([("crossing", 40, 4), ("crossing", 40, 8)] if crossing else [])
+
+
+def table(runs: list[dict], sizes: list[int], model: str, contact: str,
+          crossing: bool = True, distance: float | None = None) -> str:
+    """Two tables: the time measure with the gain's interval and the spread test, and the
+    end of the episode (makespan, sum of costs, success, contacts)."""
+    seeds = sorted({r["seed"] for r in runs})
+    lines = [f"robot model `{model}`, contact `{contact}`, seeds {seeds[0]}-{seeds[-1]} "
+             f"({len(seeds)}); paper_time in iterations: restricted mean up to the horizon "
+             "(Kaplan-Meier) ± std over seeds, (k c) = k runs censored at the horizon; gain "
+             "with its 95 % bootstrap interval over seeds (a lower bound where the baseline "
+             "is censored); std ratio LR / H with Levene's p (same seeds)", "",
+             "| scenario | N | groups | distance (m) | horizon | hierarchical | "
+             "local repulsion | gain [95 % CI] | std LR / H (Levene p) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    ends = ["makespan (iterations, restricted mean, (k c) censored), sum of costs "
+            "(robot-iterations, robots still out counted at the horizon), success rate at "
+            "the end, arrivals per second over the makespan, inter-group contacts begun; "
+            "each H / LR", "",
+            "| scenario | N | groups | makespan | sum of costs | success | arrivals/s | "
+            "inter-group contacts |", "|---|---|---|---|---|---|---|---|"]
+    from swarm_envs.scenarios import make_scenario
+
+    for sc, n, g in cases_for(sizes, crossing):
         where = {"scenario": sc, "n_robots": n, "n_groups": g}
-        hm, hs, hc = stats(runs, policy="hierarchical", **where)
-        bm, bs, bc = stats(runs, policy="local_repulsion", **where)
-        cells = [f"{hm:.0f} ± {hs:.0f}" + (f" ({hc}c)" if hc else ""),
-                 f"{bm:.0f} ± {bs:.0f}" + (f" ({bc}c)" if bc else "")]
-        stall, inter = (" / ".join(f"{mean_of(runs, key, policy=p, **where):{fmt}}"
-                                   for p in ("hierarchical", "local_repulsion"))
-                        for key, fmt in (("stall_fraction", ".3f"),
-                                         ("intergroup_collisions", ".1f")))
-        lines.append(f"| {sc} | {n} | {g} | {cells[0]} | {cells[1]} | "
-                     f"{100 * gain(runs, **where):+.1f} % | {stall} | {inter} |")
-    return "\n".join(lines) + "\n"
+        if not select(runs, **where):
+            continue
+        hier = cell(runs, policy="hierarchical", **where)
+        base = cell(runs, policy="local_repulsion", **where)
+        point, lo, hi = gain_interval(base, hier)
+        p = levene_p(base, hier)
+        ratio = base["std"] / hier["std"] if hier["std"] else float("inf")
+
+        def fmt(c: dict) -> str:
+            return f"{c['mean']:.0f} ± {c['std']:.0f}" + (f" ({c['censored']}c)"
+                                                          if c["censored"] else "")
+
+        extra = {"distance": distance} if distance is not None and sc == "headon" else {}
+        scen = make_scenario(sc, n_robots=n, n_groups=g, robot_model=model, contact=contact,
+                             **extra)
+        way = float(np.linalg.norm(scen.goals - scen.starts, axis=1).max())
+        cap = select(runs, **where)[0].get("max_cycles", "")
+        lines.append(f"| {sc} | {n} | {g} | {way:.1f} | {cap} | {fmt(hier)} | {fmt(base)} | "
+                     f"{100 * point:+.1f} % [{100 * lo:+.1f}, {100 * hi:+.1f}] | "
+                     f"{ratio:.2f} (p = {p:.3f}) |")
+        mh = cell(runs, "makespan", policy="hierarchical", **where)
+        mb = cell(runs, "makespan", policy="local_repulsion", **where)
+        pair = [(fmt(mh), fmt(mb))]
+        for key, f in (("sum_of_costs", ".0f"), ("success_rate", ".3f"),
+                       ("throughput_makespan", ".2f"), ("intergroup_collisions", ".1f")):
+            pair.append(tuple(f"{mean_of(runs, key, policy=q, **where):{f}}"
+                              for q in ("hierarchical", "local_repulsion")))
+        ends.append(f"| {sc} | {n} | {g} | " + " | ".join(" / ".join(x) for x in pair) + " |")
+    return "\n".join(lines) + "\n\n" + "\n".join(ends) + "\n"
 
 
 def plot_fig5(runs: list[dict], sizes: list[int], path: Path, title: str) -> None:
@@ -173,11 +317,19 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--contact", default="stall", choices=("stall", "slide"))
     parser.add_argument("--sizes", default="20,40,60,80,100",
                         help="comma-separated total robot counts for headon")
-    parser.add_argument("--seeds", type=int, default=10, help="runs per size (paper: 10)")
+    parser.add_argument("--seeds", type=int, default=20,
+                        help="runs per cell, seeds 0 ... n-1 (paper: 10)")
     parser.add_argument("--max-cycles", type=int, default=3000,
                         help="iteration cap; a run that hits it is censored")
+    parser.add_argument("--distance", type=float, default=None,
+                        help="headon start-to-start distance (m); default the scenario's, "
+                             "which grows with N (scenarios.headon_distance)")
     parser.add_argument("--quick", action="store_true",
-                        help="sizes 20,100, 2 seeds, no sensitivity: seconds")
+                        help="sizes 20,100, 2 seeds, no sensitivity")
+    parser.add_argument("--scale", action="store_true",
+                        help="head-on only, at --scale-sizes (Fig. 5 beyond the paper's N)")
+    parser.add_argument("--scale-sizes", default="200,300,424,500",
+                        help="comma-separated robot counts for --scale")
     parser.add_argument("--sensitivity", action="store_true",
                         help="sweep the baseline's repulsion cap at 100 robots / 2 groups")
     parser.add_argument("--ratios", default="0.5,1,1.25,1.5,2,3,4,5,6",
@@ -196,17 +348,25 @@ def main(argv: list[str] | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     m, c, cap = args.robot_model, args.contact, args.max_cycles
 
-    cases = sorted({*sizes, 100})
-    jobs = [j for n in cases for j in jobs_for("headon", n, 2, seeds, m, c, cap)]
-    jobs += jobs_for("crossing", 40, 4, seeds, m, c, cap)
-    jobs += jobs_for("crossing", 40, 8, seeds, m, c, cap)
+    if args.scale:
+        sizes = [int(s) for s in args.scale_sizes.split(",")]
+        cases = sizes
+    else:
+        cases = sorted({*sizes, 100})
+    dist = args.distance
+    jobs = [j for n in cases for j in jobs_for("headon", n, 2, seeds, m, c, cap, distance=dist)]
+    if not args.scale:
+        jobs += jobs_for("crossing", 40, 4, seeds, m, c, cap)
+        jobs += jobs_for("crossing", 40, 8, seeds, m, c, cap)
     start = time.perf_counter()
     runs = run_jobs(jobs, args.workers)
-    gains = {"headon_100": gain(runs, scenario="headon", n_robots=100),
-             "crossing4_40": gain(runs, scenario="crossing", n_groups=4),
-             "crossing8_40": gain(runs, scenario="crossing", n_groups=8)}
+    gains = {} if args.scale else {
+        "headon_100": gain(runs, scenario="headon", n_robots=100),
+        "crossing4_40": gain(runs, scenario="crossing", n_groups=4),
+        "crossing8_40": gain(runs, scenario="crossing", n_groups=8)}
     result = {"robot_model": m, "contact": c, "seeds": seeds, "sizes": sizes,
-              "max_cycles": cap, "gains": gains, "paper_gains": PAPER_GAINS, "runs": runs}
+              "crossing": not args.scale, "distance": dist, "max_cycles": cap, "gains": gains,
+              "paper_gains": PAPER_GAINS, "runs": runs}
 
     if args.sensitivity:
         from swarm_envs.scenarios import make_scenario
@@ -216,7 +376,7 @@ def main(argv: list[str] | None = None) -> dict:
         sweep = []
         for ratio in (float(r) for r in args.ratios.split(",")):
             sjobs = jobs_for("headon", 100, 2, seeds, m, c, cap, policies=("local_repulsion",),
-                             cap=ratio * attraction)
+                             cap=ratio * attraction, distance=dist)
             sruns = run_jobs(sjobs, args.workers)
             base, _, cens = stats(sruns)
             hier, _, _ = stats(runs, policy="hierarchical", scenario="headon", n_robots=100)
@@ -237,7 +397,8 @@ def write_report(result: dict, out: Path) -> str:
     """Write ``table.md``, ``paper.json``, ``fig5.png`` (and ``sensitivity.png``) for a
     result; returns the markdown."""
     runs, sizes, m, c = result["runs"], result["sizes"], result["robot_model"], result["contact"]
-    md = table(runs, sizes, m, c)
+    md = table(runs, sizes, m, c, crossing=result.get("crossing", True),
+               distance=result.get("distance"))
     md += "\n" + "\n".join(f"- gain {k}: {100 * v:+.1f} % (paper {100 * PAPER_GAINS[k]:.0f} %)"
                            for k, v in result["gains"].items()) + "\n"
     if "sensitivity" in result:
@@ -250,8 +411,10 @@ def write_report(result: dict, out: Path) -> str:
                          f"{m}, {c}: gain at 100 robots vs the baseline's repulsion cap")
     (out / "table.md").write_text(md)
     (out / "paper.json").write_text(json.dumps(result, indent=1))
+    way = (f"distance {result['distance']:g} m" if result.get("distance") is not None
+           else "distance 24 m to 48 robots, growing beyond")
     plot_fig5(runs, sizes, out / "fig5.png", f"headon, {m} robots, {c} contacts, "
-              f"{len(result['seeds'])} seeds")
+              f"{len(result['seeds'])} seeds, {way}")
     return md
 
 

@@ -14,8 +14,9 @@ import numpy as np
 
 #: name -> (scenario, scenario kwargs, sim kwargs, steps, every)
 SIM_CASES: dict[str, tuple[str, dict, dict, int, int]] = {
-    "headon_stall_unicycle_hier": ("headon", {"n_robots": 100}, {}, 200, 20),
-    "headon_stall_unicycle_flat": ("headon", {"n_robots": 100},
+    # recorded at a 24 m distance (the default grows with N)
+    "headon_stall_unicycle_hier": ("headon", {"n_robots": 100, "distance": 24.0}, {}, 200, 20),
+    "headon_stall_unicycle_flat": ("headon", {"n_robots": 100, "distance": 24.0},
                                    {"robot_controller": "flat"}, 200, 20),
     "crossing_slide_holonomic": ("crossing", {"n_robots": 40, "n_groups": 8,
                                               "contact": "slide", "robot_model": "holonomic"},
@@ -36,6 +37,12 @@ ENV_CASES: dict[str, tuple[str, dict, dict, int]] = {
     "env_both_shared_goal": ("shared_goal", {}, {"control": "both"}, 40),
 }
 SEED = 3
+#: The summary keys the references hold (metrics added later have tests of their own).
+RECORDED_SUMMARY_KEYS: tuple[str, ...] = (
+    "steps", "paper_time", "censored", "n_not_passed", "makespan", "makespan_censored",
+    "n_arrived", "mean_arrival_time", "success_rate", "throughput", "collisions",
+    "intergroup_collisions", "collisions_per_robot_minute", "min_clearance", "cohesion",
+    "overlap_integral", "stall_fraction", "blocked_fraction", "smoothness")
 PATH = Path(__file__).with_name("reference_trajectories.npz")
 
 
@@ -53,7 +60,7 @@ def sim_trajectory(case: str) -> dict[str, np.ndarray]:
             ell.append(np.array(sim.ellipses))
             met.append([out.metrics[k] for k in sorted(out.metrics)])
     summary = sim.summary()
-    keys = sorted(k for k, v in summary.items() if isinstance(v, float | int))
+    keys = sorted(k for k in RECORDED_SUMMARY_KEYS if isinstance(summary[k], float | int))
     return {"positions": np.stack(pos), "ellipses": np.stack(ell),
             "metrics": np.array(met, dtype=float),
             "summary": np.array([summary[k] for k in keys], dtype=float)}

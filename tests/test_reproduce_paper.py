@@ -1,0 +1,67 @@
+"""The survival statistics of examples/reproduce_paper.py on hand-checked cases."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+spec = importlib.util.spec_from_file_location(
+    "reproduce_paper", Path(__file__).resolve().parents[1] / "examples" / "reproduce_paper.py")
+rp = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(rp)
+
+
+def test_restricted_mean_with_censoring_at_the_horizon_is_the_mean_of_min_t_tau():
+    """Runs censored at the horizon: the area under the Kaplan-Meier curve up to it is the
+    mean with censored runs at the horizon (a lower bound of the unrestricted mean)."""
+    t = np.array([300.0, 500.0, 3000.0, 3000.0])
+    c = np.array([False, False, True, True])
+    assert rp.restricted_mean(t, c, 3000.0) == pytest.approx(1700.0)
+    assert rp.restricted_mean(t[:2], c[:2], 500.0) == pytest.approx(400.0)
+    assert rp.restricted_mean(t[2:], c[2:], 3000.0) == 3000.0
+
+
+def test_restricted_mean_with_an_early_censored_run_follows_kaplan_meier():
+    """Times 1 and 3, and one run censored at 2, up to tau = 4: S = 1 on [0, 1), 2/3 on
+    [1, 3) and 0 from 3 (the censored run leaves the risk set at 2): area 1 + 4/3."""
+    t = np.array([1.0, 2.0, 3.0])
+    c = np.array([False, True, False])
+    assert rp.restricted_mean(t, c, 4.0) == pytest.approx(1.0 + 2 * 2 / 3)
+    # against scipy's own curve integrated on a fine grid
+    sf = stats.ecdf(stats.CensoredData(uncensored=[1.0, 3.0], right=[2.0])).sf
+    grid = np.linspace(0.0, 4.0, 400_001)
+    assert rp.restricted_mean(t, c, 4.0) == pytest.approx(
+        np.sum(sf.evaluate(grid[:-1]) * np.diff(grid)), abs=1e-4)
+
+
+def cell(times, censored=None, seeds=None):
+    t = np.asarray(times, float)
+    c = np.zeros(len(t), bool) if censored is None else np.asarray(censored, bool)
+    tau = float(t.max())
+    return {"mean": rp.restricted_mean(t, c, tau), "std": float(t.std(ddof=1)), "times": t,
+            "flags": c, "tau": tau, "censored": int(c.sum()),
+            "seeds": list(range(len(t))) if seeds is None else seeds}
+
+
+def test_gain_interval_contains_the_point_and_is_paired_by_seed():
+    """A hierarchical method exactly 20 % faster on every seed: every paired resample
+    gives 20 %, so the interval is the point; unpaired seeds are refused."""
+    base = cell([100.0, 140.0, 90.0, 200.0, 130.0])
+    hier = cell(0.8 * base["times"])
+    point, lo, hi = rp.gain_interval(base, hier)
+    assert point == pytest.approx(0.2) and lo == pytest.approx(0.2) and hi == pytest.approx(0.2)
+    noisy = cell(base["times"] * np.array([0.7, 0.9, 0.8, 0.75, 0.85]))
+    point, lo, hi = rp.gain_interval(base, noisy)
+    assert lo < point < hi and 0.0 < lo and hi < 0.35
+    with pytest.raises(ValueError, match="same seeds"):
+        rp.gain_interval(base, cell(hier["times"], seeds=[5, 6, 7, 8, 9]))
+
+
+def test_levene_p_separates_equal_from_unequal_spreads():
+    rng = np.random.default_rng(0)
+    a = cell(1000 + 5 * rng.standard_normal(20))
+    b = cell(1000 + 80 * rng.standard_normal(20))
+    assert rp.levene_p(a, b) < 0.001
+    assert rp.levene_p(a, cell(1000 + 5 * rng.standard_normal(20))) > 0.05
