@@ -60,20 +60,20 @@ def reference(tmp_path_factory):
 
 
 def test_frozen_suite_hashes_are_stable():
-    assert lb.SUITES["quick"].hash == "b8cd24cdca30"
-    assert lb.SUITES["v0"].hash == "b194cd64ac77"
+    assert lb.SUITES["quick"].hash == "9f6d7c387019"
+    assert lb.SUITES["v0"].hash == "d5c4ea25ccb4"
     assert {c.id: c.hash for c in lb.SUITES["quick"].configs} == {
-        "headon-20-slide": "56718a7a6bd5",
-        "headon-20-stall": "78b6e73581a7",
+        "headon-20-slide": "9f64d3a57fcb",
+        "headon-20-stall": "3b5f55fe2088",
         "crossing-4x5-slide": "2d1c797c66ca",
         "crossing-4x5-stall": "6a8a28a2d44d",
         "epuck-12x2": "fd39120dcca2",
     }
     assert {c.id: c.hash for c in lb.SUITES["v0"].configs} == {
-        "headon-48-slide": "70c996d10535",
-        "headon-48-stall": "f29f03382ef7",
-        "headon-100-slide": "0105f730b808",
-        "headon-100-stall": "4c70556ab63f",
+        "headon-48-slide": "38bb8dd63a6e",
+        "headon-48-stall": "1f7632e3a06f",
+        "headon-100-slide": "09e0ec4ea996",
+        "headon-100-stall": "727a91cfef06",
         "crossing-4x10-slide": "5cf668b0313a",
         "crossing-4x10-stall": "36fa2a2ac270",
         "crossing-8x5-slide": "c19272ab6d10",
@@ -83,6 +83,10 @@ def test_frozen_suite_hashes_are_stable():
         "bottleneck-40x2": "e1bfc46af7f3",
         "scale-1000x8": "a435b1cbfd7e",
     }
+    # the head-on configs pin the distance the suites were frozen with (24 m), which the
+    # scenario's default no longer is beyond 48 robots
+    assert all(c.kwargs["distance"] == 24.0 for s in ("quick", "v0")
+               for c in lb.SUITES[s].configs if c.scenario == "headon")
     # recomputing gives the same (no dependence on dict order or process state)
     cfg = lb.SUITES["v0"].configs[0]
     again = lb.ScenarioConfig(cfg.id, cfg.scenario, dict(reversed(list(cfg.kwargs.items()))))

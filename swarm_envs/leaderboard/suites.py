@@ -130,8 +130,10 @@ def _cfg(id: str, scenario: str, **kwargs: Any) -> ScenarioConfig:
 
 
 def _headon(n: int, contact: str, max_cycles: int) -> ScenarioConfig:
+    # the distance the suites were frozen with (headon's default grows with large groups)
     return _cfg(f"headon-{n}-{contact}", "headon", n_robots=n, n_groups=2,
-                robot_model="holonomic", contact=contact, max_cycles=max_cycles)
+                robot_model="holonomic", contact=contact, max_cycles=max_cycles,
+                distance=24.0)
 
 
 def _crossing(groups: int, size: int, contact: str, max_cycles: int) -> ScenarioConfig:
