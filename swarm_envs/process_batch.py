@@ -247,7 +247,11 @@ class ProcessBatch:
             child.close()
             self._procs.append(proc)
             self._conns.append(parent)
-        self._collect(range(n_processes), "start")
+        try:
+            self._collect(range(n_processes), "start")
+        except RuntimeError:
+            self._finalizer()  # the workers that did start stop now, not at collection
+            raise
 
     # ------------------------------------------------------------- messaging
     def _collect(self, workers: Any, what: str) -> list[Any]:
