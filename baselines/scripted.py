@@ -410,6 +410,10 @@ class _ScriptedPolicy:
         o = self._rows(obs, lay, "group")
         g = len(o)
         gains = self.settings.group_gains()
+        if gains.eq5 != "reinterpreted":
+            raise ValueError(f"GroupGains.eq5={gains.eq5!r} depends on where the world's "
+                             "origin is, which the group observations do not hold; use "
+                             "the simulation face (act, run)")
         own = np.zeros((g, 5))
         own[:, 2:] = _ellipses_from_columns(np.zeros((g, 2)), lay.get(o, "shape"))[:, 2:]
         goal = lay.get(o, "goal")

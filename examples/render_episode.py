@@ -9,6 +9,11 @@ local repulsion only) on a scenario and draws every ``--every``-th step with
     python examples/render_episode.py --policy local_repulsion --out results/flat.gif
     python examples/render_episode.py --scenario crossing --n-groups 4 --out results/x.mp4
 
+Each frame has a header (scenario, robot controller, step, time), a legend of the group
+colours and marks and a scale bar (frames at least 320 pixels wide and tall; smaller ones
+keep the scale bar only, ``--no-legend`` drops the legend); the local repulsion
+baseline's group ellipses are drawn dashed, since its robots do not follow them.
+
 A ``.mp4`` output needs imageio-ffmpeg (``pip install imageio-ffmpeg``); without it the
 frames go to a GIF of the same name. GIFs are written with Pillow. The episode stops early
 when every robot is at its goal or the scenario's step limit is reached. Prints the path
@@ -51,6 +56,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--every", type=int, default=3, help="draw every k-th step")
     p.add_argument("--fps", type=float, default=20.0, help="frames per second of the output")
     p.add_argument("--size", type=int, default=640, help="frame width and height (pixels)")
+    p.add_argument("--no-legend", action="store_true", help="draw no legend")
     p.add_argument("--out", type=Path, default=Path("results/episode.gif"),
                    help="output file, .gif or .mp4")
     args = p.parse_args(argv)
@@ -69,7 +75,7 @@ def record(args: argparse.Namespace) -> tuple[list[np.ndarray], dict]:
                                 ("contact", args.contact)) if v is not None}
     sim = POLICIES[args.policy]().make_sim(args.scenario, **kwargs)
     sim.reset(args.seed)
-    renderer = Renderer(args.size, args.size)
+    renderer = Renderer(args.size, args.size, show_legend=False if args.no_legend else None)
     frames = [renderer.render(sim)]
     for step in range(1, args.steps + 1):
         out = sim.step()

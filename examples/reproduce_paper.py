@@ -18,6 +18,8 @@ section 9.3).
     python examples/reproduce_paper.py --contact slide --out results/slide
     python examples/reproduce_paper.py --robot-model holonomic --contact slide --out ...
     python examples/reproduce_paper.py --scale --out results/scale   # N = 200 ... 500
+    python examples/reproduce_paper.py --eq5 paper --cells headon:100:2,crossing:40:4 \
+        --out results/eq5_paper      # the literal eq. (5) (docs/design.md section 13.1)
 
 Every episode runs to its end (all robots at their goals, or the horizon), 20 seeds per
 cell by default. The tables give, per method, paper_time and the makespan as restricted
@@ -28,7 +30,8 @@ interval over seeds (the methods paired on the same seeds) and the ratio of the 
 deviations with Levene's p-value. The horizon is ``--max-cycles`` or, for long ways,
 3 times the iterations a robot at top speed needs (``horizon``).
 
-Writes ``paper.json``, ``table.md`` and ``fig5.png`` (and ``sensitivity.png``) to --out.
+Writes ``paper.json``, ``table.md`` and, with two head-on sizes or more, ``fig5.png`` (and
+``sensitivity.png``) to --out.
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.scripted import HierarchicalPolicy, LocalRepulsionPolicy
-from swarm_envs.control import replace_gains
+from swarm_envs.control import ABSTRACTION_POINTS, EQ5_FORMS, replace_gains
 from swarm_envs.robots import ROBOT_MODELS
 
 PAPER_GAINS = {"headon_100": 0.67, "crossing4_40": 0.51, "crossing8_40": 0.30}
@@ -57,25 +60,47 @@ KEPT = ("paper_time", "censored", "n_not_passed", "makespan", "makespan_censored
 BOOTSTRAP = 10_000
 
 
+#: The group gains a run may change (``--eq5``, ``--abstraction-points``,
+#: ``--border-slowdown``) with their defaults: only changed ones are passed and recorded.
+GROUP_OPTIONS = {"eq5": "reinterpreted", "abstraction_points": "centres",
+                 "border_slowdown": 0.0}
+
+
 def run_one(job: dict) -> dict:
-    """One episode: scenario, size, policy, seed (and an optional baseline repulsion cap)."""
+    """One episode: scenario, size, policy, seed (and an optional baseline repulsion cap,
+    group gains of ``GROUP_OPTIONS``, a unicycle offset in metres)."""
     overrides = {}
-    if job.get("repulsion_cap") is not None:
+    group = {k: job[k] for k, v in GROUP_OPTIONS.items() if job.get(k, v) != v}
+    if group:
+        overrides["group"] = group
+    scenario, kwargs = job["scenario"], job["kwargs"]
+    if job.get("repulsion_cap") is not None or job.get("offset") is not None:
+        from dataclasses import replace
+
         from swarm_envs.scenarios import make_scenario
 
         sc = make_scenario(job["scenario"], **job["kwargs"])
-        overrides["flat"] = replace_gains(
-            sc.flat, repulsion=replace_gains(sc.flat.repulsion, cap=job["repulsion_cap"]))
+        if job.get("repulsion_cap") is not None:
+            overrides["flat"] = replace_gains(
+                sc.flat, repulsion=replace_gains(sc.flat.repulsion, cap=job["repulsion_cap"]))
+        if job.get("offset") is not None:
+            if "offset" not in sc.model_params:
+                raise ValueError(f"--offset: robot model {sc.robot_model!r} has no offset")
+            scenario = replace(sc, model_params={**sc.model_params, "offset": job["offset"]})
+            kwargs = {}
     policy = POLICIES[job["policy"]](**overrides)
     start = time.perf_counter()
     # to the end of the episode (every robot at its goal, or the horizon), so that the
     # makespan and the sum of costs are measured too; paper_time is latched on the way
-    summary = policy.run(job["scenario"], seed=job["seed"], until="end", **job["kwargs"])
+    summary = policy.run(scenario, seed=job["seed"], until="end", **kwargs)
     record = {k: job[k] for k in ("scenario", "n_robots", "n_groups", "policy", "seed")}
     record.update({k: summary[k] for k in KEPT})
     record["max_cycles"] = job["kwargs"]["max_cycles"]
     if job.get("repulsion_cap") is not None:
         record["repulsion_cap"] = job["repulsion_cap"]
+    record.update(group)
+    if job.get("offset") is not None:
+        record["offset"] = job["offset"]
     record["wall_time"] = round(time.perf_counter() - start, 3)
     return record
 
@@ -95,14 +120,16 @@ def horizon(scenario: str, n_robots: int, n_groups: int, model: str, contact: st
 
 def jobs_for(scenario: str, n_robots: int, n_groups: int, seeds: list[int], model: str,
              contact: str, max_cycles: int, policies=tuple(POLICIES), cap=None,
-             distance: float | None = None) -> list[dict]:
+             distance: float | None = None, variant: dict | None = None) -> list[dict]:
+    """The runs of one cell; ``variant`` holds the ``GROUP_OPTIONS`` and ``offset`` of
+    the runs (defaults where absent)."""
     extra = {"distance": distance} if distance is not None and scenario == "headon" else {}
     kwargs = {"n_robots": n_robots, "n_groups": n_groups, "robot_model": model,
               "contact": contact, **extra,
               "max_cycles": horizon(scenario, n_robots, n_groups, model, contact, max_cycles,
                                     **extra)}
     return [{"scenario": scenario, "n_robots": n_robots, "n_groups": n_groups, "policy": p,
-             "seed": s, "kwargs": kwargs, "repulsion_cap": cap}
+             "seed": s, "kwargs": kwargs, "repulsion_cap": cap, **(variant or {})}
             for p in policies for s in seeds]
 
 
@@ -202,8 +229,23 @@ def cases_for(sizes: list[int], crossing: bool = True) -> list[tuple[str, int, i
     return cases + ([("crossing", 40, 4), ("crossing", 40, 8)] if crossing else [])
 
 
+def parse_cells(text: str) -> list[tuple[str, int, int]]:
+    """``--cells``: comma-separated ``scenario:n_robots:n_groups`` (headon, crossing or
+    epuck)."""
+    cells = []
+    for item in text.split(","):
+        parts = item.strip().split(":")
+        if (len(parts) != 3 or parts[0] not in ("headon", "crossing", "epuck")
+                or not all(x.isdigit() for x in parts[1:])):
+            raise ValueError(f"--cells: {item!r} is not scenario:n_robots:n_groups with "
+                             "scenario headon, crossing or epuck")
+        cells.append((parts[0], int(parts[1]), int(parts[2])))
+    return cells
+
+
 def table(runs: list[dict], sizes: list[int], model: str, contact: str,
-          crossing: bool = True, distance: float | None = None) -> str:
+          crossing: bool = True, distance: float | None = None,
+          cases: list[tuple[str, int, int]] | None = None) -> str:
     """Two tables: the time measure with the gain's interval and the spread test, and the
     end of the episode (makespan, sum of costs, success, contacts)."""
     seeds = sorted({r["seed"] for r in runs})
@@ -223,7 +265,7 @@ def table(runs: list[dict], sizes: list[int], model: str, contact: str,
             "inter-group contacts |", "|---|---|---|---|---|---|---|---|"]
     from swarm_envs.scenarios import make_scenario
 
-    for sc, n, g in cases_for(sizes, crossing):
+    for sc, n, g in cases or cases_for(sizes, crossing):
         where = {"scenario": sc, "n_robots": n, "n_groups": g}
         if not select(runs, **where):
             continue
@@ -334,6 +376,22 @@ def main(argv: list[str] | None = None) -> dict:
                         help="sweep the baseline's repulsion cap at 100 robots / 2 groups")
     parser.add_argument("--ratios", default="0.5,1,1.25,1.5,2,3,4,5,6",
                         help="repulsion cap / goal attraction ratios for --sensitivity")
+    parser.add_argument("--eq5", default="reinterpreted", choices=EQ5_FORMS,
+                        help="the hierarchical groups' form of eq. (5): the default "
+                             "reinterpretation or the paper's literal one")
+    parser.add_argument("--abstraction-points", default="centres",
+                        choices=ABSTRACTION_POINTS,
+                        help="the points the abstraction is computed from at reset: body "
+                             "centres or the control points (GroupGains)")
+    parser.add_argument("--border-slowdown", type=float, default=0.0,
+                        help="groups slow within this many robot radii of a robot at their "
+                             "border (GroupGains.border_slowdown; 0: off)")
+    parser.add_argument("--offset", type=float, default=None,
+                        help="the unicycle's control point ahead of its axle (m); default "
+                             "the scenario's, 0.6 robot radii")
+    parser.add_argument("--cells", default=None,
+                        help="run only these cells, comma-separated scenario:N:groups "
+                             "(e.g. headon:100:2,crossing:40:4)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", default="results/paper", help="output directory")
     args = parser.parse_args(argv)
@@ -348,24 +406,36 @@ def main(argv: list[str] | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     m, c, cap = args.robot_model, args.contact, args.max_cycles
 
-    if args.scale:
+    if args.cells is not None:
+        try:
+            cells = parse_cells(args.cells)
+        except ValueError as err:
+            parser.error(str(err))
+        sizes = [n for sc, n, _ in cells if sc == "headon"]
+    elif args.scale:
         sizes = [int(s) for s in args.scale_sizes.split(",")]
-        cases = sizes
+        cells = [("headon", n, 2) for n in sizes]
     else:
-        cases = sorted({*sizes, 100})
+        cells = cases_for(sorted({*sizes, 100}))
     dist = args.distance
-    jobs = [j for n in cases for j in jobs_for("headon", n, 2, seeds, m, c, cap, distance=dist)]
-    if not args.scale:
-        jobs += jobs_for("crossing", 40, 4, seeds, m, c, cap)
-        jobs += jobs_for("crossing", 40, 8, seeds, m, c, cap)
+    variant = {"eq5": args.eq5, "abstraction_points": args.abstraction_points,
+               "border_slowdown": args.border_slowdown, "offset": args.offset}
+    if args.border_slowdown < 0 or not np.isfinite(args.border_slowdown):
+        parser.error("--border-slowdown must be a finite number >= 0")
+    if args.offset is not None and not args.offset > 0:
+        parser.error("--offset must be > 0")
+    jobs = [j for sc, n, g in cells
+            for j in jobs_for(sc, n, g, seeds, m, c, cap, variant=variant,
+                              distance=dist if sc == "headon" else None)]
     start = time.perf_counter()
     runs = run_jobs(jobs, args.workers)
-    gains = {} if args.scale else {
-        "headon_100": gain(runs, scenario="headon", n_robots=100),
-        "crossing4_40": gain(runs, scenario="crossing", n_groups=4),
-        "crossing8_40": gain(runs, scenario="crossing", n_groups=8)}
+    named = {"headon_100": ("headon", 100, 2), "crossing4_40": ("crossing", 40, 4),
+             "crossing8_40": ("crossing", 40, 8)}
+    gains = {k: gain(runs, scenario=sc, n_robots=n, n_groups=g)
+             for k, (sc, n, g) in named.items() if (sc, n, g) in cells}
     result = {"robot_model": m, "contact": c, "seeds": seeds, "sizes": sizes,
-              "crossing": not args.scale, "distance": dist, "max_cycles": cap, "gains": gains,
+              "crossing": any(sc == "crossing" for sc, _, _ in cells), "cells": cells,
+              **variant, "distance": dist, "max_cycles": cap, "gains": gains,
               "paper_gains": PAPER_GAINS, "runs": runs}
 
     if args.sensitivity:
@@ -389,7 +459,7 @@ def main(argv: list[str] | None = None) -> dict:
     result["wall_time"] = round(time.perf_counter() - start, 1)
     md = write_report(result, out)
     print(md)
-    print(f"wrote {out}/paper.json, table.md, fig5.png in {result['wall_time']} s")
+    print(f"wrote {out}/paper.json, table.md (fig5.png) in {result['wall_time']} s")
     return result
 
 
@@ -397,8 +467,17 @@ def write_report(result: dict, out: Path) -> str:
     """Write ``table.md``, ``paper.json``, ``fig5.png`` (and ``sensitivity.png``) for a
     result; returns the markdown."""
     runs, sizes, m, c = result["runs"], result["sizes"], result["robot_model"], result["contact"]
+    cells = result.get("cells")
     md = table(runs, sizes, m, c, crossing=result.get("crossing", True),
-               distance=result.get("distance"))
+               distance=result.get("distance"),
+               cases=[tuple(x) for x in cells] if cells is not None else None)
+    changed = [f"`{k}={result[k]}`" for k, v in GROUP_OPTIONS.items()
+               if result.get(k, v) != v]
+    if result.get("offset") is not None:
+        changed.append(f"`offset={result['offset']:g}` m")
+    if changed:
+        md = "group gains and robots changed from the defaults: " + ", ".join(changed) + (
+            "\n\n" + md)
     md += "\n" + "\n".join(f"- gain {k}: {100 * v:+.1f} % (paper {100 * PAPER_GAINS[k]:.0f} %)"
                            for k, v in result["gains"].items()) + "\n"
     if "sensitivity" in result:
@@ -413,8 +492,9 @@ def write_report(result: dict, out: Path) -> str:
     (out / "paper.json").write_text(json.dumps(result, indent=1))
     way = (f"distance {result['distance']:g} m" if result.get("distance") is not None
            else "distance 24 m to 48 robots, growing beyond")
-    plot_fig5(runs, sizes, out / "fig5.png", f"headon, {m} robots, {c} contacts, "
-              f"{len(result['seeds'])} seeds, {way}")
+    if len(sizes) > 1:  # a curve over N
+        plot_fig5(runs, sizes, out / "fig5.png", f"headon, {m} robots, {c} contacts, "
+                  f"{len(result['seeds'])} seeds, {way}")
     return md
 
 

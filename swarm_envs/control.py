@@ -120,6 +120,17 @@ class FlatGains:
 #: When ``GroupGains.confine`` keeps the abstractions inside the arena.
 CONFINE_MODES: tuple[str, ...] = ("external", "always", "never")
 
+#: The forms of eq. (5)'s crossing force (``GroupGains.eq5``, docs/design.md section
+#: 13.1): ``"reinterpreted"`` ``|phi_m(p)| (mu_m - p) / |mu_m - p|``, the default;
+#: ``"paper"`` the literal ``phi_m(p) (g_m_hat - p_hat)``, which depends on where the
+#: world's origin is.
+EQ5_FORMS: tuple[str, ...] = ("reinterpreted", "paper")
+
+#: The robot points a group's abstraction is computed from at reset
+#: (``GroupGains.abstraction_points``, docs/design.md section 2): the body centres, or
+#: the control points the robots steer (the same for models without an offset point).
+ABSTRACTION_POINTS: tuple[str, ...] = ("centres", "control")
+
 
 @dataclass(frozen=True)
 class GroupGains:
@@ -143,6 +154,21 @@ class GroupGains:
         controller too), ``"never"``. The scripted controller is not confined by default:
         it has no term for walls, and in ``bottleneck`` confining it made the two
         ellipses unable to pass (docs/design.md section 5.5).
+    eq5 : the form of eq. (5)'s force between crossing borders (``EQ5_FORMS``):
+        ``"reinterpreted"`` (default) or ``"paper"``, the literal
+        ``phi_m(p) (g_m_hat - p_hat)`` with unit vectors of world positions, which
+        depends on the world's origin (docs/design.md section 13.1).
+    abstraction_points : the points the abstraction is computed from at reset
+        (``ABSTRACTION_POINTS``): ``"centres"`` (default), the robots' body centres, or
+        ``"control"``, the points their controllers steer (the unicycle's offset point).
+        The goal regions, checkpoints and the flat baseline's slots stay those of the
+        body centres (docs/design.md section 2).
+    border_slowdown : the paper's slowing of the ellipse near nonholonomic robots: the
+        width, in robot radii, of the band inside the border where a group slows; its
+        speed cap is scaled by ``clip(-phi_max / (border_slowdown r), 0, 1)`` with
+        ``phi_max`` the largest radial distance of its robots' control points to its
+        border (``border_speed_factor``; it stops while a robot is on or outside the
+        border). 0 (default) switches it off (docs/design.md section 5.4).
     """
 
     k3: float = 1.0
@@ -154,12 +180,19 @@ class GroupGains:
     max_accel: float = 2.0
     avoidance: bool = True
     confine: str = "external"
+    eq5: str = "reinterpreted"
+    abstraction_points: str = "centres"
+    border_slowdown: float = 0.0
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k3", "k4", "k_goal", "goal_saturation", "r_goal", "speed_ratio",
-                               "max_accel"), allow_zero=("k3", "k4", "r_goal"))
+                               "max_accel", "border_slowdown"),
+                        allow_zero=("k3", "k4", "r_goal", "border_slowdown"))
         _check_flag(self, "avoidance")
         validation.choice(f"{type(self).__name__}.confine", self.confine, CONFINE_MODES)
+        validation.choice(f"{type(self).__name__}.eq5", self.eq5, EQ5_FORMS)
+        validation.choice(f"{type(self).__name__}.abstraction_points",
+                          self.abstraction_points, ABSTRACTION_POINTS)
 
 
 def replace_gains(gains, **changes):
@@ -733,9 +766,15 @@ def _radial_distance_float(px: float, py: float, e: list[float]) -> float:
     return r - (min(e[3], e[4]) if rho == 0.0 else r / rho)
 
 
+def _unit_float(x: float, y: float) -> tuple[float, float]:
+    """The unit vector of (x, y); (0, 0) for the origin itself."""
+    n = math.hypot(x, y)
+    return (x / n, y / n) if n > 0.0 else (0.0, 0.0)
+
+
 def _pair_deviation(
     a: list[float], b: list[float], goal_a: list[float], goal_b: list[float],
-    crossings: list[Sequence[float]], coincident: bool,
+    crossings: list[Sequence[float]], coincident: bool, eq5: str = "reinterpreted",
 ) -> tuple[tuple[float, float], tuple[float, float]]:
     """F_g(a, b) and F_g(b, a) of one pair, in floats: ``deviation_forces``' cases."""
     if crossings:
@@ -749,6 +788,12 @@ def _pair_deviation(
         small = min(m[3], m[4])
         if coincident:
             depth, vx, vy = small, 0.0, 0.0
+        elif crossings and eq5 == "paper":
+            # the literal eq. (5): phi_m(p) (g_m_hat - p_hat), unit vectors of positions
+            phi = _radial_distance_float(px, py, m)
+            (gx, gy), (qx, qy) = _unit_float(m[0], m[1]), _unit_float(px, py)
+            out.append((phi * (gx - qx), phi * (gy - qy)))
+            continue
         elif crossings:
             depth, vx, vy = abs(_radial_distance_float(px, py, m)), m[0] - px, m[1] - py
         elif nested:
@@ -772,6 +817,7 @@ def _pair_deviation(
 def deviation_forces(
     ellipses: np.ndarray, goals: np.ndarray,
     pairs: tuple[np.ndarray, np.ndarray] | None = None,
+    eq5: str = "reinterpreted",
 ) -> tuple[np.ndarray, np.ndarray]:
     """F_g(m, n) of eq. (5) for every ordered pair of groups, summed over n.
 
@@ -782,7 +828,9 @@ def deviation_forces(
     - z > 0 crossing points: p is their centroid, the depth ``|phi_m(p)|`` and the force
       ``depth * (mu_m - p) / |mu_m - p|``. (The literal ``g_hat - p_hat`` of eq. (5) is a
       difference of unit vectors and depends on the world origin; the intended direction
-      is from p to the group's centre.) Tangency gives depth 0 and no force.
+      is from p to the group's centre.) Tangency gives depth 0 and no force. With
+      ``eq5="paper"`` the force is the literal ``phi_m(p) (g_m_hat - p_hat)``, ``x_hat =
+      x / |x|`` of the world positions (0 at the origin), docs/design.md section 13.1.
     - no crossing but one ellipse inside the other: pushed apart along the centre line with
       the smaller ellipse's smaller semi-axis as depth.
     - coincident borders (z = infinity), or p at the centre: a deterministic symmetry break,
@@ -794,6 +842,7 @@ def deviation_forces(
     ``sum_n R_g(m, n)`` with ``R_g = (-F_y, F_x)`` (both groups then swerve to their own
     right: "keep right").
     """
+    validation.choice("eq5", eq5, EQ5_FORMS)
     ellipses = np.asarray(ellipses, dtype=float)
     g = len(ellipses)
     fg = np.zeros((g, 2))
@@ -812,7 +861,7 @@ def deviation_forces(
         crossings, coincident = geometry.intersect_pair(a, b)
         goals = np.asarray(goals, dtype=float)
         fa, fb = _pair_deviation(a, b, goals[m].tolist(), goals[n].tolist(), crossings,
-                                 coincident)
+                                 coincident, eq5)
         fg[m], fg[n] = fa, fb
         return fg, np.stack([-fg[:, 1], fg[:, 0]], axis=1)
     else:
@@ -832,7 +881,7 @@ def deviation_forces(
         goals = np.asarray(goals, dtype=float)
         fg[m], fg[n] = _pair_deviation(
             ellipses[m].tolist(), ellipses[n].tolist(), goals[m].tolist(),
-            goals[n].tolist(), points[0][valid[0]].tolist(), bool(coincident[0]))
+            goals[n].tolist(), points[0][valid[0]].tolist(), bool(coincident[0]), eq5)
         return fg, np.stack([-fg[:, 1], fg[:, 0]], axis=1)
     count = valid.sum(axis=1)
     centroid = (points * valid[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
@@ -877,6 +926,14 @@ def deviation_forces(
         uy = np.where(has_goal, to_goal[:, 1] / np.maximum(to_goal_norm, _EPS), 0.0)
         fx[weak] = depth[weak] * uy
         fy[weak] = -depth[weak] * ux
+    if eq5 == "paper" and crossing.any():
+        # the literal eq. (5) where the borders cross: phi_m(p) (g_m_hat - p_hat)
+        lit = crossing2 & ~np.concatenate([coincident, coincident])
+        cen = np.concatenate([centroid, centroid])[lit]
+        g_hat = a[lit, :2] / np.maximum(_norm(a[lit, 0], a[lit, 1]), _EPS)[:, None]
+        p_hat = cen / np.maximum(_norm(cen[:, 0], cen[:, 1]), _EPS)[:, None]
+        fx[lit] = phi[:2 * p][lit] * (g_hat[:, 0] - p_hat[:, 0])
+        fy[lit] = phi[:2 * p][lit] * (g_hat[:, 1] - p_hat[:, 1])
     fg[:, 0] = np.bincount(m_idx, weights=fx, minlength=g)
     fg[:, 1] = np.bincount(m_idx, weights=fy, minlength=g)
     # R_g = (-F_y, F_x) is linear: the sum of the rotated forces is the rotated sum
@@ -910,23 +967,43 @@ def group_control(
         1.0, gains.goal_saturation / np.maximum(distance, _EPS)))[:, None]
     u -= gains.k4 * velocities
     if gains.avoidance and len(ellipses) > 1 and (pairs is None or len(pairs[0])):
-        fg, rg = deviation_forces(ellipses, goals, pairs)
+        fg, rg = deviation_forces(ellipses, goals, pairs, gains.eq5)
         rg *= (distance >= gains.r_goal)[:, None]
         u += gains.k3 * (fg + rg)
     return u
+
+
+def border_speed_factor(phi: np.ndarray, group_of: np.ndarray, n_groups: int,
+                        band: float) -> np.ndarray:
+    """(G,) factor of each group's speed cap for the paper's slowing of the ellipse when a
+    nonholonomic robot nears its border (its discussion: "the ellipses should slow down
+    or even stop when a robot is located very close to its border"):
+    ``clip(-max_i phi_i / band, 0, 1)`` over the group's robots, 1 while every robot is
+    deeper than ``band`` inside, 0 while one is on or outside the border, linear between.
+
+    Parameters
+    ----------
+    phi : (N,) radial distance of each robot's control point to its own group's border.
+    group_of : (N,) the group of each robot.
+    n_groups : G; a group without robots keeps factor 1.
+    band : width of the slowing band (m), > 0.
+    """
+    worst = np.full(n_groups, -np.inf)
+    np.maximum.at(worst, group_of, phi)
+    return np.clip(-worst / band, 0.0, 1.0)
 
 
 def integrate_groups(
     ellipses: np.ndarray,
     velocities: np.ndarray,
     accelerations: np.ndarray,
-    max_speed: float,
+    max_speed: float | np.ndarray,
     dt: float,
     max_accel: float = np.inf,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Group dynamics ``g'' = u^g`` (the model under eq. (7)), the acceleration's norm
-    capped at ``max_accel`` and the speed at ``max_speed`` so that the abstraction never
-    outruns its robots.
+    capped at ``max_accel`` and the speed at ``max_speed`` (one cap, or (G,) caps) so
+    that the abstraction never outruns its robots.
 
     Returns the new (G, 5) ellipses and (G, 2) velocities; shape and orientation unchanged.
     """

@@ -18,7 +18,9 @@ name: ``command(u, vel, heading, omega, dt)`` returns ``(vel_cmd, omega_cmd)``;
 its velocity, ``control_offset`` how far ahead of the body centre that point lies;
 ``has_heading`` says whether the heading matters (the renderer draws it);
 ``repulsion_defaults`` and ``crossing_repulsion_defaults`` are the local repulsion gains the
-scenarios start from under sliding contacts (docs/design.md section 9.3). All functions
+scenarios start from under sliding contacts (docs/design.md section 9.3); a model's
+``radius_scaled`` names the length parameters whose scenario default is a multiple of the
+robot's radius (``model_defaults``: the unicycle's offset). All functions
 take arrays over N robots and have no Python loop over robots.
 
 A model is one frozen dataclass registered with :func:`register_robot_model`: its
@@ -39,6 +41,7 @@ from swarm_envs import validation
 
 __all__ = [
     "INPUT_KINDS",
+    "OFFSET_RADII",
     "ROBOT_MODELS",
     "CentreSteered",
     "Holonomic",
@@ -53,6 +56,10 @@ __all__ = [
 #: What ``u`` can be for a model: an acceleration (the controllers keep their damping
 #: term) or a velocity (they drop it).
 INPUT_KINDS: tuple[str, ...] = ("acceleration", "velocity")
+
+#: The unicycle's control point ahead of its axle, in robot radii, in the scenarios:
+#: 0.15 m on the 0.25 m robots of the reproduction (``Unicycle.offset``'s default).
+OFFSET_RADII = 0.6
 
 #: The local repulsion gains (``control.RepulsionGains`` fields) of the scenarios under
 #: sliding contacts for a model that does not set its own.
@@ -339,7 +346,9 @@ class Unicycle:
     max_omega : float
         Cap on the turning rate ``|w|`` (rad/s).
     offset : float
-        Distance ``b`` of the control point ahead of the body centre (m), > 0.
+        Distance ``b`` of the control point ahead of the body centre (m), > 0. The
+        scenarios set it to ``OFFSET_RADII`` = 0.6 robot radii (``radius_scaled``): the
+        default 0.15 m on the 0.25 m P2DX-like robots, 2.1 cm on a 3.5 cm e-puck.
     max_accel : float
         Cap on the norm of ``u`` (m/s^2).
 
@@ -369,6 +378,9 @@ class Unicycle:
     #: crossing groups meet at an angle: a weaker, longer-ranged repulsion
     crossing_repulsion_defaults: ClassVar[Mapping[str, float]] = MappingProxyType(
         {"k_r": 0.05, "delta": 1.2, "cap": 4.0})
+    #: the control point lies a fixed fraction of the robot's size ahead of its axle
+    #: (docs/design.md section 7)
+    radius_scaled: ClassVar[Mapping[str, float]] = MappingProxyType({"offset": OFFSET_RADII})
 
     def __post_init__(self) -> None:
         for field in ("max_speed", "max_omega", "offset", "max_accel"):
@@ -435,11 +447,18 @@ class Unicycle:
         return vel + (self.offset * omega)[:, None] * normal
 
 
-def model_defaults(name: str) -> dict[str, float]:
+def model_defaults(name: str, robot_radius: float | None = None) -> dict[str, float]:
     """The parameters of the named model with their default values, in field order
-    (what a scenario starts from before its overrides)."""
+    (what a scenario starts from before its overrides). With ``robot_radius`` (m) the
+    model's ``radius_scaled`` parameters are that many radii instead (the unicycle's
+    offset: 0.6 r, which is its default 0.15 m at r = 0.25 m)."""
     cls = ROBOT_MODELS[validation.choice("robot_model", name, tuple(ROBOT_MODELS))]
-    return {f.name: f.default for f in fields(cls)}
+    defaults = {f.name: f.default for f in fields(cls)}
+    if robot_radius is not None:
+        r = validation.positive("robot_radius", robot_radius)
+        for key, radii in getattr(cls, "radius_scaled", {}).items():
+            defaults[key] = radii * r
+    return defaults
 
 
 def make_robot_model(name: str, **kwargs: float) -> RobotModel:

@@ -303,8 +303,9 @@ def common_parameters(*, n_robots: object, n_groups: object, robot_radius: objec
     }
 
 
-def _model_params(robot_model: str, max_speed: float | None) -> dict[str, float]:
-    params = model_defaults(robot_model)
+def _model_params(robot_model: str, max_speed: float | None,
+                  robot_radius: float) -> dict[str, float]:
+    params = model_defaults(robot_model, robot_radius)
     if max_speed is not None:
         params["max_speed"] = validation.positive("max_speed", max_speed)
     return params
@@ -382,7 +383,7 @@ def build_scenario(name: str, common: dict, starts: np.ndarray, goals: np.ndarra
         name=name, group_sizes=sizes, starts=np.asarray(starts, float),
         goals=np.asarray(goals, float), spreads=spreads, arena=arena,
         robot_radius=r, robot_model=common["robot_model"],
-        model_params=_model_params(common["robot_model"], max_speed),
+        model_params=_model_params(common["robot_model"], max_speed, r),
         contact=common["contact"], dt=common["dt"], max_cycles=common["max_cycles"],
         spacing=spacing, hierarchical=hier, group=group, flat=flat, **extra,
     )

@@ -423,9 +423,16 @@ class SwarmSim:
         rows = np.repeat(mask, n)
         groups = np.repeat(mask, g)
         labels = np.repeat(np.arange(len(chosen)), n) * g + np.tile(sc.group_of, len(chosen))
+        margin = ABSTRACTION_MARGIN_RADII * self.radius
         ellipses = geometry.abstraction_from_points(
-            positions, labels, len(chosen) * g, margin=ABSTRACTION_MARGIN_RADII * self.radius,
-            circular=sc.circular_groups)
+            positions, labels, len(chosen) * g, margin=margin, circular=sc.circular_groups)
+        followed = ellipses
+        if self.group_gains.abstraction_points == "control" and not self.steers_centres:
+            # the ellipses the controllers follow hold the points they steer; the goal
+            # regions, checkpoints and slots below describe the bodies (design section 2)
+            followed = geometry.abstraction_from_points(
+                self.model.control_points(positions, headings), labels, len(chosen) * g,
+                margin=margin, circular=sc.circular_groups)
         goals = np.tile(sc.goals, (len(chosen), 1))
         centres = ellipses[:, :2]
         # the flat baseline keeps the formation: start offsets carried to the group goal
@@ -446,7 +453,7 @@ class SwarmSim:
         reach = _support(regions, -unit) + self.radius
         distance = np.minimum(sc.checkpoint_fraction * length, length - reach)
         fresh = {
-            "ellipses": (groups, ellipses), "start_ellipses": (groups, ellipses),
+            "ellipses": (groups, followed), "start_ellipses": (groups, followed),
             "group_velocities": (groups, np.zeros((len(ellipses), 2))),
             "group_goals": (groups, goals), "goal_regions": (groups, regions),
             "checkpoint_origin": (groups, centres), "checkpoint_direction": (groups, unit),
@@ -623,8 +630,11 @@ class SwarmSim:
         if shape_actions is not None:
             ellipses = control.shape_step(ellipses, self.start_ellipses, shape_actions,
                                           self.dt)
+        max_speed = self.group_max_speed
+        if self.group_gains.border_slowdown > 0.0:
+            max_speed = max_speed * self._border_speed_factor()
         self.ellipses, self.group_velocities = control.integrate_groups(
-            ellipses, self.group_velocities, u_groups, self.group_max_speed, self.dt,
+            ellipses, self.group_velocities, u_groups, max_speed, self.dt,
             self.group_gains.max_accel)
         confine = self.group_gains.confine
         if confine == "always" or (confine == "external" and (
@@ -644,6 +654,14 @@ class SwarmSim:
         truncated = ~terminated & (self._steps >= self.scenario.max_cycles)
         return SimStep(metrics, terminated, truncated, self.tracker.events, result,
                        pair_areas, self.group_pairs, b * self.n_groups, self.batched)
+
+    def _border_speed_factor(self) -> np.ndarray:
+        """(B g,) factor of each group's speed cap for ``GroupGains.border_slowdown``
+        (``control.border_speed_factor``), from the robots' control points now."""
+        points = self.control_points()[0]
+        phi = geometry.radial_distance(points, self.ellipses[self.group_of])
+        return control.border_speed_factor(phi, self.group_of, len(self.ellipses),
+                                           self.group_gains.border_slowdown * self.radius)
 
     # ---------------------------------------------------------------- metrics
     def _overlap(self) -> tuple[np.ndarray, np.ndarray]:

@@ -65,3 +65,36 @@ def test_levene_p_separates_equal_from_unequal_spreads():
     b = cell(1000 + 80 * rng.standard_normal(20))
     assert rp.levene_p(a, b) < 0.001
     assert rp.levene_p(a, cell(1000 + 5 * rng.standard_normal(20))) > 0.05
+
+
+def test_parse_cells_reads_scenario_size_groups_and_names_a_bad_cell():
+    assert rp.parse_cells("headon:100:2,crossing:40:4, epuck:12:4") == [
+        ("headon", 100, 2), ("crossing", 40, 4), ("epuck", 12, 4)]
+    for bad in ("headon:100", "bottleneck:40:2", "headon:x:2"):
+        with pytest.raises(ValueError, match="--cells"):
+            rp.parse_cells(bad)
+
+
+def test_options_reach_the_runs_and_the_report(tmp_path):
+    """--eq5, --abstraction-points, --border-slowdown and --offset are recorded with every
+    run and named in the table; the baseline's runs do not depend on eq. (5) (its groups
+    go straight), so they equal those of the default form seed by seed."""
+    common = ["--cells", "headon:4:2", "--seeds", "2", "--distance", "5",
+              "--max-cycles", "200", "--workers", "1"]
+    lit = rp.main(common + ["--eq5", "paper", "--abstraction-points", "control",
+                            "--border-slowdown", "1.5", "--offset", "0.1",
+                            "--out", str(tmp_path / "a")])
+    assert {r["eq5"] for r in lit["runs"]} == {"paper"}
+    assert {r["abstraction_points"] for r in lit["runs"]} == {"control"}
+    assert {(r["border_slowdown"], r["offset"]) for r in lit["runs"]} == {(1.5, 0.1)}
+    md = (tmp_path / "a" / "table.md").read_text()
+    assert "`eq5=paper`" in md and "`offset=0.1` m" in md and "| headon | 4 | 2 |" in md
+    eq5 = rp.main(common + ["--eq5", "paper", "--out", str(tmp_path / "b")])
+    default = rp.main(common + ["--out", str(tmp_path / "c")])
+    keys = ("paper_time", "makespan", "sum_of_costs")
+    for a, b in zip(rp.select(eq5["runs"], policy="local_repulsion"),
+                    rp.select(default["runs"], policy="local_repulsion"), strict=True):
+        assert [a[k] for k in keys] == [b[k] for k in keys]
+    assert all("eq5" not in r for r in default["runs"])
+    with pytest.raises(SystemExit):
+        rp.main(common + ["--offset", "-1", "--out", str(tmp_path / "d")])
