@@ -127,3 +127,15 @@ def test_eq5_is_validated():
         GroupGains(eq5=1)
     with pytest.raises(ValueError, match="eq5"):
         deviation_forces(HEADON, GOALS, eq5="Paper")
+
+
+def test_observation_face_refuses_the_literal_form():
+    """A group's observation is relative to its own centre: it holds no world origin, so
+    the scripted policy's observation face cannot compute the literal eq. (5)."""
+    from baselines.scripted import HierarchicalPolicy
+
+    policy = HierarchicalPolicy("headon", n_robots=4, group={"eq5": "paper"})
+    obs = np.zeros((2, policy.group_layout.size))
+    with pytest.raises(ValueError, match="origin"):
+        policy.act_groups(obs)
+    assert HierarchicalPolicy("headon", n_robots=4).act_groups(obs).shape == (2, 2)
