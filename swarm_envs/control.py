@@ -25,6 +25,7 @@ from typing import Protocol
 import numpy as np
 
 from swarm_envs import geometry, validation
+from swarm_envs.obstacles import StaticScene
 
 _EPS = 1e-9
 
@@ -54,14 +55,20 @@ class RepulsionGains:
     Khatib's form on the surface gap ``d = |q_i - q_k| - 2r``:
     ``F_r = k_r (1/d - 1/delta) / d^2`` along the unit vector from k to i, for ``d < delta``,
     with its norm capped at ``cap``.
+
+    ``walls`` adds the same repulsion from the static scene's segments (arena walls and
+    obstacle edges) on the gap ``d = |q_i - p_k| - r`` to each segment's nearest point
+    (``wall_repulsion``, docs/design.md section 5.7); off by default.
     """
 
     k_r: float = 0.05
     delta: float = 0.6
     cap: float = 4.0
+    walls: bool = False
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k_r", "delta", "cap"), allow_zero=("k_r",))
+        _check_flag(self, "walls")
 
 
 @dataclass(frozen=True)
@@ -137,6 +144,9 @@ class GroupGains:
     max_accel : norm cap of the group acceleration (m/s^2), applied to scripted and
         external group actions alike.
     avoidance : False gives groups that go straight to their goals (no eq. (5)-(6)).
+    k_obstacle : gain of the wall term F_o between each ellipse and the static scene's
+        segments (``obstacle_forces``, docs/design.md section 5.7); 0 (default) leaves
+        it out.
     confine : when the abstractions are kept inside the arena (``confine_groups``):
         ``"external"`` (default) when the group level is driven from outside (group
         actions or shape control: the groups track), ``"always"`` (the scripted group
@@ -154,10 +164,12 @@ class GroupGains:
     max_accel: float = 2.0
     avoidance: bool = True
     confine: str = "external"
+    k_obstacle: float = 0.0
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k3", "k4", "k_goal", "goal_saturation", "r_goal", "speed_ratio",
-                               "max_accel"), allow_zero=("k3", "k4", "r_goal"))
+                               "max_accel", "k_obstacle"),
+                        allow_zero=("k3", "k4", "r_goal", "k_obstacle"))
         _check_flag(self, "avoidance")
         validation.choice(f"{type(self).__name__}.confine", self.confine, CONFINE_MODES)
 
@@ -250,6 +262,47 @@ def local_repulsion(
     np.multiply(tx, clip, out=out[:, 0])
     np.multiply(ty, clip, out=out[:, 1])
     return out
+
+
+def wall_repulsion(points: np.ndarray, scene: StaticScene, radius: float,
+                   gains: RepulsionGains) -> np.ndarray:
+    """F_r from the static scene (docs/design.md section 5.7): the local repulsion's
+    Khatib form on the gap ``d = |q_i - p_k| - r`` between robot i's disc and the nearest
+    point ``p_k`` of each solid k (an obstacle polygon, or one arena wall), along the unit
+    vector from ``p_k`` to ``q_i``, summed over the solids and clipped to norm ``cap`` (a
+    wall has no radius of its own). One term per solid, not per edge: at a polygon's
+    corner two edges share the nearest point, and their two terms would push twice.
+
+    Parameters
+    ----------
+    points : (N, 2) robot control points.
+    scene : the walls and obstacles (``StaticScene``).
+    radius : robot radius r.
+    gains : k_r, delta and the cap of F_r.
+
+    Returns
+    -------
+    (N, 2) forces.
+    """
+    points = np.asarray(points, dtype=float)
+    n = len(points)
+    if n == 0 or gains.k_r == 0:
+        return np.zeros((n, 2))
+    dist, away = geometry.point_segment_distance(points, scene.segments)
+    rows = np.arange(n)
+    bounds = np.append(scene.solid_starts, len(scene.segments))
+    # the nearest edge of each solid (a loop over the few solids, not over robots)
+    nearest = np.stack([lo + np.argmin(dist[:, lo:hi], axis=1)
+                        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)], axis=1)
+    dist = dist[rows[:, None], nearest]
+    away = away[rows[:, None], nearest]
+    gap = np.maximum(dist - radius, 1e-3 * radius)
+    magnitude = gains.k_r * (1.0 / gap - 1.0 / gains.delta) / (gap * gap)
+    np.clip(magnitude, 0.0, gains.cap, out=magnitude)
+    scale = magnitude / np.maximum(dist, _EPS)
+    force = np.stack([(scale * away[..., 0]).sum(axis=1),
+                      (scale * away[..., 1]).sum(axis=1)], axis=1)
+    return _clip_norm(force, gains.cap)
 
 
 def group_gamma(ellipses: np.ndarray, gains: HierarchicalGains) -> np.ndarray:
@@ -597,7 +650,8 @@ class ArrayScene:
     ``groups_per_world`` splits the groups into worlds (see ``grouping_force``); the
     neighbour ``pairs`` must then pair robots of one world only. ``goals`` is needed by
     the flat controller, ``own_group``, ``ellipses`` and ``group_state`` (the (G, 2)
-    group velocities) by eq. (4).
+    group velocities) by eq. (4), ``static`` (the walls and obstacles, in the points'
+    frame) by the wall repulsion (``RepulsionGains.walls``).
     """
 
     points: np.ndarray
@@ -610,6 +664,7 @@ class ArrayScene:
     ellipses: np.ndarray | None = None
     group_state: np.ndarray | None = None
     groups_per_world: int | None = None
+    static: StaticScene | None = None
 
     @property
     def group_velocities(self) -> np.ndarray:
@@ -621,7 +676,10 @@ class ArrayScene:
                               self.groups_per_world, gains.release)
 
     def repulsion(self, gains: RepulsionGains) -> np.ndarray:
-        return local_repulsion(self.points, self.pairs, self.radius, gains)
+        out = local_repulsion(self.points, self.pairs, self.radius, gains)
+        if gains.walls and self.static is not None:
+            out += wall_repulsion(self.points, self.static, self.radius, gains)
+        return out
 
 
 def hierarchical_command(scene: RobotScene, gains: HierarchicalGains) -> np.ndarray:
@@ -892,8 +950,12 @@ def group_control(
     goals: np.ndarray,
     gains: GroupGains,
     pairs: tuple[np.ndarray, np.ndarray] | None = None,
+    scene: StaticScene | None = None,
+    clearance: float = 0.0,
 ) -> np.ndarray:
-    """Group controller of eq. (7): ``u_m = k3 sum_n D(m, n) - k4 gdot_m + F_goal(g_m)``.
+    """Group controller of eq. (7): ``u_m = k3 sum_n D(m, n) - k4 gdot_m + F_goal(g_m)``,
+    plus ``k_obstacle sum_k F_o(m, k)`` against the walls of ``scene`` when
+    ``gains.k_obstacle`` > 0 (``obstacle_forces`` at ``clearance``).
 
     ``D = F_g + R_g`` (eq. (6)); ``R_g`` is dropped within ``r_goal`` of the group's goal.
     With ``gains.avoidance`` False the deviation term is left out (groups go straight).
@@ -913,7 +975,61 @@ def group_control(
         fg, rg = deviation_forces(ellipses, goals, pairs)
         rg *= (distance >= gains.r_goal)[:, None]
         u += gains.k3 * (fg + rg)
+    if gains.k_obstacle > 0.0 and scene is not None:
+        u += gains.k_obstacle * obstacle_forces(ellipses, scene.segments, scene.normals,
+                                                clearance)
     return u
+
+
+def obstacle_forces(ellipses: np.ndarray, segments: np.ndarray, normals: np.ndarray,
+                    clearance: float = 0.0) -> np.ndarray:
+    """The wall term of the group level (docs/design.md section 5.7), in the manner of
+    eq. (5): for each group m and segment k with the segment's radial distance
+    ``d_mk = min_{p in k} phi_m(p)`` (``geometry.segment_radial_distance``),
+
+        F_o(m, k) = max(0, c - d_mk) grad_mu d_mk / |grad_mu d_mk|
+
+    the depth by which the segment comes within ``c`` (``clearance``) of the border,
+    along the direction in which moving the centre increases ``d`` fastest: normal to the
+    segment where its nearest point is inside it, from an end point (a doorway's edge)
+    towards the centre otherwise. Where that gradient vanishes (the segment passes
+    through the centre) the segment's free-side normal is taken. Only pairs whose
+    segment comes within ``max(s, t) + c`` of the centre are evaluated.
+
+    Parameters
+    ----------
+    ellipses : (G, 5) groups.
+    segments : (S, 2, 2) walls and obstacle edges (``StaticScene.segments``).
+    normals : (S, 2) their unit normals into the free space.
+    clearance : c (m), >= 0.
+
+    Returns
+    -------
+    (G, 2) ``sum_k F_o(m, k)``.
+    """
+    ellipses = np.asarray(ellipses, dtype=float)
+    out = np.zeros((len(ellipses), 2))
+    if len(ellipses) == 0 or len(segments) == 0:
+        return out
+    centre_dist, _ = geometry.point_segment_distance(ellipses[:, :2], segments)
+    reach = np.maximum(ellipses[:, 3], ellipses[:, 4]) + clearance
+    m, k = np.nonzero(centre_dist < reach[:, None])
+    if len(m) == 0:
+        return out
+    d, grad = geometry.segment_radial_distance_gradient(ellipses[m], segments[k])
+    depth = clearance - d
+    hit = depth > 0.0
+    if not hit.any():
+        return out
+    m, k, depth, g = m[hit], k[hit], depth[hit], grad[hit, :2]
+    g_norm = _norm(g[:, 0], g[:, 1])
+    flat = g_norm <= _EPS
+    g[flat] = normals[k[flat]]
+    g_norm[flat] = 1.0
+    scale = depth / g_norm
+    out[:, 0] = np.bincount(m, weights=scale * g[:, 0], minlength=len(ellipses))
+    out[:, 1] = np.bincount(m, weights=scale * g[:, 1], minlength=len(ellipses))
+    return out
 
 
 def integrate_groups(

@@ -516,7 +516,7 @@ class SwarmSim:
                                        tuple(GROUP_CONTROLLERS))
         gains = GROUP_CONTROLLERS[controller].gains(gains or self.group_gains)
         return control.group_control(self.ellipses, self.group_velocities, self.group_goals,
-                                     gains, self.group_pairs)
+                                     gains, self.group_pairs, self.world.scene, self.radius)
 
     def _default_delta(self) -> float:
         return self.settings.gains.repulsion.delta
@@ -581,7 +581,8 @@ class SwarmSim:
             pairs = self.neighbor_pairs(gains.repulsion.delta)
         scene = control.ArrayScene(points, velocities, pairs, self.radius, self.damping,
                                    self.robot_goals, self.group_of, self.ellipses,
-                                   self.group_velocities, self.n_groups)
+                                   self.group_velocities, self.n_groups,
+                                   self.world.scene)
         return ROBOT_CONTROLLERS[name].command(scene, gains)
 
     def step(self, robot_actions: np.ndarray | None = None,

@@ -39,6 +39,7 @@ from pymunk._chipmunk import lib as _cp
 from scipy.spatial import cKDTree
 
 from swarm_envs import validation
+from swarm_envs.obstacles import StaticScene
 
 __all__ = [
     "CONTACT_MODELS",
@@ -222,52 +223,6 @@ def _arena(arena: object, radius: float) -> tuple[float, float, float, float]:
     return xmin, ymin, xmax, ymax
 
 
-def _obstacles(obstacles: object) -> tuple[np.ndarray, ...]:
-    """Validated convex polygons, counter-clockwise, as read-only (k, 2) arrays."""
-    if isinstance(obstacles, np.ndarray) and obstacles.ndim == 2:
-        raise TypeError("obstacles must be a sequence of (k, 2) vertex arrays, "
-                        "not a single array (wrap one polygon in a list)")
-    try:
-        items = list(obstacles)  # type: ignore[call-overload]
-    except TypeError:
-        raise TypeError("obstacles must be a sequence of (k, 2) vertex arrays") from None
-    return tuple(_convex_polygon(f"obstacles[{j}]", item) for j, item in enumerate(items))
-
-
-def _convex_polygon(name: str, item: object) -> np.ndarray:
-    """``item`` as a read-only (k, 2) float64 array of a convex polygon's vertices,
-    counter-clockwise; a TypeError or ValueError naming ``name`` otherwise."""
-    verts = np.asarray(item)
-    if verts.dtype.kind not in "iuf":
-        raise TypeError(f"{name} must hold real numbers, got dtype {verts.dtype}")
-    if verts.ndim != 2 or verts.shape[1] != 2 or verts.shape[0] < 3:
-        raise ValueError(f"{name} must have shape (k, 2) with k >= 3, got {verts.shape}")
-    verts = verts.astype(np.float64)
-    if not np.isfinite(verts).all():
-        raise ValueError(f"{name} must be finite")
-    edges = np.roll(verts, -1, axis=0) - verts
-    lengths = np.hypot(edges[:, 0], edges[:, 1])
-    scale = float(lengths.max())
-    if lengths.min() <= 1e-12 * scale:
-        raise ValueError(f"{name} has a repeated vertex")
-    area = 0.5 * float(np.sum(verts[:, 0] * np.roll(verts[:, 1], -1)
-                              - np.roll(verts[:, 0], -1) * verts[:, 1]))
-    if abs(area) <= 1e-12 * scale * scale:
-        raise ValueError(f"{name} has zero area")
-    if area < 0:
-        verts = verts[::-1].copy()
-        edges = np.roll(verts, -1, axis=0) - verts
-    nxt = np.roll(edges, -1, axis=0)
-    cross = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
-    turning = np.arctan2(cross, np.sum(edges * nxt, axis=1))
-    # All left turns adding up to one full turn: convex and simple (a pentagram turns
-    # left everywhere too, but twice around).
-    if (cross < -1e-9 * scale * scale).any() or abs(turning.sum() - 2 * np.pi) > 1e-6:
-        raise ValueError(f"{name} must be a convex polygon")
-    verts.flags.writeable = False
-    return verts
-
-
 def _readonly(arr: np.ndarray) -> np.ndarray:
     arr.flags.writeable = False
     return arr
@@ -424,7 +379,10 @@ class World:
                  dt: float = 0.05, friction: float = 0.0, *, n_worlds: int = 1) -> None:
         self.radius = validation.positive("radius", radius)
         self.arena = _arena(arena, self.radius)
-        self.obstacles = _obstacles(obstacles)
+        #: the walls and obstacles as scene data (``swarm_envs.obstacles``): the static
+        #: shapes below are built from it
+        self.scene = StaticScene.build(self.arena, obstacles)
+        self.obstacles = self.scene.polygons
         if not isinstance(contact, str):
             raise TypeError(f"contact must be a str, got {type(contact).__name__}")
         if contact not in CONTACT_MODELS:
@@ -615,7 +573,7 @@ class World:
         # carry exactly one static row, after the robots.
         static = space.static_body
         w = 0.5 * self.wall_thickness
-        xmin, ymin, xmax, ymax = self.arena
+        xmin, ymin, xmax, ymax = self.scene.arena
         corners = np.array([(xmin - w, ymin - w), (xmax + w, ymin - w),
                             (xmax + w, ymax + w), (xmin - w, ymax + w)])
         shapes: list[pymunk.Shape] = []
@@ -624,7 +582,7 @@ class World:
             shapes += [pymunk.Segment(static, tiled[j], tiled[(j + 1) % 4], w)
                        for j in range(4)]
             shapes += [pymunk.Poly(static, (poly + (ox, oy)).tolist())
-                       for poly in self.obstacles]
+                       for poly in self.scene.polygons]
         for shape in shapes:
             shape.friction = self.friction
             shape.elasticity = 0.0

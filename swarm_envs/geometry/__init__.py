@@ -23,7 +23,8 @@ Modules
 ``one_pair``         the same for one pair in Python floats (Ferrari's roots)
 ``intersections``    ``intersect_batched`` and ``intersect``: which of the two to use
 ``overlap``          overlap area of two filled ellipses
-``segment_distance`` the radial distance of a wall segment to an ellipse, its gradient
+``segment_distance`` the radial distance of a wall segment to an ellipse, its gradient;
+                     points' distances to segments
 ``ellipses``         the scalar ``Ellipse``
 
 Every name is used through this package (``from swarm_envs import geometry;
@@ -83,6 +84,7 @@ from swarm_envs.geometry.potential_field import (
     radial_distance_local,
 )
 from swarm_envs.geometry.segment_distance import (
+    point_segment_distance,
     segment_radial_distance,
     segment_radial_distance_gradient,
 )
@@ -102,6 +104,7 @@ __all__ = [
     "intersect_pair",
     "local_from_columns",
     "overlap_area_batched",
+    "point_segment_distance",
     "potential",
     "potential_gradient",
     "potential_gradient_local",

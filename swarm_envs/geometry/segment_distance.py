@@ -123,3 +123,18 @@ def segment_radial_distance_gradient(
         grad[:, 3] = np.where(rho > 0, -r * u * u / (s**3 * rho**3), 0.0)
         grad[:, 4] = np.where(rho > 0, -r * v * v / (t**3 * rho**3), 0.0)
     return d, grad
+
+
+def point_segment_distance(points: ArrayLike, segments: ArrayLike
+                           ) -> tuple[FloatArray, FloatArray]:
+    """Euclidean distances (N, S) of points (N, 2) to segments (S, 2, 2), and the (N, S, 2)
+    vectors from each segment's nearest point to the point."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    segments = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
+    p0 = segments[:, 0]
+    edge = segments[:, 1] - p0                                   # (S, 2)
+    rel = points[:, None, :] - p0[None, :, :]                    # (N, S, 2)
+    length2 = np.maximum(np.sum(edge * edge, axis=1), 1e-300)
+    t = np.clip((rel[..., 0] * edge[:, 0] + rel[..., 1] * edge[:, 1]) / length2, 0.0, 1.0)
+    away = rel - t[..., None] * edge[None, :, :]
+    return np.sqrt(away[..., 0] ** 2 + away[..., 1] ** 2), away
