@@ -56,9 +56,10 @@ class RepulsionGains:
     ``F_r = k_r (1/d - 1/delta) / d^2`` along the unit vector from k to i, for ``d < delta``,
     with its norm capped at ``cap``.
 
-    ``walls`` adds the same repulsion from the static scene's segments (arena walls and
-    obstacle edges) on the gap ``d = |q_i - p_k| - r`` to each segment's nearest point
-    (``wall_repulsion``, docs/design.md section 5.7); off by default.
+    ``walls`` adds the same repulsion from the static scene's solids (arena walls and
+    obstacles) on the gap ``d = |q_i - p_k| - r`` to each solid's nearest point, and
+    takes from the robot's command what pushes into a solid it touches (``wall_command``,
+    docs/design.md section 5.7); off by default.
     """
 
     k_r: float = 0.05
@@ -285,17 +286,52 @@ def wall_repulsion(points: np.ndarray, scene: StaticScene, radius: float,
     (N, 2) forces.
     """
     points = np.asarray(points, dtype=float)
-    n = len(points)
-    if n == 0 or gains.k_r == 0:
-        return np.zeros((n, 2))
+    if len(points) == 0 or gains.k_r == 0:
+        return np.zeros((len(points), 2))
+    dist, away = _nearest_of_solids(points, scene)
+    return _wall_force(dist, away, radius, gains)
+
+
+def wall_command(points: np.ndarray, commands: np.ndarray, scene: StaticScene,
+                 radius: float, gains: RepulsionGains) -> np.ndarray:
+    """The walls in a robot command (eq. (4), and the flat baseline's; docs/design.md
+    section 5.7): within one robot radius of a solid, the part of ``commands`` that points
+    into it is removed (a wall takes the push, as a contact would), then ``wall_repulsion``
+    is added.
+
+    ``commands`` (N, 2) are the controller's robot commands without the walls; returns
+    new (N, 2) commands. Under ``stall`` a robot whose move would overlap a wall does not
+    move at all, so a command that leans into the wall, however little, pins it there;
+    the removal keeps what slides along the wall.
+    """
+    points = np.asarray(points, dtype=float)
+    u = np.array(commands, dtype=float)
+    if len(points) == 0:
+        return u
+    dist, away = _nearest_of_solids(points, scene)
+    unit = away / np.maximum(dist, _EPS)[..., None]
+    for k in range(dist.shape[1]):  # the few solids, in order; never a loop over robots
+        inward = np.minimum(u[:, 0] * unit[:, k, 0] + u[:, 1] * unit[:, k, 1], 0.0)
+        inward *= dist[:, k] - radius < radius
+        u -= inward[:, None] * unit[:, k]
+    return u + _wall_force(dist, away, radius, gains)
+
+
+def _nearest_of_solids(points: np.ndarray, scene: StaticScene
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """(N, K) distances of points to the nearest point of each of the scene's K solids and
+    the (N, K, 2) vectors from it."""
     dist, away = geometry.point_segment_distance(points, scene.segments)
-    rows = np.arange(n)
+    rows = np.arange(len(points))[:, None]
     bounds = np.append(scene.solid_starts, len(scene.segments))
     # the nearest edge of each solid (a loop over the few solids, not over robots)
     nearest = np.stack([lo + np.argmin(dist[:, lo:hi], axis=1)
                         for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)], axis=1)
-    dist = dist[rows[:, None], nearest]
-    away = away[rows[:, None], nearest]
+    return dist[rows, nearest], away[rows, nearest]
+
+
+def _wall_force(dist: np.ndarray, away: np.ndarray, radius: float,
+                gains: RepulsionGains) -> np.ndarray:
     gap = np.maximum(dist - radius, 1e-3 * radius)
     magnitude = gains.k_r * (1.0 / gap - 1.0 / gains.delta) / (gap * gap)
     np.clip(magnitude, 0.0, gains.cap, out=magnitude)
@@ -650,8 +686,7 @@ class ArrayScene:
     ``groups_per_world`` splits the groups into worlds (see ``grouping_force``); the
     neighbour ``pairs`` must then pair robots of one world only. ``goals`` is needed by
     the flat controller, ``own_group``, ``ellipses`` and ``group_state`` (the (G, 2)
-    group velocities) by eq. (4), ``static`` (the walls and obstacles, in the points'
-    frame) by the wall repulsion (``RepulsionGains.walls``).
+    group velocities) by eq. (4).
     """
 
     points: np.ndarray
@@ -664,7 +699,6 @@ class ArrayScene:
     ellipses: np.ndarray | None = None
     group_state: np.ndarray | None = None
     groups_per_world: int | None = None
-    static: StaticScene | None = None
 
     @property
     def group_velocities(self) -> np.ndarray:
@@ -676,10 +710,7 @@ class ArrayScene:
                               self.groups_per_world, gains.release)
 
     def repulsion(self, gains: RepulsionGains) -> np.ndarray:
-        out = local_repulsion(self.points, self.pairs, self.radius, gains)
-        if gains.walls and self.static is not None:
-            out += wall_repulsion(self.points, self.static, self.radius, gains)
-        return out
+        return local_repulsion(self.points, self.pairs, self.radius, gains)
 
 
 def hierarchical_command(scene: RobotScene, gains: HierarchicalGains) -> np.ndarray:

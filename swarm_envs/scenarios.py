@@ -256,7 +256,7 @@ def _default_spread(group_size: int, spacing: float, fill: float = 0.45) -> floa
     return math.sqrt(area / math.pi) / 2.5
 
 
-def _gains_for(robot_model: str, contact: str, crossing: bool = False
+def _gains_for(robot_model: str, contact: str, crossing: bool = False, walls: bool = False
                ) -> tuple[HierarchicalGains, GroupGains, FlatGains]:
     """Default gains per robot and contact model, tuned with the same effort for both
     methods (docs/design.md section 9.3; docs/results/reproduction.md says how).
@@ -267,14 +267,15 @@ def _gains_for(robot_model: str, contact: str, crossing: bool = False
     distance instead of pushing into the frozen wall that a weaker repulsion produces.
     Under sliding contacts it is the robot model's own (``repulsion_defaults``, or
     ``crossing_repulsion_defaults`` for groups that cross). Groups move at the robots' top
-    speed; the wall's peak force k1 is 12 m/s^2.
+    speed; the wall's peak force k1 is 12 m/s^2. ``walls`` gives both methods' F_r the
+    walls and obstacles too (``RepulsionGains.walls``, docs/design.md section 5.7).
     """
     model = ROBOT_MODELS[robot_model]
     if contact == "stall":
-        rep = RepulsionGains(k_r=1.0, delta=2.0, cap=16.0)
+        rep = RepulsionGains(k_r=1.0, delta=2.0, cap=16.0, walls=walls)
     else:
         rep = RepulsionGains(**(model.crossing_repulsion_defaults if crossing
-                                else model.repulsion_defaults))
+                                else model.repulsion_defaults), walls=walls)
     hier = HierarchicalGains(k1=12.0, k2=2.0, repulsion=rep)
     group = GroupGains(k3=2.0, speed_ratio=1.0)
     flat = FlatGains(k_goal=4.0, goal_saturation=1.0, k2=2.0, repulsion=rep)
@@ -338,7 +339,8 @@ def build_scenario(name: str, common: dict, starts: np.ndarray, goals: np.ndarra
                    margin: float, spread: float | None = None, aspect: float = 1.0,
                    spacing: float | None = None, max_speed: float | None = None,
                    crossing: bool = False, arena: tuple[float, float, float, float] | None = None,
-                   apart_param: str = "distance", **extra: object) -> Scenario:
+                   apart_param: str = "distance", walls: bool = False,
+                   **extra: object) -> Scenario:
     """The ``Scenario`` of a builder from its validated ``common_parameters``.
 
     Parameters
@@ -355,6 +357,7 @@ def build_scenario(name: str, common: dict, starts: np.ndarray, goals: np.ndarra
     crossing : take the robot model's repulsion gains for crossing groups.
     arena : (xmin, ymin, xmax, ymax), or None for the box around starts and goals.
     apart_param : the builder's argument named when two start areas could overlap.
+    walls : F_r of both methods from the walls and obstacles too (``_gains_for``).
     **extra : further ``Scenario`` fields (``obstacles``, ``checkpoint_fraction``,
         ``goal_radius``, ``circular_groups``).
 
@@ -377,7 +380,7 @@ def build_scenario(name: str, common: dict, starts: np.ndarray, goals: np.ndarra
     _check_start_areas_apart(starts, 3.0 * spreads.max(axis=1) + r + spacing, apart_param)
     reach = 3.0 * spreads.max() + margin
     arena = arena or _arena_around(np.vstack([starts, goals]), reach)
-    hier, group, flat = _gains_for(common["robot_model"], common["contact"], crossing)
+    hier, group, flat = _gains_for(common["robot_model"], common["contact"], crossing, walls)
     return Scenario(
         name=name, group_sizes=sizes, starts=np.asarray(starts, float),
         goals=np.asarray(goals, float), spreads=spreads, arena=arena,
@@ -549,12 +552,14 @@ def bottleneck(*, n_robots: int = 40, n_groups: int = 2, robot_radius: float = 0
                robot_model: str = "holonomic", contact: str = "slide",
                max_cycles: int = 2000, dt: float = 0.05, distance: float = 24.0,
                door_width: float = 6.0, wall_thickness: float = 0.5,
-               max_speed: float | None = None) -> Scenario:
+               max_speed: float | None = None, wall_repulsion: bool = False) -> Scenario:
     """Two groups swap sides through a doorway in a wall across the arena (the paper's
     future work: obstacles). The checkpoint line lies beyond the door.
 
-    Extras: ``distance`` between the start centres, ``door_width`` (m),
-    ``wall_thickness`` (m), ``max_speed``.
+    Extras: ``distance`` between the start centres, ``door_width`` (m; the 6 m default
+    is already narrower than a group of 20), ``wall_thickness`` (m), ``max_speed``,
+    ``wall_repulsion`` (both methods' F_r from the walls too, ``RepulsionGains.walls``;
+    off by default, the paper's method as published, docs/design.md section 5.7).
     """
     common = common_parameters(n_robots=n_robots, n_groups=n_groups, robot_radius=robot_radius,
                                robot_model=robot_model, contact=contact,
@@ -572,14 +577,104 @@ def bottleneck(*, n_robots: int = 40, n_groups: int = 2, robot_radius: float = 0
     spacing = 2.0 * common["robot_radius"] + 0.3
     half_height = max(3.0 * _default_spread(int(sizes.max()), spacing) + 2.0, w / 2 + 2.0)
     arena = (-d / 2 - half_height, -half_height, d / 2 + half_height, half_height)
-
-    def box(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
-        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float)
-
-    walls = (box(-th / 2, -half_height, th / 2, -w / 2), box(-th / 2, w / 2, th / 2, half_height))
+    walls = (_box(-th / 2, -half_height, th / 2, -w / 2),
+             _box(-th / 2, w / 2, th / 2, half_height))
     return build_scenario("bottleneck", common, starts, starts[::-1].copy(), spacing=spacing,
                           margin=2.0, max_speed=max_speed, arena=arena, obstacles=walls,
+                          walls=validation.flag("wall_repulsion", wall_repulsion),
                           checkpoint_fraction=0.5 + (th / 2 + 2.0 * common["robot_radius"]) / d)
+
+
+def _box(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
+    """The rectangle [x0, x1] x [y0, y1] as a counter-clockwise (4, 2) polygon."""
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float)
+
+
+def _passage_setup(name: str, common: dict, n_groups: int, width: float
+                   ) -> tuple[float, float, float, float]:
+    """The robot radius, the lattice spacing, the validated ``corridor_width`` (m: at
+    least two robot diameters and one spacing, so that robots pass in both directions)
+    and the start areas' reach (three spreads) of a scene of passages; a ValueError for
+    another number of groups."""
+    if common["n_groups"] != n_groups:
+        raise ValueError(f"n_groups must be {n_groups} for {name}, got {common['n_groups']}")
+    r = common["robot_radius"]
+    spacing = 2.0 * r + 0.3
+    w = validation.positive("corridor_width", width)
+    if w < 4.0 * r + spacing:
+        raise ValueError(f"corridor_width must be >= {4.0 * r + spacing:.3g} m (two robots "
+                         f"side by side and a spacing), got {w}")
+    group_size = int(_split(common["n_robots"], n_groups).max())
+    return r, spacing, w, 3.0 * _default_spread(group_size, spacing)
+
+
+@register_scenario("corridor", summary="two groups swap sides through a long narrow corridor",
+                   paper="future work: obstacles", test_size={"n_robots": 6})
+def corridor(*, n_robots: int = 40, n_groups: int = 2, robot_radius: float = 0.25,
+             robot_model: str = "holonomic", contact: str = "slide", max_cycles: int = 3000,
+             dt: float = 0.05, corridor_width: float = 5.0, corridor_length: float = 12.0,
+             max_speed: float | None = None, wall_repulsion: bool = True) -> Scenario:
+    """Two groups swap sides through a corridor between two wall blocks, narrower than
+    either group: they meet head-on inside it.
+
+    The groups start ``corridor_length / 2`` plus three start spreads and 2 m beyond the
+    corridor's ends; the arena is as tall as a start area. Extras: ``corridor_width`` and
+    ``corridor_length`` (m), ``max_speed``, ``wall_repulsion`` (both methods' F_r from the
+    walls too, on by default; docs/design.md section 5.7).
+    """
+    common = common_parameters(n_robots=n_robots, n_groups=n_groups, robot_radius=robot_radius,
+                               robot_model=robot_model, contact=contact,
+                               max_cycles=max_cycles, dt=dt)
+    r, spacing, w, reach = _passage_setup("corridor", common, 2, corridor_width)
+    length = validation.positive("corridor_length", corridor_length)
+    half_height = max(reach + 2.0, w / 2 + 2.0)
+    x = length / 2 + reach + 2.0
+    starts = np.array([[-x, 0.0], [x, 0.0]])
+    arena = (-x - reach - 2.0, -half_height, x + reach + 2.0, half_height)
+    blocks = (_box(-length / 2, -half_height, length / 2, -w / 2),
+              _box(-length / 2, w / 2, length / 2, half_height))
+    return build_scenario("corridor", common, starts, starts[::-1].copy(), spacing=spacing,
+                          margin=2.0, max_speed=max_speed, arena=arena, obstacles=blocks,
+                          walls=validation.flag("wall_repulsion", wall_repulsion),
+                          checkpoint_fraction=0.5 + (length / 2 + 2.0 * r) / (2.0 * x))
+
+
+@register_scenario("cross_corridors", summary="four groups cross at a + junction of corridors",
+                   paper="future work: obstacles", test_size={"n_robots": 8, "n_groups": 4})
+def cross_corridors(*, n_robots: int = 40, n_groups: int = 4, robot_radius: float = 0.25,
+                    robot_model: str = "holonomic", contact: str = "slide",
+                    max_cycles: int = 3000, dt: float = 0.05, corridor_width: float = 7.0,
+                    arm_length: float | None = None, max_speed: float | None = None,
+                    wall_repulsion: bool = True) -> Scenario:
+    """Four groups start at the ends of the four arms of a + shaped junction of two
+    corridors (square blocks fill the arena's corners) and go to the opposite arm's end.
+
+    Extras: ``corridor_width`` (m; each start area must fit across its arm),
+    ``arm_length`` (m, from the junction's centre to a start centre; default: the width
+    of a start area and 4 m past the junction), ``max_speed``, ``wall_repulsion`` (both
+    methods' F_r from the walls too, on by default; docs/design.md section 5.7).
+    """
+    common = common_parameters(n_robots=n_robots, n_groups=n_groups, robot_radius=robot_radius,
+                               robot_model=robot_model, contact=contact,
+                               max_cycles=max_cycles, dt=dt)
+    r, spacing, w, reach = _passage_setup("cross_corridors", common, 4, corridor_width)
+    if reach + r > w / 2:
+        raise ValueError(f"corridor_width must hold a start area across its arm: >= "
+                         f"{2.0 * (reach + r):.3g} m, got {w}")
+    default_arm = w / 2 + reach + 4.0
+    arm = (default_arm if arm_length is None
+           else validation.positive("arm_length", arm_length))
+    if arm < w / 2 + reach + r:
+        raise ValueError(f"arm_length must put the start areas outside the junction: >= "
+                         f"{w / 2 + reach + r:.3g} m, got {arm}")
+    h = arm + reach + 2.0
+    c = w / 2
+    blocks = (_box(c, c, h, h), _box(-h, c, -c, h), _box(-h, -h, -c, -c), _box(c, -h, h, -c))
+    starts = _ring(4, arm)
+    return build_scenario("cross_corridors", common, starts, -starts, spacing=spacing,
+                          margin=2.0, max_speed=max_speed, arena=(-h, -h, h, h),
+                          obstacles=blocks, apart_param="arm_length", crossing=True,
+                          walls=validation.flag("wall_repulsion", wall_repulsion))
 
 
 @register_scenario("scale", summary="1,000 to 10,000 robots in 8 or more groups",

@@ -581,9 +581,12 @@ class SwarmSim:
             pairs = self.neighbor_pairs(gains.repulsion.delta)
         scene = control.ArrayScene(points, velocities, pairs, self.radius, self.damping,
                                    self.robot_goals, self.group_of, self.ellipses,
-                                   self.group_velocities, self.n_groups,
-                                   self.world.scene)
-        return ROBOT_CONTROLLERS[name].command(scene, gains)
+                                   self.group_velocities, self.n_groups)
+        u = ROBOT_CONTROLLERS[name].command(scene, gains)
+        if gains.repulsion.walls:
+            # the walls' share of F_r (docs/design.md section 5.7)
+            u = control.wall_command(points, u, self.world.scene, self.radius, gains.repulsion)
+        return u
 
     def step(self, robot_actions: np.ndarray | None = None,
              group_actions: np.ndarray | None = None,

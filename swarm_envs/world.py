@@ -337,6 +337,9 @@ class World:
         The robots' bodies in robot index order.
     radius, arena, obstacles, contact, dt, friction, n_worlds
         The validated parameters (``obstacles`` as read-only counter-clockwise arrays).
+    scene : swarm_envs.obstacles.StaticScene
+        The arena's walls and the obstacles as scene data (polygons, every edge and wall
+        as a segment); the static shapes are built from it, the controllers read it.
     wall_thickness : float
         ``4 * radius``: thickness of the wall segments behind the arena's border.
     contact_tolerance : float
@@ -379,8 +382,6 @@ class World:
                  dt: float = 0.05, friction: float = 0.0, *, n_worlds: int = 1) -> None:
         self.radius = validation.positive("radius", radius)
         self.arena = _arena(arena, self.radius)
-        #: the walls and obstacles as scene data (``swarm_envs.obstacles``): the static
-        #: shapes below are built from it
         self.scene = StaticScene.build(self.arena, obstacles)
         self.obstacles = self.scene.polygons
         if not isinstance(contact, str):

@@ -253,6 +253,52 @@ def test_bottleneck_wall_leaves_a_door_of_door_width():
     assert sc.checkpoint_fraction * 20.0 > 10.0 + 0.25
 
 
+def test_corridor_blocks_leave_a_passage_of_its_width_and_length():
+    """Two blocks over [-L/2, L/2] with a gap of `corridor_width` between them, the
+    groups starting outside the corridor and the checkpoint beyond its far end."""
+    sc = make_scenario("corridor", corridor_width=4.0, corridor_length=10.0)
+    assert len(sc.obstacles) == 2
+    ys = sorted((float(p[:, 1].min()), float(p[:, 1].max())) for p in sc.obstacles)
+    assert ys[1][0] - ys[0][1] == pytest.approx(4.0)
+    assert ys[0][0] == sc.arena[1] and ys[1][1] == sc.arena[3]  # wall to wall
+    for p in sc.obstacles:
+        np.testing.assert_allclose([p[:, 0].min(), p[:, 0].max()], [-5.0, 5.0])
+    reach = 3.0 * sc.spreads.max()
+    assert np.all(np.abs(sc.starts[:, 0]) - reach > 5.0)
+    way = float(np.linalg.norm(sc.goals[0] - sc.starts[0]))
+    assert sc.starts[0, 0] + sc.checkpoint_fraction * way > 5.0 + sc.robot_radius
+
+
+def test_cross_corridors_is_a_plus_of_corridors_with_groups_at_the_arm_ends():
+    sc = make_scenario("cross_corridors", corridor_width=8.0, arm_length=11.0)
+    assert len(sc.obstacles) == 4
+    # each block fills a corner of the arena up to the corridors' edges at +-4 m
+    h = sc.arena[2]
+    assert sc.arena == (-h, -h, h, h)
+    corners = sorted(tuple(np.sign(p.mean(axis=0))) for p in sc.obstacles)
+    assert corners == [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)]
+    for p in sc.obstacles:
+        np.testing.assert_allclose(sorted(np.abs(p).min(axis=0)), [4.0, 4.0])
+        np.testing.assert_allclose(np.abs(p).max(axis=0), [h, h])
+    np.testing.assert_allclose(np.linalg.norm(sc.starts, axis=1), 11.0)
+    np.testing.assert_allclose(sc.goals, -sc.starts, atol=1e-12)
+    # every start area lies across its arm, clear of the blocks
+    assert np.all(3.0 * sc.spreads.max(axis=1) + sc.robot_radius <= 4.0)
+
+
+def test_walled_scenarios_give_both_methods_the_wall_repulsion_bottleneck_only_on_request():
+    """corridor and cross_corridors turn the walls' F_r on for both methods; bottleneck
+    keeps it off by default (its published results) and on with ``wall_repulsion``."""
+    for name, kwargs, want in (("corridor", {}, True), ("cross_corridors", {}, True),
+                               ("bottleneck", {}, False),
+                               ("bottleneck", {"wall_repulsion": True}, True),
+                               ("corridor", {"wall_repulsion": False}, False),
+                               ("headon", {}, False)):
+        sc = make_scenario(name, **kwargs)
+        assert sc.hierarchical.repulsion.walls is want
+        assert sc.flat.repulsion == sc.hierarchical.repulsion
+
+
 def test_epuck_defaults_are_the_papers_robots():
     """12 e-pucks of 7 cm diameter at about 0.13 m/s, kinematic model, 2 or 4 groups."""
     sc = make_scenario("epuck")
@@ -286,6 +332,14 @@ def test_epuck_defaults_are_the_papers_robots():
     ("headon", {"distance": -1.0}, "distance"),
     ("headon", {"checkpoint_fraction": 1.5}, "checkpoint_fraction"),
     ("bottleneck", {"door_width": 0.3}, "door_width"),
+    ("bottleneck", {"wall_repulsion": 1}, "wall_repulsion"),
+    ("corridor", {"corridor_width": 1.0}, "corridor_width"),
+    ("corridor", {"corridor_length": 0.0}, "corridor_length"),
+    ("corridor", {"n_groups": 3}, "n_groups"),
+    ("cross_corridors", {"corridor_width": 3.0}, "corridor_width"),
+    ("cross_corridors", {"arm_length": 4.0}, "arm_length"),
+    ("cross_corridors", {"n_groups": 2}, "n_groups"),
+    ("cross_corridors", {"wall_repulsion": "yes"}, "wall_repulsion"),
     ("headon", {"spacing": 0.2}, "spacing"),
     ("headon", {"start_spread": 0.0}, "start_spread"),
     ("headon", {"no_such_parameter": 1}, "no_such_parameter"),

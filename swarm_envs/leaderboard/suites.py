@@ -182,6 +182,31 @@ V0 = Suite(
     dev_seeds=tuple(range(10)),
 )
 
+#: v0's entries and the scenes with walls: the doorway of ``bottleneck`` in the paper's
+#: setup (unicycles, stall) and with a door half as wide, a long corridor, a + junction.
+#: Every obstacle entry names its geometry and turns the robots' wall repulsion on
+#: (``wall_repulsion``), for every method alike.
+V1 = Suite(
+    name="v1",
+    version=1,
+    description="v0 and scenes with walls: doorways, a corridor, a junction",
+    configs=V0.configs + (
+        _cfg("bottleneck-40x2-stall", "bottleneck", n_robots=40, n_groups=2,
+             robot_model="unicycle", contact="stall", max_cycles=3000, distance=24.0,
+             door_width=6.0, wall_thickness=0.5, wall_repulsion=True),
+        _cfg("bottleneck-40x2-door3", "bottleneck", n_robots=40, n_groups=2,
+             robot_model="holonomic", contact="slide", max_cycles=3000, distance=24.0,
+             door_width=3.0, wall_thickness=0.5, wall_repulsion=True),
+        _cfg("corridor-40x2", "corridor", n_robots=40, n_groups=2, robot_model="holonomic",
+             contact="slide", max_cycles=3000, corridor_width=5.0, corridor_length=12.0,
+             wall_repulsion=True),
+        _cfg("cross_corridors-4x10", "cross_corridors", n_robots=40, n_groups=4,
+             robot_model="holonomic", contact="slide", max_cycles=3000, corridor_width=7.0,
+             arm_length=12.0, wall_repulsion=True),
+    ),
+    dev_seeds=tuple(range(10)),
+)
+
 #: A tiny hidden suite for the tests (a few seconds).
 TEST_SUITE = Suite(
     name="_test",
@@ -207,7 +232,7 @@ SMOKE_SUITE = Suite(
     hidden=True,
 )
 
-SUITES: dict[str, Suite] = {s.name: s for s in (QUICK, V0, TEST_SUITE, SMOKE_SUITE)}
+SUITES: dict[str, Suite] = {s.name: s for s in (QUICK, V0, V1, TEST_SUITE, SMOKE_SUITE)}
 
 
 def get_suite(suite: str | Suite) -> Suite:
