@@ -4,8 +4,11 @@ Robot level: eq. (3)/(4), the grouping potential summed over the robot's own gro
 groups near it, damping relative to the own group's velocity, and local repulsion F_r.
 Group level: eq. (5)-(7), inter-group congestion avoidance from the intersection of the
 ellipse borders. The flat controller of the paper's comparison ("only local repulsive
-forces") is here too. Every function takes arrays indexed by robot (N, ...) or by group
-(G, ...); ellipses are (G, 5) arrays [x, y, theta, s, t] (see ``geometry``).
+forces") is here too, and the walls (the paper's future work): the robots' share of F_r
+from the static scene (``wall_command``) and the group level's wall term
+(``obstacle_forces``), both options. Every function takes arrays indexed by robot
+(N, ...) or by group (G, ...); ellipses are (G, 5) arrays [x, y, theta, s, t] (see
+``geometry``).
 
 Nothing here loops over robots; the only Python loops are over the few rounds of the
 batched ellipse intersection inside ``geometry`` (and over its pairs when there are only

@@ -135,7 +135,7 @@ def test_a_builder_must_return_its_own_scenario(registry):
         make_scenario("lane")
 
 
-# A scenario added in one definition: a corridor between two walls. The plugin registers
+# A scenario added in one definition: a lane between two walls. The plugin registers
 # it before the tests are collected, as a package that ships a scenario would on import,
 # and records which tests take the scenario fixtures.
 CORRIDOR_PLUGIN = textwrap.dedent('''
@@ -150,21 +150,21 @@ CORRIDOR_PLUGIN = textwrap.dedent('''
     from swarm_envs.scenarios import build_scenario, common_parameters, register_scenario
 
 
-    @register_scenario("corridor", summary="two groups swap ends of a walled corridor",
+    @register_scenario("walled_lane", summary="two groups swap ends of a walled lane",
                        test_size={"n_robots": 6})
-    def corridor(*, n_robots=20, n_groups=2, robot_radius=0.25, robot_model="holonomic",
-                 contact="slide", max_cycles=2000, dt=0.05, length=24.0, width=5.0):
+    def walled_lane(*, n_robots=20, n_groups=2, robot_radius=0.25, robot_model="holonomic",
+                    contact="slide", max_cycles=2000, dt=0.05, length=24.0, width=5.0):
         common = common_parameters(n_robots=n_robots, n_groups=n_groups,
                                    robot_radius=robot_radius, robot_model=robot_model,
                                    contact=contact, max_cycles=max_cycles, dt=dt)
         if common["n_groups"] != 2:
-            raise ValueError(f"n_groups must be 2 for corridor, got {common['n_groups']}")
+            raise ValueError(f"n_groups must be 2 for walled_lane, got {common['n_groups']}")
         half = validation.positive("length", length) / 2
         width = validation.positive("width", width)
         starts = np.array([[-half, 0.0], [half, 0.0]])
         walls = tuple(np.array([[-half / 2, y], [half / 2, y], [half / 2, y + 0.5],
                                 [-half / 2, y + 0.5]]) for y in (width / 2, -width / 2 - 0.5))
-        return build_scenario("corridor", common, starts, starts[::-1].copy(), margin=3.0,
+        return build_scenario("walled_lane", common, starts, starts[::-1].copy(), margin=3.0,
                               obstacles=walls)
 
 
@@ -184,25 +184,25 @@ CORRIDOR_PLUGIN = textwrap.dedent('''
 
 
 def test_a_scenario_in_one_definition_runs_in_every_scenario_test(tmp_path):
-    """Registering the corridor (a plugin module, nothing else changed) gives every
-    scenario test of the scenario, sim and env files a corridor case, and the corridor
+    """Registering the walled_lane (a plugin module, nothing else changed) gives every
+    scenario test of the scenario, sim and env files a walled_lane case, and the walled_lane
     passes them all: placement, end-to-end runs with both baselines, the PettingZoo API,
     seed and render tests."""
-    (tmp_path / "corridor_plugin.py").write_text(CORRIDOR_PLUGIN)
+    (tmp_path / "walled_lane_plugin.py").write_text(CORRIDOR_PLUGIN)
     uses_file = tmp_path / "uses.json"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(tmp_path), os.environ.get("PYTHONPATH", "")]), "CORRIDOR_USES": str(uses_file),
         "SDL_VIDEODRIVER": "dummy"}
     files = ["tests/test_scenarios.py", "tests/test_sim.py", "tests/test_env.py"]
     run = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "corridor_plugin", "-p",
-         "no:cacheprovider", "-k", "corridor", *files],
+        [sys.executable, "-m", "pytest", "-q", "-p", "walled_lane_plugin", "-p",
+         "no:cacheprovider", "-k", "walled_lane", *files],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     uses = json.loads(uses_file.read_text())
     assert {nodeid.split("::")[0] for nodeid in uses} == set(files)
     for nodeid, names in uses.items():
-        assert set(names) == {*SCENARIOS, "corridor"}, nodeid
+        assert set(names) == {*SCENARIOS, "walled_lane"}, nodeid
     ran = sum(len(names) // len(set(names)) for names in uses.values())
     assert f"{ran} passed" in run.stdout
 
