@@ -4,8 +4,11 @@ Robot level: eq. (3)/(4), the grouping potential summed over the robot's own gro
 groups near it, damping relative to the own group's velocity, and local repulsion F_r.
 Group level: eq. (5)-(7), inter-group congestion avoidance from the intersection of the
 ellipse borders. The flat controller of the paper's comparison ("only local repulsive
-forces") is here too. Every function takes arrays indexed by robot (N, ...) or by group
-(G, ...); ellipses are (G, 5) arrays [x, y, theta, s, t] (see ``geometry``).
+forces") is here too, and the walls (the paper's future work): the robots' share of F_r
+from the static scene (``wall_command``) and the group level's wall term
+(``obstacle_forces``), both options. Every function takes arrays indexed by robot
+(N, ...) or by group (G, ...); ellipses are (G, 5) arrays [x, y, theta, s, t] (see
+``geometry``).
 
 Nothing here loops over robots; the only Python loops are over the few rounds of the
 batched ellipse intersection inside ``geometry`` (and over its pairs when there are only
@@ -25,6 +28,7 @@ from typing import Protocol
 import numpy as np
 
 from swarm_envs import geometry, validation
+from swarm_envs.obstacles import StaticScene
 
 _EPS = 1e-9
 
@@ -54,14 +58,21 @@ class RepulsionGains:
     Khatib's form on the surface gap ``d = |q_i - q_k| - 2r``:
     ``F_r = k_r (1/d - 1/delta) / d^2`` along the unit vector from k to i, for ``d < delta``,
     with its norm capped at ``cap``.
+
+    ``walls`` adds the same repulsion from the static scene's solids (arena walls and
+    obstacles) on the gap ``d = |q_i - p_k| - r`` to each solid's nearest point, and
+    takes from the robot's command what pushes into a solid it touches (``wall_command``,
+    docs/design.md section 5.7); off by default.
     """
 
     k_r: float = 0.05
     delta: float = 0.6
     cap: float = 4.0
+    walls: bool = False
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k_r", "delta", "cap"), allow_zero=("k_r",))
+        _check_flag(self, "walls")
 
 
 @dataclass(frozen=True)
@@ -148,6 +159,9 @@ class GroupGains:
     max_accel : norm cap of the group acceleration (m/s^2), applied to scripted and
         external group actions alike.
     avoidance : False gives groups that go straight to their goals (no eq. (5)-(6)).
+    k_obstacle : gain of the wall term F_o between each ellipse and the static scene's
+        segments (``obstacle_forces``, docs/design.md section 5.7); 0 (default) leaves
+        it out.
     confine : when the abstractions are kept inside the arena (``confine_groups``):
         ``"external"`` (default) when the group level is driven from outside (group
         actions or shape control: the groups track), ``"always"`` (the scripted group
@@ -183,11 +197,12 @@ class GroupGains:
     eq5: str = "reinterpreted"
     abstraction_points: str = "centres"
     border_slowdown: float = 0.0
+    k_obstacle: float = 0.0
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k3", "k4", "k_goal", "goal_saturation", "r_goal", "speed_ratio",
-                               "max_accel", "border_slowdown"),
-                        allow_zero=("k3", "k4", "r_goal", "border_slowdown"))
+                               "max_accel", "border_slowdown", "k_obstacle"),
+                        allow_zero=("k3", "k4", "r_goal", "border_slowdown", "k_obstacle"))
         _check_flag(self, "avoidance")
         validation.choice(f"{type(self).__name__}.confine", self.confine, CONFINE_MODES)
         validation.choice(f"{type(self).__name__}.eq5", self.eq5, EQ5_FORMS)
@@ -283,6 +298,82 @@ def local_repulsion(
     np.multiply(tx, clip, out=out[:, 0])
     np.multiply(ty, clip, out=out[:, 1])
     return out
+
+
+def wall_repulsion(points: np.ndarray, scene: StaticScene, radius: float,
+                   gains: RepulsionGains) -> np.ndarray:
+    """F_r from the static scene (docs/design.md section 5.7): the local repulsion's
+    Khatib form on the gap ``d = |q_i - p_k| - r`` between robot i's disc and the nearest
+    point ``p_k`` of each solid k (an obstacle polygon, or one arena wall), along the unit
+    vector from ``p_k`` to ``q_i``, summed over the solids and clipped to norm ``cap`` (a
+    wall has no radius of its own). One term per solid, not per edge: at a polygon's
+    corner two edges share the nearest point, and their two terms would push twice.
+
+    Parameters
+    ----------
+    points : (N, 2) robot control points.
+    scene : the walls and obstacles (``StaticScene``).
+    radius : robot radius r.
+    gains : k_r, delta and the cap of F_r.
+
+    Returns
+    -------
+    (N, 2) forces.
+    """
+    points = np.asarray(points, dtype=float)
+    if len(points) == 0 or gains.k_r == 0:
+        return np.zeros((len(points), 2))
+    dist, away = _nearest_of_solids(points, scene)
+    return _wall_force(dist, away, radius, gains)
+
+
+def wall_command(points: np.ndarray, commands: np.ndarray, scene: StaticScene,
+                 radius: float, gains: RepulsionGains) -> np.ndarray:
+    """The walls in a robot command (eq. (4), and the flat baseline's; docs/design.md
+    section 5.7): within one robot radius of a solid, the part of ``commands`` that points
+    into it is removed (a wall takes the push, as a contact would), then ``wall_repulsion``
+    is added.
+
+    ``commands`` (N, 2) are the controller's robot commands without the walls; returns
+    new (N, 2) commands. Under ``stall`` a robot whose move would overlap a wall does not
+    move at all, so a command that leans into the wall, however little, pins it there;
+    the removal keeps what slides along the wall.
+    """
+    points = np.asarray(points, dtype=float)
+    u = np.array(commands, dtype=float)
+    if len(points) == 0:
+        return u
+    dist, away = _nearest_of_solids(points, scene)
+    unit = away / np.maximum(dist, _EPS)[..., None]
+    for k in range(dist.shape[1]):  # the few solids, in order; never a loop over robots
+        inward = np.minimum(u[:, 0] * unit[:, k, 0] + u[:, 1] * unit[:, k, 1], 0.0)
+        inward *= dist[:, k] - radius < radius
+        u -= inward[:, None] * unit[:, k]
+    return u + _wall_force(dist, away, radius, gains)
+
+
+def _nearest_of_solids(points: np.ndarray, scene: StaticScene
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """(N, K) distances of points to the nearest point of each of the scene's K solids and
+    the (N, K, 2) vectors from it."""
+    dist, away = geometry.point_segment_distance(points, scene.segments)
+    rows = np.arange(len(points))[:, None]
+    bounds = np.append(scene.solid_starts, len(scene.segments))
+    # the nearest edge of each solid (a loop over the few solids, not over robots)
+    nearest = np.stack([lo + np.argmin(dist[:, lo:hi], axis=1)
+                        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)], axis=1)
+    return dist[rows, nearest], away[rows, nearest]
+
+
+def _wall_force(dist: np.ndarray, away: np.ndarray, radius: float,
+                gains: RepulsionGains) -> np.ndarray:
+    gap = np.maximum(dist - radius, 1e-3 * radius)
+    magnitude = gains.k_r * (1.0 / gap - 1.0 / gains.delta) / (gap * gap)
+    np.clip(magnitude, 0.0, gains.cap, out=magnitude)
+    scale = magnitude / np.maximum(dist, _EPS)
+    force = np.stack([(scale * away[..., 0]).sum(axis=1),
+                      (scale * away[..., 1]).sum(axis=1)], axis=1)
+    return _clip_norm(force, gains.cap)
 
 
 def group_gamma(ellipses: np.ndarray, gains: HierarchicalGains) -> np.ndarray:
@@ -949,8 +1040,12 @@ def group_control(
     goals: np.ndarray,
     gains: GroupGains,
     pairs: tuple[np.ndarray, np.ndarray] | None = None,
+    scene: StaticScene | None = None,
+    clearance: float = 0.0,
 ) -> np.ndarray:
-    """Group controller of eq. (7): ``u_m = k3 sum_n D(m, n) - k4 gdot_m + F_goal(g_m)``.
+    """Group controller of eq. (7): ``u_m = k3 sum_n D(m, n) - k4 gdot_m + F_goal(g_m)``,
+    plus ``k_obstacle sum_k F_o(m, k)`` against the walls of ``scene`` when
+    ``gains.k_obstacle`` > 0 (``obstacle_forces`` at ``clearance``).
 
     ``D = F_g + R_g`` (eq. (6)); ``R_g`` is dropped within ``r_goal`` of the group's goal.
     With ``gains.avoidance`` False the deviation term is left out (groups go straight).
@@ -970,6 +1065,9 @@ def group_control(
         fg, rg = deviation_forces(ellipses, goals, pairs, gains.eq5)
         rg *= (distance >= gains.r_goal)[:, None]
         u += gains.k3 * (fg + rg)
+    if gains.k_obstacle > 0.0 and scene is not None:
+        u += gains.k_obstacle * obstacle_forces(ellipses, scene.segments, scene.normals,
+                                                clearance)
     return u
 
 
@@ -991,6 +1089,57 @@ def border_speed_factor(phi: np.ndarray, group_of: np.ndarray, n_groups: int,
     worst = np.full(n_groups, -np.inf)
     np.maximum.at(worst, group_of, phi)
     return np.clip(-worst / band, 0.0, 1.0)
+
+
+def obstacle_forces(ellipses: np.ndarray, segments: np.ndarray, normals: np.ndarray,
+                    clearance: float = 0.0) -> np.ndarray:
+    """The wall term of the group level (docs/design.md section 5.7), in the manner of
+    eq. (5): for each group m and segment k with the segment's radial distance
+    ``d_mk = min_{p in k} phi_m(p)`` (``geometry.segment_radial_distance``),
+
+        F_o(m, k) = max(0, c - d_mk) grad_mu d_mk / |grad_mu d_mk|
+
+    the depth by which the segment comes within ``c`` (``clearance``) of the border,
+    along the direction in which moving the centre increases ``d`` fastest: normal to the
+    segment where its nearest point is inside it, from an end point (a doorway's edge)
+    towards the centre otherwise. Where that gradient vanishes (the segment passes
+    through the centre) the segment's free-side normal is taken. Only pairs whose
+    segment comes within ``max(s, t) + c`` of the centre are evaluated.
+
+    Parameters
+    ----------
+    ellipses : (G, 5) groups.
+    segments : (S, 2, 2) walls and obstacle edges (``StaticScene.segments``).
+    normals : (S, 2) their unit normals into the free space.
+    clearance : c (m), >= 0.
+
+    Returns
+    -------
+    (G, 2) ``sum_k F_o(m, k)``.
+    """
+    ellipses = np.asarray(ellipses, dtype=float)
+    out = np.zeros((len(ellipses), 2))
+    if len(ellipses) == 0 or len(segments) == 0:
+        return out
+    centre_dist, _ = geometry.point_segment_distance(ellipses[:, :2], segments)
+    reach = np.maximum(ellipses[:, 3], ellipses[:, 4]) + clearance
+    m, k = np.nonzero(centre_dist < reach[:, None])
+    if len(m) == 0:
+        return out
+    d, grad = geometry.segment_radial_distance_gradient(ellipses[m], segments[k])
+    depth = clearance - d
+    hit = depth > 0.0
+    if not hit.any():
+        return out
+    m, k, depth, g = m[hit], k[hit], depth[hit], grad[hit, :2]
+    g_norm = _norm(g[:, 0], g[:, 1])
+    flat = g_norm <= _EPS
+    g[flat] = normals[k[flat]]
+    g_norm[flat] = 1.0
+    scale = depth / g_norm
+    out[:, 0] = np.bincount(m, weights=scale * g[:, 0], minlength=len(ellipses))
+    out[:, 1] = np.bincount(m, weights=scale * g[:, 1], minlength=len(ellipses))
+    return out
 
 
 def integrate_groups(

@@ -523,7 +523,7 @@ class SwarmSim:
                                        tuple(GROUP_CONTROLLERS))
         gains = GROUP_CONTROLLERS[controller].gains(gains or self.group_gains)
         return control.group_control(self.ellipses, self.group_velocities, self.group_goals,
-                                     gains, self.group_pairs)
+                                     gains, self.group_pairs, self.world.scene, self.radius)
 
     def _default_delta(self) -> float:
         return self.settings.gains.repulsion.delta
@@ -589,7 +589,11 @@ class SwarmSim:
         scene = control.ArrayScene(points, velocities, pairs, self.radius, self.damping,
                                    self.robot_goals, self.group_of, self.ellipses,
                                    self.group_velocities, self.n_groups)
-        return ROBOT_CONTROLLERS[name].command(scene, gains)
+        u = ROBOT_CONTROLLERS[name].command(scene, gains)
+        if gains.repulsion.walls:
+            # the walls' share of F_r (docs/design.md section 5.7)
+            u = control.wall_command(points, u, self.world.scene, self.radius, gains.repulsion)
+        return u
 
     def step(self, robot_actions: np.ndarray | None = None,
              group_actions: np.ndarray | None = None,
