@@ -15,6 +15,8 @@ section 9.3).
     python examples/reproduce_paper.py --out results/paper           # the fair comparison
     python examples/reproduce_paper.py --quick --out results/quick   # 94 s on 1 busy core
     python examples/reproduce_paper.py --sensitivity --out results/paper
+    python examples/reproduce_paper.py --sensitivity --sensitivity-size 300 \
+        --cells headon:300:2 --out results/sensitivity300   # the sweep at 300 robots
     python examples/reproduce_paper.py --contact slide --out results/slide
     python examples/reproduce_paper.py --robot-model holonomic --contact slide --out ...
     python examples/reproduce_paper.py --scale --out results/scale   # N = 200 ... 500
@@ -352,6 +354,54 @@ def run_jobs(jobs: list[dict], workers: int) -> list[dict]:
         return list(pool.map(run_one, jobs, chunksize=1))
 
 
+def sensitivity_sweep(runs: list[dict], n_robots: int, seeds: list[int], model: str,
+                      contact: str, max_cycles: int, distance: float | None,
+                      ratios: list[float], workers: int) -> tuple[list[dict], list[dict]]:
+    """The baseline's repulsion cap swept at head-on ``n_robots`` / 2 groups, each cap a
+    ratio of its goal attraction, against the hierarchical method's runs of that cell in
+    ``runs``: the sweep's points and its runs."""
+    from swarm_envs.scenarios import make_scenario
+
+    flat = make_scenario("headon", n_robots=n_robots, robot_model=model, contact=contact).flat
+    attraction = flat.k_goal * flat.goal_saturation
+    hier, _, _ = stats(runs, policy="hierarchical", scenario="headon", n_robots=n_robots)
+    sweep, all_runs = [], []
+    for ratio in ratios:
+        sjobs = jobs_for("headon", n_robots, 2, seeds, model, contact, max_cycles,
+                         policies=("local_repulsion",), cap=ratio * attraction,
+                         distance=distance)
+        sruns = run_jobs(sjobs, workers)
+        base, _, cens = stats(sruns)
+        sweep.append({"repulsion_cap_ratio": ratio, "repulsion_cap": ratio * attraction,
+                      "gain": (base - hier) / base, "censored": cens,
+                      "baseline_paper_time": base})
+        all_runs.extend(sruns)
+    return sweep, all_runs
+
+
+def resolve_cells(args: argparse.Namespace, parser: argparse.ArgumentParser,
+                  sizes: list[int]) -> tuple[list[int], list[tuple[str, int, int]]]:
+    """The head-on sizes and the cells to run: ``--cells``, ``--scale``'s sizes or the
+    default table, plus the ``--sensitivity`` cell."""
+    if args.cells is not None:
+        try:
+            cells = parse_cells(args.cells)
+        except ValueError as err:
+            parser.error(str(err))
+        sizes = [n for sc, n, _ in cells if sc == "headon"]
+    elif args.scale:
+        sizes = [int(s) for s in args.scale_sizes.split(",")]
+        cells = [("headon", n, 2) for n in sizes]
+    else:
+        cells = cases_for(sorted({*sizes, 100}))
+    if args.sensitivity:
+        if args.sensitivity_size < 2:
+            parser.error("--sensitivity-size must be at least 2 (two groups)")
+        if ("headon", args.sensitivity_size, 2) not in cells:
+            cells.append(("headon", args.sensitivity_size, 2))
+    return sizes, cells
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--robot-model", default="unicycle",
@@ -373,7 +423,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--scale-sizes", default="200,300,424,500",
                         help="comma-separated robot counts for --scale")
     parser.add_argument("--sensitivity", action="store_true",
-                        help="sweep the baseline's repulsion cap at 100 robots / 2 groups")
+                        help="sweep the baseline's repulsion cap at --sensitivity-size "
+                             "robots / 2 groups")
+    parser.add_argument("--sensitivity-size", type=int, default=100,
+                        help="head-on robots (2 groups) of the --sensitivity sweep; that "
+                             "cell is run too")
     parser.add_argument("--ratios", default="0.5,1,1.25,1.5,2,3,4,5,6",
                         help="repulsion cap / goal attraction ratios for --sensitivity")
     parser.add_argument("--eq5", default="reinterpreted", choices=EQ5_FORMS,
@@ -406,17 +460,8 @@ def main(argv: list[str] | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     m, c, cap = args.robot_model, args.contact, args.max_cycles
 
-    if args.cells is not None:
-        try:
-            cells = parse_cells(args.cells)
-        except ValueError as err:
-            parser.error(str(err))
-        sizes = [n for sc, n, _ in cells if sc == "headon"]
-    elif args.scale:
-        sizes = [int(s) for s in args.scale_sizes.split(",")]
-        cells = [("headon", n, 2) for n in sizes]
-    else:
-        cells = cases_for(sorted({*sizes, 100}))
+    sizes, cells = resolve_cells(args, parser, sizes)
+    ns = args.sensitivity_size
     dist = args.distance
     variant = {"eq5": args.eq5, "abstraction_points": args.abstraction_points,
                "border_slowdown": args.border_slowdown, "offset": args.offset}
@@ -439,22 +484,10 @@ def main(argv: list[str] | None = None) -> dict:
               "paper_gains": PAPER_GAINS, "runs": runs}
 
     if args.sensitivity:
-        from swarm_envs.scenarios import make_scenario
-
-        flat = make_scenario("headon", n_robots=100, robot_model=m, contact=c).flat
-        attraction = flat.k_goal * flat.goal_saturation
-        sweep = []
-        for ratio in (float(r) for r in args.ratios.split(",")):
-            sjobs = jobs_for("headon", 100, 2, seeds, m, c, cap, policies=("local_repulsion",),
-                             cap=ratio * attraction, distance=dist)
-            sruns = run_jobs(sjobs, args.workers)
-            base, _, cens = stats(sruns)
-            hier, _, _ = stats(runs, policy="hierarchical", scenario="headon", n_robots=100)
-            sweep.append({"repulsion_cap_ratio": ratio, "repulsion_cap": ratio * attraction,
-                          "gain": (base - hier) / base, "censored": cens,
-                          "baseline_paper_time": base})
-            result.setdefault("sensitivity_runs", []).extend(sruns)
-        result["sensitivity"] = sweep
+        sweep, sruns = sensitivity_sweep(runs, ns, seeds, m, c, cap, dist,
+                                         [float(r) for r in args.ratios.split(",")],
+                                         args.workers)
+        result.update(sensitivity=sweep, sensitivity_runs=sruns, sensitivity_size=ns)
 
     result["wall_time"] = round(time.perf_counter() - start, 1)
     md = write_report(result, out)
@@ -481,13 +514,14 @@ def write_report(result: dict, out: Path) -> str:
     md += "\n" + "\n".join(f"- gain {k}: {100 * v:+.1f} % (paper {100 * PAPER_GAINS[k]:.0f} %)"
                            for k, v in result["gains"].items()) + "\n"
     if "sensitivity" in result:
-        md += "\nsensitivity (gain at 100 / 2 vs baseline repulsion cap ratio):\n\n"
+        ns = result.get("sensitivity_size", 100)
+        md += f"\nsensitivity (gain at {ns} / 2 vs baseline repulsion cap ratio):\n\n"
         md += "| cap ratio | baseline paper_time | gain | censored |\n|---|---|---|---|\n"
         md += "".join(f"| {p['repulsion_cap_ratio']:g} | {p['baseline_paper_time']:.0f} | "
                       f"{100 * p['gain']:+.1f} % | {p['censored']} |\n"
                       for p in result["sensitivity"])
         plot_sensitivity(result["sensitivity"], out / "sensitivity.png",
-                         f"{m}, {c}: gain at 100 robots vs the baseline's repulsion cap")
+                         f"{m}, {c}: gain at {ns} robots vs the baseline's repulsion cap")
     (out / "table.md").write_text(md)
     (out / "paper.json").write_text(json.dumps(result, indent=1))
     way = (f"distance {result['distance']:g} m" if result.get("distance") is not None
