@@ -98,3 +98,26 @@ def test_options_reach_the_runs_and_the_report(tmp_path):
     assert all("eq5" not in r for r in default["runs"])
     with pytest.raises(SystemExit):
         rp.main(common + ["--offset", "-1", "--out", str(tmp_path / "d")])
+
+
+def test_sensitivity_sweep_runs_at_the_size_asked_against_that_cells_hierarchical_runs(tmp_path):
+    """--sensitivity-size adds its head-on cell and sweeps the baseline's cap there: each
+    point's gain is 1 - (hierarchical mean) / (baseline mean) of that cell, the baseline
+    run with the cap the point names."""
+    res = rp.main(["--cells", "headon:4:2", "--seeds", "2", "--distance", "5",
+                   "--max-cycles", "200", "--workers", "1", "--sensitivity",
+                   "--sensitivity-size", "6", "--ratios", "1,4",
+                   "--out", str(tmp_path / "s")])
+    assert ("headon", 6, 2) in [tuple(c) for c in res["cells"]]
+    assert res["sensitivity_size"] == 6
+    hier, _, _ = rp.stats(res["runs"], policy="hierarchical", scenario="headon", n_robots=6)
+    caps = sorted({r["repulsion_cap"] for r in res["sensitivity_runs"]})
+    assert [p["repulsion_cap"] for p in res["sensitivity"]] == caps
+    for p in res["sensitivity"]:
+        runs = [r for r in res["sensitivity_runs"] if r["repulsion_cap"] == p["repulsion_cap"]]
+        assert {r["n_robots"] for r in runs} == {6} and len(runs) == 2
+        base, _, _ = rp.stats(runs)
+        assert p["gain"] == pytest.approx(1.0 - hier / base)
+    assert "gain at 6 / 2" in (tmp_path / "s" / "table.md").read_text()
+    with pytest.raises(SystemExit):
+        rp.main(["--sensitivity", "--sensitivity-size", "1", "--out", str(tmp_path / "t")])
