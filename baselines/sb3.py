@@ -13,6 +13,9 @@ checkpoint as a policy.
   leaderboard's policy protocol).
 - ``evaluate(policy, scenario, control, seeds, **env_kwargs)``: full episodes through the
   PettingZoo env; each episode's ``episode_metrics`` plus its summed reward.
+- ``train_ppo(..., residual=ResidualSpec())``: residual PPO (``baselines.residual``), the
+  network learns a correction added to the scripted controller's action; the spec travels
+  in the checkpoint and ``SB3Policy`` composes the same action.
 
 Security: an SB3 checkpoint holds pickled Python objects, and loading one runs code from
 the file. ``load`` and ``SB3Policy`` open only the exact path the caller names (no
@@ -61,11 +64,13 @@ import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
+from baselines.residual import ResidualSpec, ResidualVecEnv, base_actions, base_policy, compose
 from swarm_envs.env import parallel_env
 from swarm_envs.vector import VECTOR_CONTROLS, SwarmVecEnv
 
 __all__ = [
     "PPO_DEFAULTS",
+    "RESIDUAL_POLICY_KWARGS",
     "SB3Policy",
     "evaluate",
     "load",
@@ -85,6 +90,11 @@ PPO_DEFAULTS: dict[str, dict[str, Any]] = {
                "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5},
 }
 
+#: Default ``policy_kwargs`` of residual PPO: the network's initial action mean is near
+#: zero (SB3's action layer gain 0.01) and its initial std exp(-1) = 0.37, so the first
+#: rollouts stay near the scripted controller.
+RESIDUAL_POLICY_KWARGS: dict[str, Any] = {"net_arch": [64, 64], "log_std_init": -1.0}
+
 #: Name of the model attribute holding the task and the observation normalisation.
 META_ATTR = "swarm_envs_meta"
 
@@ -100,18 +110,24 @@ def _check_control(control: str) -> str:
 
 def make_vec_env(scenario: Any = "headon", control: str = "groups", n_worlds: int = 1,
                  seed: int | None = None, normalize: bool = True, gamma: float = 0.99,
+                 residual: ResidualSpec | None = None, n_processes: int = 1,
                  **env_kwargs: Any) -> VecMonitor | VecNormalize:
-    """The training VecEnv: ``SwarmVecEnv`` in ``VecMonitor`` (episode returns per
-    slot), in ``VecNormalize`` (observations and rewards) if ``normalize``.
+    """The training VecEnv: ``SwarmVecEnv`` (in ``ResidualVecEnv`` if ``residual``), in
+    ``VecMonitor`` (episode returns per slot), in ``VecNormalize`` (observations and
+    rewards) if ``normalize``.
 
     Parameters
     ----------
-    scenario, control, n_worlds, seed, **env_kwargs : as ``SwarmVecEnv``.
+    scenario, control, n_worlds, seed, n_processes, **env_kwargs : as ``SwarmVecEnv``.
     normalize : wrap in ``VecNormalize(norm_obs=True, norm_reward=True)``.
     gamma : discount of the reward normalisation (the algorithm's).
+    residual : the actions are corrections to this scripted controller's.
     """
-    venv: Any = VecMonitor(SwarmVecEnv(scenario, _check_control(control), n_worlds, seed,
-                                       **env_kwargs))
+    venv: Any = SwarmVecEnv(scenario, _check_control(control), n_worlds, seed,
+                            n_processes=n_processes, **env_kwargs)
+    if residual is not None:
+        venv = ResidualVecEnv(venv, residual, scenario, env_kwargs)
+    venv = VecMonitor(venv)
     if normalize:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=gamma)
     return venv
@@ -132,6 +148,7 @@ def train_ppo(
     device: str = "cpu",
     torch_threads: int | None = 1,
     n_processes: int = 1,
+    residual: ResidualSpec | None = None,
     **env_kwargs: Any,
 ) -> PPO:
     """Train PPO with one policy shared by every group or robot.
@@ -145,7 +162,8 @@ def train_ppo(
     seed : seeds PPO (torch, numpy, the action space) and the worlds (world ``w`` starts
         from ``seed + w``); the same seed gives the same weights.
     n_worlds : worlds run side by side (default ``PPO_DEFAULTS[control]["n_worlds"]``).
-    policy_kwargs : SB3 ``policy_kwargs`` (default ``{"net_arch": [64, 64]}``).
+    policy_kwargs : SB3 ``policy_kwargs`` (default ``{"net_arch": [64, 64]}``, or
+        ``RESIDUAL_POLICY_KWARGS`` with ``residual``).
     ppo_kwargs : overrides of ``PPO_DEFAULTS[control]`` (any ``PPO`` argument).
     normalize : observation and reward normalisation (``VecNormalize``).
     verbose, callback, device : as SB3's.
@@ -156,6 +174,8 @@ def train_ppo(
     n_processes : worker processes the worlds are split over (``SwarmVecEnv``'s); the
         rollouts use that many cores while the learning stays in this process. Results
         are those of the same worlds in one process up to pymunk's contact solver order.
+    residual : residual PPO: the network's action is added to this scripted
+        controller's (``baselines.residual``); None is plain PPO.
     **env_kwargs : ``SwarmEnv`` keyword arguments (``n_robots``, ``max_cycles``, ...).
 
     Returns
@@ -173,9 +193,11 @@ def train_ppo(
     worlds = int(kwargs.pop("n_worlds") if n_worlds is None else n_worlds)
     kwargs.pop("n_worlds", None)
     venv = make_vec_env(scenario, control, worlds, seed, normalize=normalize,
-                        gamma=kwargs.get("gamma", 0.99), n_processes=n_processes,
-                        **env_kwargs)
-    policy_kwargs = {"net_arch": [64, 64]} if policy_kwargs is None else policy_kwargs
+                        gamma=kwargs.get("gamma", 0.99), residual=residual,
+                        n_processes=n_processes, **env_kwargs)
+    if policy_kwargs is None:
+        policy_kwargs = (dict(RESIDUAL_POLICY_KWARGS) if residual is not None
+                         else {"net_arch": [64, 64]})
     model = PPO("MlpPolicy", venv, policy_kwargs=policy_kwargs, seed=seed, verbose=verbose,
                 device=device, **kwargs)
     setattr(model, META_ATTR, {
@@ -186,6 +208,7 @@ def train_ppo(
         "n_processes": int(n_processes),
         "seed": seed,
         "env_kwargs": dict(env_kwargs),
+        "residual": None if residual is None else residual.to_dict(),
         "obs_norm": None,
     })
     model.learn(total_timesteps=int(total_timesteps), callback=callback)
@@ -265,7 +288,10 @@ class SB3Policy:
     Notes
     -----
     Observations are normalised with the statistics saved with the model (from its
-    ``VecNormalize``), as during training; actions are clipped to [-1, 1].
+    ``VecNormalize``), as during training; actions are clipped to [-1, 1]. A residual
+    checkpoint (``train_ppo(..., residual=...)``) acts with
+    ``compose(a_base(obs), a_net, scale)``, the base controller bound to the checkpoint's
+    task (``baselines.residual.base_policy``), as in training.
     """
 
     def __init__(self, path_or_model: PPO | str | os.PathLike, deterministic: bool = True,
@@ -294,6 +320,11 @@ class SB3Policy:
             self._clip = np.float32(norm["clip_obs"])
         else:
             self._mean = None
+        spec = meta.get("residual")
+        self.residual = None if spec is None else ResidualSpec.from_dict(spec)
+        self.base = (None if self.residual is None else
+                     base_policy(self.residual, meta["scenario"], meta["control"],
+                                 meta.get("env_kwargs", {})))
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         """Observations as the network saw them in training."""
@@ -323,6 +354,9 @@ class SB3Policy:
         if len(arr) == 0:
             return np.zeros((0, self.act_dim), np.float32)
         actions, _ = self.model.predict(self.normalize(arr), deterministic=self.deterministic)
+        if self.residual is not None:
+            actions = compose(base_actions(self.base, self.meta["control"], arr), actions,
+                              self.residual.scale)
         actions = np.clip(np.asarray(actions, np.float32), -1.0, 1.0)
         return actions[0] if single else actions
 

@@ -18,12 +18,20 @@ training seeds). A scripted controller has one value per held-out episode; its m
 reported with a bootstrap interval over the episodes. ``verdict`` says whether PPO's IQM
 interval lies above, below or across the scripted controller's mean on the same seeds.
 
-    python examples/train_sweep.py --control groups --seeds 0-4 --timesteps 500000
-    python examples/train_sweep.py --control robots --seeds 0-4 --timesteps 1000000
+    python examples/train_sweep.py --control groups --seeds 0-4 --timesteps 5000000 \
+        --eval-at 1000000,2000000
+    python examples/train_sweep.py --control groups --seeds 0-4 --timesteps 2000000 \
+        --residual
 
-Writes ``sweep_<scenario>_<control>.json`` (arguments, machine and versions, every run:
+``--eval-at`` also evaluates each seed's policy on the held-out seeds when its training
+passes those agent-step counts (the table then has a row block per budget from one run).
+``--residual`` trains residual PPO (``baselines.residual``: the network's action is
+added to ``HierarchicalPolicy``'s, eq. (5)-(7) for groups, eq. (4) for robots, computed
+from the observation); its files are named ``..._residual``.
+
+Writes ``sweep_<scenario>_<control>[_residual].json`` (arguments, machine and versions, every run:
 throughput, learning curve, held-out episode records; the scripted episodes; the
-summary) and ``curves_<scenario>_<control>.png`` (reward per agent, paper_time and
+summary) and ``curves_<scenario>_<control>[_residual].png`` (reward per agent, paper_time and
 inter-group contacts against agent-steps: mean over seeds with a 95 % bootstrap band,
 the scripted controllers' held-out means as lines) to ``--out``; checkpoints go to
 ``--checkpoints``.
@@ -39,7 +47,7 @@ import platform
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -47,8 +55,10 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from baselines import scripted
+from baselines.residual import ResidualSpec
 from baselines.sb3 import (
     PPO_DEFAULTS,
+    RESIDUAL_POLICY_KWARGS,
     SB3Policy,
     evaluate,
     save,
@@ -104,6 +114,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seeds", default="0-4", help="training seeds: a-b ranges and lists")
     p.add_argument("--timesteps", type=int, default=500_000, help="agent-steps per seed")
     p.add_argument("--n-robots", type=int, default=20, help="robots per world")
+    p.add_argument("--n-groups", type=int, default=None, help="groups (scenario default)")
     p.add_argument("--max-cycles", type=int, default=None,
                    help="episode step limit (scenario default)")
     p.add_argument("--n-worlds", type=int, default=None,
@@ -113,6 +124,16 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     for name in ("n_steps", "batch_size", "n_epochs"):
         p.add_argument(f"--{name.replace('_', '-')}", type=int, default=None,
                        help=f"PPO {name} (default: PPO_DEFAULTS of the control)")
+    p.add_argument("--residual", action="store_true",
+                   help="residual PPO on HierarchicalPolicy's actions (baselines.residual)")
+    p.add_argument("--residual-scale", type=float, default=1.0,
+                   help="factor of the network's action in a residual policy")
+    p.add_argument("--log-std-init", type=float, default=None,
+                   help="initial log std of the Gaussian policy (default: SB3's 0.0; "
+                        "residual: RESIDUAL_POLICY_KWARGS)")
+    p.add_argument("--eval-at", default="",
+                   help="agent-step budgets (comma list) at which each seed's policy is "
+                        "also evaluated on the held-out seeds")
     p.add_argument("--eval-seeds", type=int, default=10, help="held-out episodes")
     p.add_argument("--eval-seed-start", type=int, default=10_000,
                    help="first held-out seed")
@@ -134,18 +155,32 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         args.seed_list = parse_seeds(args.seeds)
     except ValueError as e:
         p.error(str(e))
+    try:
+        budgets = sorted({int(b) for b in args.eval_at.split(",") if b.strip()})
+    except ValueError:
+        p.error(f"--eval-at: {args.eval_at!r} is not a comma list of integers")
+    if any(b < 1 or b >= args.timesteps for b in budgets):
+        p.error(f"--eval-at budgets must lie in [1, --timesteps), got {budgets}")
+    args.budgets = budgets
+    if not (math.isfinite(args.residual_scale) and args.residual_scale > 0):
+        p.error(f"--residual-scale must be > 0, got {args.residual_scale}")
     return args
 
 
 class EpisodeLog(BaseCallback):
     """Records every training episode as it ends: the agent-step count, the mean return
     of the world's slots (VecMonitor's, before reward normalisation) and the world's
-    episode metrics."""
+    episode metrics; and, when training passes each of ``budgets`` agent-steps, the
+    current policy's held-out episodes (``evaluate(SB3Policy(model), ...)``)."""
 
-    def __init__(self) -> None:
+    def __init__(self, budgets: Sequence[int] = (),
+                 evaluate_now: Callable[[Any], list[dict[str, Any]]] | None = None) -> None:
         super().__init__()
         self.episodes: list[dict[str, float]] = []
         self._per_world = 1
+        self._budgets = sorted(budgets)
+        self._evaluate_now = evaluate_now
+        self.evals: dict[int, list[dict[str, Any]]] = {}
 
     def _on_training_start(self) -> None:
         env = self.training_env
@@ -154,6 +189,8 @@ class EpisodeLog(BaseCallback):
         self._per_world = int(env.agents_per_world)
 
     def _on_step(self) -> bool:
+        if self._budgets and self.num_timesteps >= self._budgets[0]:
+            self.evals[self._budgets.pop(0)] = self._evaluate_now(self.model)
         dones = self.locals["dones"]
         if not dones.any():
             return True
@@ -296,20 +333,41 @@ def ppo_overrides(args: argparse.Namespace) -> dict[str, int]:
             if getattr(args, k) is not None}
 
 
+def residual_spec(args: argparse.Namespace) -> ResidualSpec | None:
+    """The residual policy of the command line, or None for plain PPO."""
+    return ResidualSpec(scale=args.residual_scale) if args.residual else None
+
+
+def policy_kwargs(args: argparse.Namespace) -> dict[str, Any] | None:
+    """SB3 ``policy_kwargs`` of the command line (None: ``train_ppo``'s defaults)."""
+    if args.log_std_init is None:
+        return None
+    return {"net_arch": [64, 64], "log_std_init": args.log_std_init}
+
+
+def stem(args: argparse.Namespace) -> str:
+    """``<scenario>_<control>[_residual]``: the name of the sweep's files."""
+    return f"{args.scenario}_{args.control}" + ("_residual" if args.residual else "")
+
+
 def train_one(args: argparse.Namespace, seed: int, env_kwargs: dict[str, Any],
               eval_seeds: list[int]) -> dict[str, Any]:
     """Train one seed, save its checkpoint, evaluate it on the held-out seeds."""
-    log = EpisodeLog()
+    def evaluate_now(model: Any) -> list[dict[str, Any]]:
+        return evaluate(SB3Policy(model), args.scenario, args.control, eval_seeds,
+                        **env_kwargs)
+
+    log = EpisodeLog(args.budgets, evaluate_now)
     load0 = os.getloadavg()[0]
     t0, c0 = time.perf_counter(), time.process_time()
     model = train_ppo(args.scenario, args.control, total_timesteps=args.timesteps, seed=seed,
                       n_worlds=args.n_worlds, ppo_kwargs=ppo_overrides(args), callback=log,
-                      n_processes=args.n_processes, **env_kwargs)
+                      n_processes=args.n_processes, residual=residual_spec(args),
+                      policy_kwargs=policy_kwargs(args), **env_kwargs)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     cpu += worker_cpu_seconds(model)
     steps = int(model.num_timesteps)
-    path = save(model, args.checkpoints / f"ppo_{args.scenario}_{args.control}_"
-                f"n{args.n_robots}_s{seed}.zip")
+    path = save(model, args.checkpoints / f"ppo_{stem(args)}_n{args.n_robots}_s{seed}.zip")
     t1 = time.perf_counter()
     records = evaluate(SB3Policy(model), args.scenario, args.control, eval_seeds, **env_kwargs)
     run = {"seed": seed, "agent_steps": steps, "train_seconds": wall, "train_cpu_seconds": cpu,
@@ -318,6 +376,7 @@ def train_one(args: argparse.Namespace, seed: int, env_kwargs: dict[str, Any],
            "eval_seconds": time.perf_counter() - t1, "checkpoint": str(path),
            "n_training_episodes": len(log.episodes),
            "curve": curve(log.episodes, args.timesteps, args.curve_points),
+           "budget_episodes": {str(b): recs for b, recs in log.evals.items()},
            "episodes": records}
     print(f"seed {seed}: {steps} agent-steps in {wall:.0f} s ({steps / wall:.0f}/s wall, "
           f"{steps / cpu:.0f}/CPU-s, load {load0:.1f}-{run['load_after']:.1f}); held-out "
@@ -326,12 +385,16 @@ def train_one(args: argparse.Namespace, seed: int, env_kwargs: dict[str, Any],
 
 
 def summarise(runs: list[dict[str, Any]],
-              baselines: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+              baselines: dict[str, list[dict[str, Any]]],
+              budget: int | None = None) -> dict[str, Any]:
     """Per metric: PPO over training seeds, each scripted controller over episodes, and
-    the verdict of PPO's IQM interval against each scripted mean."""
+    the verdict of PPO's IQM interval against each scripted mean; PPO's final policies,
+    or those evaluated at ``budget`` agent-steps (``--eval-at``)."""
     out: dict[str, Any] = {}
+    records = [r["episodes"] if budget is None else r["budget_episodes"][str(budget)]
+               for r in runs]
     for key, _, higher in METRICS:
-        ppo = over_seeds([episode_mean(r["episodes"], key) for r in runs])
+        ppo = over_seeds([episode_mean(recs, key) for recs in records])
         scripted_stats = {name: over_episodes(recs, key) for name, recs in baselines.items()}
         out[key] = {"ppo": ppo, "scripted": scripted_stats,
                     "verdict": {name: verdict(ppo["iqm_ci"], s["mean"], higher)
@@ -382,7 +445,8 @@ def plot(result: dict[str, Any], path: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     a = result["args"]
-    fig.suptitle(f"PPO on {a['scenario']}, {a['control']} track, {a['n_robots']} robots: "
+    what = "residual PPO (on eq. 5-7 / eq. 4)" if a.get("residual") else "PPO"
+    fig.suptitle(f"{what} on {a['scenario']}, {a['control']} track, {a['n_robots']} robots: "
                  "training episodes", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -397,15 +461,19 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if args.replot is not None:
         result = json.loads(args.replot.read_text())
         a = result["args"]
-        png = plot(result, args.replot.parent / f"curves_{a['scenario']}_{a['control']}.png")
+        name = f"{a['scenario']}_{a['control']}" + ("_residual" if a.get("residual") else "")
+        png = plot(result, args.replot.parent / f"curves_{name}.png")
         print(f"curves: {png}")
         return result
     env_kwargs: dict[str, Any] = {"n_robots": args.n_robots}
+    if args.n_groups is not None:
+        env_kwargs["n_groups"] = args.n_groups
     if args.max_cycles is not None:
         env_kwargs["max_cycles"] = args.max_cycles
     args.n_worlds = args.n_worlds or PPO_DEFAULTS[args.control]["n_worlds"]
     eval_seeds = list(range(args.eval_seed_start, args.eval_seed_start + args.eval_seeds))
-    print(f"PPO sweep on {args.scenario} ({args.control}, {env_kwargs}): seeds "
+    print(f"{'residual ' if args.residual else ''}PPO sweep on {args.scenario} "
+          f"({args.control}, {env_kwargs}): seeds "
           f"{args.seed_list}, {args.timesteps} agent-steps each, {args.n_worlds} worlds; "
           f"held-out seeds {eval_seeds[0]}..{eval_seeds[-1]}")
     t0 = time.perf_counter()
@@ -417,17 +485,25 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     result = {
         "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
         "ppo_settings": {**PPO_DEFAULTS[args.control], **ppo_overrides(args),
-                         "n_worlds": args.n_worlds, "n_processes": args.n_processes},
+                         "n_worlds": args.n_worlds, "n_processes": args.n_processes,
+                         "policy_kwargs": policy_kwargs(args) or (
+                             RESIDUAL_POLICY_KWARGS if args.residual
+                             else {"net_arch": [64, 64]}),
+                         "residual": None if not args.residual
+                         else residual_spec(args).to_dict()},
         "machine": machine(), "eval_seeds": eval_seeds, "runs": runs, "scripted": baselines,
         "curves": {key: curve_band(runs, key) for key, _ in CURVE_KEYS},
         "summary": summarise(runs, baselines),
+        "budget_summaries": {str(b): summarise(runs, baselines, b) for b in args.budgets},
     }
-    print("\n" + table(result["summary"]))
-    stem = f"{args.scenario}_{args.control}"
+    for b in args.budgets:
+        print(f"\nafter {b} agent-steps:\n" + table(result["budget_summaries"][str(b)]))
+    print(f"\nafter {args.timesteps} agent-steps:\n" + table(result["summary"]))
+    name = stem(args)
     args.out.mkdir(parents=True, exist_ok=True)
-    json_path = args.out / f"sweep_{stem}.json"
+    json_path = args.out / f"sweep_{name}.json"
     json_path.write_text(json.dumps(json_safe(result), indent=1) + "\n")
-    png = plot(result, args.out / f"curves_{stem}.png")
+    png = plot(result, args.out / f"curves_{name}.png")
     print(f"\nruns: {json_path}\ncurves: {png}")
     return result
 
