@@ -208,7 +208,7 @@ def test_sweep_writes_runs_summary_and_plot(sweep, tmp_path, capsys):
                          "--n-robots", "4", "--max-cycles", "40", "--n-worlds", "1",
                          "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1",
                          "--eval-seeds", "2", "--curve-points", "2", "--out", str(out),
-                         "--checkpoints", str(tmp_path / "ck")])
+                         "--checkpoints", str(tmp_path / "ck"), "--eval-at", "128"])
     data = json.loads((out / "sweep_headon_groups.json").read_text())
     assert (out / "curves_headon_groups.png").stat().st_size > 0
     assert [r["seed"] for r in data["runs"]] == [0, 1]
@@ -234,6 +234,14 @@ def test_sweep_writes_runs_summary_and_plot(sweep, tmp_path, capsys):
         seeds = [v for v in seeds if v is not None]
         if seeds:
             assert band["mean"][b] == pytest.approx(np.mean(seeds))
+    # --eval-at: each seed also played the held-out seeds after 128 agent-steps
+    early = data["budget_summaries"]["128"]["reward_per_agent"]["ppo"]
+    per_seed = [np.mean([e["reward_per_agent"] for e in r["budget_episodes"]["128"]])
+                for r in data["runs"]]
+    assert early["iqm"] == pytest.approx(np.mean(per_seed))
+    assert all([e["seed"] for e in r["budget_episodes"]["128"]] == [10000, 10001]
+               for r in data["runs"])
+    assert data["ppo_settings"]["residual"] is None
     assert data["machine"]["torch"] == torch.__version__
     assert "PPO IQM" in capsys.readouterr().out
     assert result["summary"].keys() == data["summary"].keys()
