@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from baselines import scripted
+from baselines.residual import ResidualSpec
 from baselines.sb3 import (
     PPO_DEFAULTS,
     SB3Policy,
@@ -84,6 +85,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help="worlds side by side (default: PPO_DEFAULTS of the control)")
     p.add_argument("--n-processes", type=int, default=1,
                    help="worker processes the worlds are split over (cores for rollouts)")
+    p.add_argument("--residual", action="store_true",
+                   help="residual PPO: the network's action is added to HierarchicalPolicy's "
+                        "(baselines.residual)")
+    p.add_argument("--residual-scale", type=float, default=0.25,
+                   help="factor of the network's action in a residual policy")
     p.add_argument("--eval-seeds", type=int, default=10, help="evaluation episodes")
     p.add_argument("--eval-seed-start", type=int, default=10_000,
                    help="first evaluation seed (held out from training)")
@@ -94,6 +100,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     for name in ("timesteps", "n_robots", "eval_seeds"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
+    if not (math.isfinite(args.residual_scale) and args.residual_scale > 0):
+        p.error(f"--residual-scale must be > 0, got {args.residual_scale}")
     return args
 
 
@@ -149,13 +157,16 @@ def main(argv: Sequence[str] | None = None) -> dict[str, list[dict[str, Any]]]:
     args = parse_args(argv)
     kwargs = _env_kwargs(args)
     n_worlds = args.n_worlds or PPO_DEFAULTS[args.control]["n_worlds"]
-    print(f"training PPO on {args.scenario} ({args.control}, {kwargs}) for "
+    print(f"training {'residual ' if args.residual else ''}PPO on {args.scenario} "
+          f"({args.control}, {kwargs}) for "
           f"{args.timesteps} agent-steps, seed {args.seed}, {n_worlds} worlds")
     load = os.getloadavg()[0]
     t0, c0 = time.perf_counter(), time.process_time()
     model = train_ppo(args.scenario, args.control, total_timesteps=args.timesteps,
                       seed=args.seed, n_worlds=n_worlds, verbose=args.verbose,
-                      n_processes=args.n_processes, **kwargs)
+                      n_processes=args.n_processes,
+                      residual=ResidualSpec(scale=args.residual_scale) if args.residual else None,
+                      **kwargs)
     elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
     cpu += worker_cpu_seconds(model)
     # the machine may be shared: the CPU-second rate is what one free core would give
@@ -165,15 +176,16 @@ def main(argv: Sequence[str] | None = None) -> dict[str, list[dict[str, Any]]]:
           f"{load:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
 
     args.out.mkdir(parents=True, exist_ok=True)
-    stem = f"ppo_{args.scenario}_{args.control}_n{args.n_robots}_s{args.seed}"
+    kind = "_residual" if args.residual else ""
+    stem = f"ppo_{args.scenario}_{args.control}{kind}_n{args.n_robots}_s{args.seed}"
     path = save(model, args.out / f"{stem}.zip")
     print(f"checkpoint: {path}")
 
     seeds = list(range(args.eval_seed_start, args.eval_seed_start + args.eval_seeds))
     results: dict[str, list[dict[str, Any]]] = {}
     t0 = time.perf_counter()
-    results["PPO (this run)"] = evaluate(SB3Policy(path), args.scenario, args.control,
-                                         seeds, **kwargs)
+    label = "residual PPO (this run)" if args.residual else "PPO (this run)"
+    results[label] = evaluate(SB3Policy(path), args.scenario, args.control, seeds, **kwargs)
     for name, cls in _baselines(args.control):
         results[name] = evaluate(cls(args.scenario, **kwargs), args.scenario, args.control,
                                  seeds, **kwargs)

@@ -146,6 +146,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help="directory of the checkpoints")
     p.add_argument("--replot", type=Path, default=None, metavar="JSON",
                    help="only redraw the plot of a sweep's JSON (beside it)")
+    p.add_argument("--compare", type=Path, nargs="+", default=None, metavar="JSON",
+                   help="only print one table of these sweeps' JSON files (same task), "
+                        "every evaluated budget side by side")
     args = p.parse_args(argv)
     for name in ("timesteps", "n_robots", "eval_seeds", "curve_points", "n_worlds",
                  "n_processes", "n_steps", "batch_size", "n_epochs"):
@@ -419,6 +422,53 @@ def table(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _label(result: dict[str, Any]) -> str:
+    return "residual PPO" if result["args"].get("residual") else "PPO"
+
+
+def _budget(b: int) -> str:
+    return f"{b / 1e6:g}M" if b >= 1_000_000 else f"{b / 1e3:g}k"
+
+
+def _cell(stats: dict[str, Any], centre: str, ci: str) -> str:
+    lo, hi = stats[ci]
+    return f"{stats[centre]:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def compare_table(results: Sequence[dict[str, Any]]) -> str:
+    """A markdown table of several sweeps of one task on the same held-out seeds: a row
+    per (sweep, evaluated budget) with PPO's IQM [95 % CI] over training seeds, marked
+    ▲ / ▼ when the whole interval lies above / below the first scripted controller's
+    mean; then a row per scripted controller, its mean [95 % CI] over the episodes."""
+    seeds = {tuple(r["eval_seeds"]) for r in results}
+    if len(seeds) != 1:
+        raise ValueError(f"the sweeps were evaluated on different held-out seeds: {seeds}")
+    tasks = {(r["args"]["scenario"], r["args"]["control"], r["args"]["n_robots"],
+              r["args"].get("n_groups")) for r in results}
+    if len(tasks) != 1:
+        raise ValueError(f"the sweeps are of different tasks: {sorted(tasks, key=str)}")
+    lines = ["| policy | agent-steps | seeds | " + " | ".join(m[1] for m in METRICS) + " |",
+             "|---" * (len(METRICS) + 3) + "|"]
+    first = results[0]["summary"]
+    names = list(first[METRICS[0][0]]["scripted"])
+    mark = {"better": " ▲", "worse": " ▼", "not resolved": ""}
+    for r in results:
+        budgets = {int(b): s for b, s in r.get("budget_summaries", {}).items()}
+        budgets[int(r["args"]["timesteps"])] = r["summary"]
+        for b in sorted(budgets):
+            cells = []
+            for key, _, _ in METRICS:
+                p = budgets[b][key]["ppo"]
+                v = verdict(p["iqm_ci"], first[key]["scripted"][names[0]]["mean"], True)
+                cells.append(_cell(p, "iqm", "iqm_ci") + mark[v])
+            lines.append(f"| {_label(r)} | {_budget(b)} | {len(r['runs'])} | "
+                         + " | ".join(cells) + " |")
+    for name in names:
+        cells = [_cell(first[key]["scripted"][name], "mean", "mean_ci") for key, _, _ in METRICS]
+        lines.append(f"| {name} | | | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def plot(result: dict[str, Any], path: Path) -> Path:
     """Learning curves (mean and 95 % band over seeds) with the scripted means."""
     import matplotlib
@@ -432,7 +482,8 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     fig, axes = plt.subplots(1, len(CURVE_KEYS), figsize=(4.2 * len(CURVE_KEYS), 3.4))
     for ax, (key, label) in zip(axes, CURVE_KEYS, strict=True):
         band = {k: np.asarray(v, dtype=np.float64) for k, v in result["curves"][key].items()}
-        ax.plot(t, band["mean"], color="C0", label=f"PPO (mean of {len(runs)} seeds)")
+        ax.plot(t, band["mean"], color="C0",
+                label=f"{_label(result)} (mean of {len(runs)} seeds)")
         ax.fill_between(t, band["lo"], band["hi"], color="C0", alpha=0.25,
                         label="95 % bootstrap band")
         for i, (name, recs) in enumerate(result["scripted"].items(), start=1):
@@ -445,9 +496,8 @@ def plot(result: dict[str, Any], path: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     a = result["args"]
-    what = "residual PPO (on eq. 5-7 / eq. 4)" if a.get("residual") else "PPO"
-    fig.suptitle(f"{what} on {a['scenario']}, {a['control']} track, {a['n_robots']} robots: "
-                 "training episodes", fontsize=10)
+    fig.suptitle(f"{_label(result)} on {a['scenario']}, {a['control']} track, "
+                 f"{a['n_robots']} robots: training episodes", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -458,6 +508,10 @@ def plot(result: dict[str, Any], path: Path) -> Path:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Train every seed, evaluate, summarise, write the JSON and the plot."""
     args = parse_args(argv)
+    if args.compare is not None:
+        results = [json.loads(path.read_text()) for path in args.compare]
+        print(compare_table(results))
+        return {"compare": [str(p) for p in args.compare]}
     if args.replot is not None:
         result = json.loads(args.replot.read_text())
         a = result["args"]

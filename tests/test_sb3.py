@@ -242,6 +242,12 @@ def test_sweep_writes_runs_summary_and_plot(sweep, tmp_path, capsys):
     assert all([e["seed"] for e in r["budget_episodes"]["128"]] == [10000, 10001]
                for r in data["runs"])
     assert data["ppo_settings"]["residual"] is None
+    # the comparison table: a row per evaluated budget, then the scripted controllers
+    rows = sweep.compare_table([data]).splitlines()
+    assert [r.split(" | ")[1] for r in rows[2:4]] == ["0.128k", "0.256k"]
+    assert rows[-1].startswith("| straight groups |")
+    with pytest.raises(ValueError, match="held-out seeds"):
+        sweep.compare_table([data, {**data, "eval_seeds": [1]}])
     assert data["machine"]["torch"] == torch.__version__
     assert "PPO IQM" in capsys.readouterr().out
     assert result["summary"].keys() == data["summary"].keys()
