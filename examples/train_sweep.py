@@ -482,7 +482,8 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     fig, axes = plt.subplots(1, len(CURVE_KEYS), figsize=(4.2 * len(CURVE_KEYS), 3.4))
     for ax, (key, label) in zip(axes, CURVE_KEYS, strict=True):
         band = {k: np.asarray(v, dtype=np.float64) for k, v in result["curves"][key].items()}
-        ax.plot(t, band["mean"], color="C0",
+        # markers: a bin between empty ones (no episode ended there) has no line
+        ax.plot(t, band["mean"], color="C0", marker="o", ms=3,
                 label=f"{_label(result)} (mean of {len(runs)} seeds)")
         ax.fill_between(t, band["lo"], band["hi"], color="C0", alpha=0.25,
                         label="95 % bootstrap band")
