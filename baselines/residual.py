@@ -137,9 +137,10 @@ class ResidualVecEnv(VecEnvWrapper):
         if self._obs is None:
             raise RuntimeError("ResidualVecEnv: call reset() before step()")
         net = np.asarray(actions)
-        if net.shape != (self.num_envs, self.action_space.shape[0]):
-            # the inner env names the expected shape
-            self.venv.step_async(net)
+        expected = (self.num_envs, self.action_space.shape[0])
+        if net.shape != expected:
+            raise ValueError(f"residual actions must have shape {expected} (one row per "
+                             f"slot), got {net.shape}")
         self.venv.step_async(compose(self.base_actions(self._obs), net, self.residual.scale))
 
     def step_wait(self) -> VecEnvStepReturn:
