@@ -22,7 +22,7 @@ import numpy as np
 
 from swarm_envs import validation
 
-__all__ = ["ARENA_WALL", "StaticScene", "convex_polygon", "validate_polygons"]
+__all__ = ["ARENA_WALL", "StaticScene", "convex_polygon", "validate_arena", "validate_polygons"]
 
 #: ``StaticScene.owner`` of the arena's walls.
 ARENA_WALL = -1
@@ -33,7 +33,9 @@ def _readonly(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
-def _arena(arena: object) -> tuple[float, float, float, float]:
+def validate_arena(arena: object) -> tuple[float, float, float, float]:
+    """``arena`` as a validated ``(xmin, ymin, xmax, ymax)`` of floats with ``xmin < xmax``
+    and ``ymin < ymax``; a TypeError or ValueError naming it otherwise."""
     if isinstance(arena, (str, bytes)) or not isinstance(arena, (Sequence, np.ndarray)):
         raise TypeError("arena must be a sequence (xmin, ymin, xmax, ymax)")
     if len(arena) != 4:
@@ -122,7 +124,7 @@ class StaticScene:
               ) -> StaticScene:
         """The scene of an arena and convex polygons (validated: ``World``'s rules, a
         TypeError or ValueError naming the culprit)."""
-        box = _arena(arena)
+        box = validate_arena(arena)
         polys = validate_polygons(polygons)
         xmin, ymin, xmax, ymax = box
         corners = np.array([(xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax)])
@@ -146,13 +148,3 @@ class StaticScene:
     def from_scenario(cls, scenario: object) -> StaticScene:
         """The scene of a ``Scenario`` (its ``arena`` and ``obstacles``)."""
         return cls.build(scenario.arena, scenario.obstacles)  # type: ignore[attr-defined]
-
-    @property
-    def obstacle_segments(self) -> np.ndarray:
-        """(S', 2, 2) the obstacles' edges only (no arena wall)."""
-        return self.segments[self.owner != ARENA_WALL]
-
-    @property
-    def n_segments(self) -> int:
-        return len(self.segments)
-

@@ -39,7 +39,7 @@ from pymunk._chipmunk import lib as _cp
 from scipy.spatial import cKDTree
 
 from swarm_envs import validation
-from swarm_envs.obstacles import StaticScene
+from swarm_envs.obstacles import StaticScene, validate_arena
 
 __all__ = [
     "CONTACT_MODELS",
@@ -212,11 +212,7 @@ def _readd_shapes(space: pymunk.Space, shapes: Sequence[pymunk.Shape]) -> None:
 
 
 def _arena(arena: object, radius: float) -> tuple[float, float, float, float]:
-    if isinstance(arena, (str, bytes)) or not isinstance(arena, (Sequence, np.ndarray)):
-        raise TypeError("arena must be a sequence (xmin, ymin, xmax, ymax)")
-    if len(arena) != 4:
-        raise ValueError(f"arena must be (xmin, ymin, xmax, ymax), got {len(arena)} values")
-    xmin, ymin, xmax, ymax = (validation.real(f"arena[{i}]", v) for i, v in enumerate(arena))
+    xmin, ymin, xmax, ymax = validate_arena(arena)
     if xmax - xmin <= 2 * radius or ymax - ymin <= 2 * radius:
         raise ValueError(f"arena {(xmin, ymin, xmax, ymax)} must satisfy xmin < xmax and "
                          f"ymin < ymax with room for a robot of radius {radius}")

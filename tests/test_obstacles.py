@@ -201,7 +201,7 @@ def test_the_sim_passes_its_scene_to_both_levels() -> None:
     sim.reset(0)
     plain = SwarmSim("bottleneck", n_robots=6)
     plain.reset(0)
-    assert sim.world.scene.n_segments == 12
+    assert len(sim.world.scene.segments) == 12
     points, _ = sim.control_points()
     for name in ("hierarchical", "flat"):
         want = control.wall_command(points, plain.scripted_robot_actions(controller=name),
