@@ -14,7 +14,8 @@ bottom up:
   when its robots follow it (the hierarchical robot controller), dashed when they do not
   (the flat baseline, whose groups' ellipses only move straight to their goals);
 - the robots, filled circles in their group's colour, with a heading tick for unicycles;
-- a header line (scenario, robot controller, step, time, robots passed) above the arena
+- a header line (scenario, robot controller or "external policy" when the robots are
+  commanded from outside, step, time, robots passed) above the arena
   and, below it, a legend (the groups' colours, the ellipse and how it is used, goal,
   goal region, checkpoint) and a scale bar, when a font is available (the scale bar's
   line is drawn without one too).
@@ -72,6 +73,10 @@ PALETTE: tuple[tuple[int, int, int], ...] = (
 #: Robot controllers whose robots follow their group's abstraction (eq. (4)); the
 #: others' ellipses are drawn dashed, as an abstraction nobody follows.
 FOLLOWING_CONTROLLERS: tuple[str, ...] = ("hierarchical",)
+
+#: The header's name for robots commanded from outside (a policy on the robots track),
+#: whose ellipses are drawn solid: the renderer cannot tell whether the policy uses them.
+EXTERNAL = "external policy"
 
 BACKGROUND = (222, 222, 222)
 FLOOR = (255, 255, 255)
@@ -247,8 +252,9 @@ class WorldView:
 
     @property
     def follows_abstraction(self) -> bool:
-        """Whether the robots follow their group's ellipse (``FOLLOWING_CONTROLLERS``)."""
-        return self.robot_controller in FOLLOWING_CONTROLLERS
+        """Whether the robots' ellipses are drawn as followed (``FOLLOWING_CONTROLLERS``,
+        or robots commanded from outside, which may use them)."""
+        return self.robot_controller in FOLLOWING_CONTROLLERS + (EXTERNAL,)
 
     @classmethod
     def of(cls, sim: SwarmSim, world: int = 0) -> WorldView:
@@ -270,7 +276,8 @@ class WorldView:
                    np.asarray(sim.checkpoint_direction[groups]),
                    np.asarray(sim.checkpoint_distance[groups]),
                    float(np.mean(passes > 0)) if len(passes) else None,
-                   str(getattr(sim, "robot_controller", "hierarchical")))
+                   EXTERNAL if getattr(sim, "robots_external", False)
+                   else str(getattr(sim, "robot_controller", "hierarchical")))
 
 
 class Renderer:
@@ -383,7 +390,9 @@ class Renderer:
                                              for g, c in enumerate(colors)]
         grey = (90, 90, 90)
         if self.show_ellipses:
-            items.append(("ellipse", grey, "group abstraction (followed)")
+            items.append(("ellipse", grey, "group abstraction")
+                         if sim.robot_controller == EXTERNAL else
+                         ("ellipse", grey, "group abstraction (followed)")
                          if sim.follows_abstraction else
                          ("dashed", grey, "abstraction, not followed by its robots"))
         if self.show_goals:
@@ -510,7 +519,9 @@ class Renderer:
             self._draw_robots(sim, view, colors)
         finally:
             surf.set_clip(None)
-        wall = max(2, int(round(0.15 * view.scale)))
+        # drawn in proportion to the robots (0.15 m for 0.25 m robots), so that a small
+        # arena of small robots (the e-puck's) is not framed by a band wider than they are
+        wall = max(2, int(round(0.6 * sim.scenario.robot_radius * view.scale)))
         pg.draw.rect(surf, WALL, arena.inflate(2 * wall, 2 * wall), width=wall)
         if self.show_text:
             self._draw_text(sim, view)

@@ -315,6 +315,9 @@ class SwarmSim:
         self.n_worlds = 1 if n_worlds is None else int(n_worlds)
         self.robot_controller = robot_controller
         self.group_controller = group_controller
+        #: whether the last step's robot commands came from outside (``step``'s
+        #: ``robot_actions``), not from ``robot_controller`` (the renderer's header says so)
+        self.robots_external = False
         self.hierarchical_gains = self.settings.robot_gains["hierarchical"]
         self.group_gains = self.settings.group
         self.flat_gains = self.settings.robot_gains["flat"]
@@ -630,6 +633,7 @@ class SwarmSim:
         u_groups = self.scripted_group_actions() if group_actions is None else group_actions
         u_robots = (self.scripted_robot_actions(pairs) if robot_actions is None
                     else robot_actions)
+        self.robots_external = robot_actions is not None
         ellipses = self.ellipses
         if shape_actions is not None:
             ellipses = control.shape_step(ellipses, self.start_ellipses, shape_actions,

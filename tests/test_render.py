@@ -268,6 +268,41 @@ def test_flat_baseline_ellipses_are_dashed_and_labelled_unused() -> None:
     assert "robots: flat" in renderer.header_text(flat)
 
 
+def test_robots_driven_from_outside_are_named_so_and_their_ellipses_drawn_solid() -> None:
+    """A step with ``robot_actions`` (the robots track) makes the header say "external
+    policy" instead of the scripted controller the sim would otherwise run, and the
+    legend drop its "(followed)" claim; a scripted step turns both back."""
+    sim = SwarmSim("headon", n_robots=8, robot_controller="flat")
+    sim.reset(0)
+    renderer = Renderer(480, 480, ellipse_points=24)
+    sim.step(robot_actions=np.zeros((8, 2)))
+    assert "robots: external policy" in renderer.header_text(sim)
+    assert "group abstraction" in [x[2] for x in renderer.legend_items(sim)]
+    assert _drawn_fraction(renderer.render(sim), renderer, sim) > 0.95
+    sim.step()
+    assert "robots: flat" in renderer.header_text(sim)
+    assert "abstraction, not followed by its robots" in \
+        [x[2] for x in renderer.legend_items(sim)]
+
+
+def test_the_arena_wall_band_scales_with_the_robots() -> None:
+    """The wall band is 0.6 robot radii wide in pixels: 0.15 m for 0.25 m robots, and
+    thinner on the e-puck's arena of 3.5 cm robots (at least 2 pixels)."""
+    from swarm_envs.render import WALL
+
+    for name in ("headon", "epuck"):
+        sim = SwarmSim(name, n_robots=6)
+        sim.reset(0)
+        renderer = Renderer(640, 480)
+        frame = renderer.render(sim)
+        view = renderer.viewport(sim)
+        x0, y0, _, h = view.arena_rect()
+        row = frame[y0 + h // 2, :x0 + 1]
+        band = int(np.all(row == np.array(WALL, np.uint8), axis=1).sum())
+        want = max(2, round(0.6 * sim.scenario.robot_radius * view.scale))
+        assert band == want, (name, band, want)
+
+
 def test_legend_is_drawn_below_the_arena_and_names_every_group() -> None:
     """The legend band below the arena holds drawn pixels (one swatch per group); it
     differs between the two methods (the ellipse entry) and is empty without it."""
