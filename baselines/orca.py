@@ -35,10 +35,37 @@ The env action from ``v_new`` (``SwarmEnv``'s action scaling):
 in both cases with its norm clipped at 1 (so the env's per-component clip leaves it
 unchanged and the robot model's norm cap gives the intended command).
 
-Limits: the observations hold no static obstacles or walls, so ORCA does not avoid them
-(the contacts slide or stall there, as for the other baselines); for the unicycle model,
-positions are the offset points the observations use, not the body centres; ORCA sees
-at most ``n_neighbors`` neighbours within the env's ``sensing_radius``.
+Walls (the observation's ``walls`` field, where the env has one: ``n_wall_points``)
+---------------------------------------------------------------------------------
+Each observed wall point ``p`` (the nearest point of a solid, at distance ``d`` from the
+robot, ``n`` the unit vector from ``p`` to the robot) is a static obstacle in the manner
+of RVO2's obstacle lines (its ``Agent::computeNewVelocity``): the robot takes the whole
+avoidance (no reciprocity) and the constraint is the half-plane of velocities
+
+    v . n >= c,   c = -max(d - r_orca, 0) / time_horizon_obst
+
+that do not reach the solid's tangent line at ``p`` within ``time_horizon_obst`` (for a
+convex solid the tangent line at its nearest point bounds the whole solid, so the
+half-plane keeps the robot off all of it; touching, ``c = 0``: no velocity into it).
+That is RVO2's line for an obstacle edge seen face on (the projection on its cut-off
+line); RVO2 adds obstacle lines only for obstacles it holds itself, as static polygons
+built once, while here the walls come from each step's observations. So each wall point
+is one more passive agent of the robot's scene, placed and sized each step so that
+RVO2's ORCA line against it is exactly that half-plane: it moves with the robot's own
+velocity (zero relative velocity, so RVO2 projects on its cut-off circle and the line's
+normal is ``n``), at the distance ``D`` along ``-n`` with the combined radius ``R`` that
+put the line at ``c``: ``D - R = 2 time_horizon (v . n - c)`` when ``v . n > c``, and
+``R - D = 2 dt (c - v . n)`` (RVO2's collision branch) otherwise. Unlike RVO2's
+obstacle lines, these lines can be relaxed with the neighbours' when the linear program
+is infeasible (its ``linearProgram3`` keeps only its own obstacle lines hard); so the
+new velocity is then projected onto each wall's half-plane (twice round the walls, a
+loop over the W slots) before the speed cap, which keeps every ``c <= 0`` half-plane.
+
+Limits: for the unicycle model, positions are the offset points the observations use,
+not the body centres; ORCA sees at most ``n_neighbors`` neighbours and ``n_wall_points``
+solids within the env's ``sensing_radius`` (RVO2 looks for obstacles within
+``time_horizon_obst * max_speed + r_orca``: the default horizon of 1 s keeps that within
+the sensing radius of every scenario).
 """
 
 from __future__ import annotations
@@ -103,7 +130,10 @@ class ORCAPolicy:
         the kinematic model).
     neighbor_dist : RVO2's neighbour range (m); the env's ``sensing_radius``.
     time_horizon : ORCA's time horizon for other robots (s).
-    safety_margin : ORCA's radius is ``radius * (1 + safety_margin)``.
+    time_horizon_obst : ORCA's time horizon for walls (s).
+    walls : avoid the walls the observations hold (their ``walls`` field, if any); False
+        ignores them (ORCA as without wall observations).
+    safety_margin : ORCA's radius ``r_orca`` is ``radius * (1 + safety_margin)``.
     goal_time : the preferred velocity is ``clip(goal / goal_time, max_speed)`` (s).
     group_policy : callable for group agents on the ``both`` track (observation dict of
         the group agents to action dict); None leaves no group agents allowed.
@@ -127,6 +157,8 @@ class ORCAPolicy:
         action_scale: float,
         neighbor_dist: float,
         time_horizon: float = 1.0,
+        time_horizon_obst: float = 1.0,
+        walls: bool = True,
         safety_margin: float = 0.1,
         goal_time: float = 0.5,
         group_policy: Any = None,
@@ -134,11 +166,14 @@ class ORCAPolicy:
         self._pyrvo = _import_pyrvo()
         for label, value in (("radius", radius), ("max_speed", max_speed), ("dt", dt),
                              ("action_scale", action_scale), ("neighbor_dist", neighbor_dist),
-                             ("time_horizon", time_horizon), ("goal_time", goal_time)):
+                             ("time_horizon", time_horizon), ("goal_time", goal_time),
+                             ("time_horizon_obst", time_horizon_obst)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{label} must be a finite number > 0, got {value!r}")
         if not (math.isfinite(safety_margin) and safety_margin >= 0):
             raise ValueError(f"safety_margin must be finite and >= 0, got {safety_margin!r}")
+        if not isinstance(walls, (bool, np.bool_)):
+            raise ValueError(f"walls must be True or False, got {walls!r}")
         self.robot_layout = robot_layout
         self.radius = float(radius)
         self.max_speed = float(max_speed)
@@ -147,11 +182,14 @@ class ORCAPolicy:
         self.action_scale = float(action_scale)
         self.neighbor_dist = float(neighbor_dist)
         self.time_horizon = float(time_horizon)
+        self.time_horizon_obst = float(time_horizon_obst)
         self.safety_margin = float(safety_margin)
+        self._rvo_radius = self.radius * (1.0 + self.safety_margin)
         self.goal_time = float(goal_time)
         self.group_policy = group_policy
-        self.n_neighbors = int(robot_layout.get(np.zeros((1, robot_layout.size)),
-                                                "neighbors").shape[1])
+        self.n_neighbors = int(robot_layout["neighbors"].shape[0])
+        self.n_walls = (int(robot_layout["walls"].shape[0])
+                        if walls and "walls" in robot_layout else 0)
         self._sim: Any = None
         self._n = -1
 
@@ -159,7 +197,8 @@ class ORCAPolicy:
     def for_env(cls, env: SwarmEnv, *, group_policy: Any = None, **params: Any) -> ORCAPolicy:
         """The policy for an environment: its robot radius, top speed, step, action
         scaling, observation layout and sensing radius (``**params`` overrides
-        ``time_horizon``, ``safety_margin``, ``goal_time`` or ``neighbor_dist``).
+        ``time_horizon``, ``time_horizon_obst``, ``walls``, ``safety_margin``,
+        ``goal_time`` or ``neighbor_dist``).
 
         Raises
         ------
@@ -186,12 +225,21 @@ class ORCAPolicy:
 
     # ------------------------------------------------------------------ RVO2
     def _build(self, n: int) -> None:
-        """An RVO2 simulator with one scene of ``K + 1`` agents per robot."""
-        k = self.n_neighbors
-        rvo_radius = self.radius * (1.0 + self.safety_margin)
+        """An RVO2 simulator with one scene of ``1 + K + W`` agents per robot."""
+        k, w = self.n_neighbors, self.n_walls
+        rvo_radius = self._rvo_radius
+        # a wall agent sits at most 2 r_orca + 2 time_horizon (max_speed + (range -
+        # r_orca) / time_horizon_obst) from its robot (``_wall_agents``): the robot's
+        # range covers it
+        wall_reach = 2.0 * rvo_radius + 2.0 * self.time_horizon * (
+            self.max_speed + max(self.neighbor_dist - rvo_radius, 0.0)
+            / self.time_horizon_obst)
+        self._range = self.neighbor_dist if w == 0 else max(self.neighbor_dist,
+                                                            1.01 * wall_reach)
+        extent = self.neighbor_dist if w == 0 else max(self.neighbor_dist, wall_reach)
         # neighbours are observed within the sensing radius of their robot; scenes are
         # spaced beyond both ranges (a power of two keeps the offsets exact in float32)
-        reach = self.neighbor_dist + self.neighbor_dist + 2.0 * rvo_radius
+        reach = self._range + extent + 2.0 * rvo_radius
         self._spacing = 2.0 ** math.ceil(math.log2(2.0 * reach + 1.0))
         cols = max(1, math.ceil(math.sqrt(n)))
         idx = np.arange(n)
@@ -205,23 +253,114 @@ class ORCAPolicy:
         for i in range(n):
             origin = (float(self._origins[i, 0]), float(self._origins[i, 1]))
             park = tuple(self._parking[i])
-            # the robot: solves ORCA against up to K neighbours
-            sim.add_agent(origin, self.neighbor_dist, k, self.time_horizon,
+            # the robot: solves ORCA against up to K neighbours and W walls
+            sim.add_agent(origin, self._range, k + w, self.time_horizon,
                           self.time_horizon, rvo_radius, self.max_speed, (0.0, 0.0))
-            for _ in range(k):
-                # passive neighbour rows: no neighbours of their own
-                sim.add_agent(park, self.neighbor_dist, 0, self.time_horizon,
+            for _ in range(k + w):
+                # passive neighbour and wall rows: no neighbours of their own
+                sim.add_agent(park, self._range, 0, self.time_horizon,
                               self.time_horizon, rvo_radius, 2.0 * self.max_speed,
                               (0.0, 0.0))
         self._sim = sim
         self._n = n
-        self._parked = np.ones((n, k), dtype=bool)
+        self._parked = np.ones((n, k + w), dtype=bool)
 
     def preferred_velocities(self, obs: np.ndarray) -> np.ndarray:
         """(N, 2) preferred velocities: towards each robot's own goal, capped at the top
         speed, slowing down within ``goal_time * max_speed`` of it."""
         goal = self.robot_layout.get(np.asarray(obs, dtype=np.float64), "goal")
         return _clip_norm(goal / self.goal_time, self.max_speed)
+
+    def wall_constraints(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The walls' half-planes ``v . n >= c`` of each robot (the module docstring).
+
+        Parameters
+        ----------
+        obs : (N, D) robot observations.
+
+        Returns
+        -------
+        (N, W, 2) unit normals ``n`` (from the wall point to the robot), (N, W) offsets
+        ``c <= 0`` (m/s) and (N, W) bool: the slot holds a wall (observed, at a nonzero
+        distance). W is 0 when the policy uses no walls.
+        """
+        o = np.asarray(obs, dtype=np.float64)
+        n = len(o)
+        if self.n_walls == 0:
+            return np.zeros((n, 0, 2)), np.zeros((n, 0)), np.zeros((n, 0), dtype=bool)
+        walls = self.robot_layout.get(o, "walls")  # (N, W, 3): dx, dy, mask
+        rel = walls[..., 0:2]
+        dist = np.hypot(rel[..., 0], rel[..., 1])
+        real = (walls[..., 2] > 0.5) & (dist > _EPS)
+        normal = -rel / np.maximum(dist, _EPS)[..., None]
+        normal[~real] = 0.0
+        offset = -np.maximum(dist - self._rvo_radius, 0.0) / self.time_horizon_obst
+        return normal, np.where(real, offset, 0.0), real
+
+    def _wall_agents(self, velocity: np.ndarray, normal: np.ndarray, offset: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Where the wall agents go (relative to their robot, (N, W, 2)) and their radii
+        (N, W), so that RVO2's ORCA line against each is ``v . n >= c``.
+
+        The agent moves with the robot's velocity ``v``; against a neighbour at
+        ``-D n`` with combined radius ``R`` and zero relative velocity RVO2 projects on the
+        cut-off circle and gives the line ``v' . n >= v . n + (R - D) / (2 tau)`` when
+        ``D > R``, ``v' . n >= v . n + (R - D) / (2 dt)`` otherwise (its collision case)."""
+        r = self._rvo_radius
+        vn = np.einsum("nwk,nk->nw", normal, velocity)
+        free = vn > offset
+        gap = 2.0 * self.time_horizon * (vn - offset)      # D - R, when free
+        overlap = 2.0 * self.dt * (offset - vn)            # R - D, otherwise
+        distance = np.where(free, 2.0 * r + gap, r)
+        radius = np.where(free, r, np.maximum(overlap, 0.0))
+        return -distance[..., None] * normal, radius
+
+    def _load_scenes(self, o: np.ndarray, velocity: np.ndarray, normal: np.ndarray,
+                     offset: np.ndarray, wall_real: np.ndarray) -> None:
+        """Put every robot's scene into the RVO2 simulator: the robot, its observed
+        neighbours and its wall agents (unused rows parked)."""
+        n, k, w = len(o), self.n_neighbors, self.n_walls
+        sim = self._sim
+        pref = self.preferred_velocities(o)
+        neighbors = self.robot_layout.get(o, "neighbors")  # (N, K, 6): dx, dy, dvx, dvy,
+        real = neighbors[..., 5] > 0.5                       # same, mask
+        rel = neighbors[..., 0:2]
+        vel = velocity[:, None, :] + neighbors[..., 2:4]
+        radii = np.full((n, k), self._rvo_radius)
+        if w:
+            wall_rel, wall_radii = self._wall_agents(velocity, normal, offset)
+            real = np.concatenate([real, wall_real], axis=1)
+            rel = np.concatenate([rel, wall_rel], axis=1)
+            vel = np.concatenate([vel, np.broadcast_to(velocity[:, None, :], (n, w, 2))],
+                                 axis=1)
+            radii = np.concatenate([radii, wall_radii], axis=1)
+        positions = (self._origins[:, None, :] + rel).tolist()
+        neighbor_vel = vel.tolist()
+        radius_rows = radii.tolist()
+        origins = self._origins.tolist()
+        vel_rows, pref_rows, real_rows = velocity.tolist(), pref.tolist(), real.tolist()
+        parked = self._parked
+        set_pos, set_vel = sim.set_agent_position, sim.set_agent_velocity
+        set_radius = sim.set_agent_radius
+        rows = k + w
+        for i in range(n):
+            base = i * (rows + 1)
+            set_pos(base, origins[i])
+            set_vel(base, vel_rows[i])
+            sim.set_agent_pref_velocity(base, pref_rows[i])
+            row_real = real_rows[i]
+            for s in range(rows):
+                agent = base + 1 + s
+                if row_real[s]:
+                    set_pos(agent, positions[i][s])
+                    set_vel(agent, neighbor_vel[i][s])
+                    if s >= k:
+                        set_radius(agent, radius_rows[i][s])
+                    parked[i, s] = False
+                elif not parked[i, s]:
+                    set_pos(agent, self._parking[i])
+                    set_vel(agent, (0.0, 0.0))
+                    parked[i, s] = True
 
     def velocities(self, obs: np.ndarray) -> np.ndarray:
         """ORCA's new velocity of each robot.
@@ -232,48 +371,33 @@ class ORCAPolicy:
 
         Returns
         -------
-        (N, 2) float64 collision-avoiding velocities, norm at most ``max_speed``.
+        (N, 2) float64 collision-avoiding velocities, norm at most ``max_speed``, and
+        within every observed wall's half-plane (``wall_constraints``).
         """
         lay = self.robot_layout
         o = np.asarray(obs, dtype=np.float64)
         if o.ndim != 2 or o.shape[1] != lay.size:
             raise ValueError(f"robot observations must have shape (n, {lay.size}), "
                              f"got {o.shape}")
-        n, k = len(o), self.n_neighbors
+        n, k, w = len(o), self.n_neighbors, self.n_walls
         if n == 0:
             return np.zeros((0, 2))
         if self._sim is None or n != self._n:
             self._build(n)
-        sim = self._sim
         velocity = lay.get(o, "velocity")
-        pref = self.preferred_velocities(o)
-        neighbors = lay.get(o, "neighbors")  # (N, K, 6): dx, dy, dvx, dvy, same, mask
-        real = neighbors[..., 5] > 0.5
-        positions = (self._origins[:, None, :] + neighbors[..., 0:2]).tolist()
-        neighbor_vel = (velocity[:, None, :] + neighbors[..., 2:4]).tolist()
-        origins = self._origins.tolist()
-        vel_rows, pref_rows, real_rows = velocity.tolist(), pref.tolist(), real.tolist()
-        parked = self._parked
-        set_pos, set_vel = sim.set_agent_position, sim.set_agent_velocity
-        for i in range(n):
-            base = i * (k + 1)
-            set_pos(base, origins[i])
-            set_vel(base, vel_rows[i])
-            sim.set_agent_pref_velocity(base, pref_rows[i])
-            row_real = real_rows[i]
-            for s in range(k):
-                agent = base + 1 + s
-                if row_real[s]:
-                    set_pos(agent, positions[i][s])
-                    set_vel(agent, neighbor_vel[i][s])
-                    parked[i, s] = False
-                elif not parked[i, s]:
-                    set_pos(agent, self._parking[i])
-                    set_vel(agent, (0.0, 0.0))
-                    parked[i, s] = True
-        sim.do_step()
-        get = sim.get_agent_velocity
-        out = np.array([get(i * (k + 1)).to_tuple() for i in range(n)], dtype=np.float64)
+        normal, offset, wall_real = self.wall_constraints(o)
+        self._load_scenes(o, velocity, normal, offset, wall_real)
+        self._sim.do_step()
+        get = self._sim.get_agent_velocity
+        out = np.array([get(i * (k + w + 1)).to_tuple() for i in range(n)], dtype=np.float64)
+        # RVO2 relaxes every agent line alike when its program is infeasible: the walls
+        # are made hard again (a loop over the W slots, twice round)
+        for _ in range(2 if w else 0):
+            for s in range(w):
+                short = np.maximum(offset[:, s] - np.einsum("nk,nk->n", out, normal[:, s]),
+                                   0.0)
+                out += short[:, None] * normal[:, s]
+        # a cap that shrinks v keeps v . n >= c for c <= 0
         return _clip_norm(out, self.max_speed)
 
     def act_robots(self, obs: np.ndarray) -> np.ndarray:

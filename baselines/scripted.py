@@ -88,7 +88,13 @@ from swarm_envs.control import (
     replace_gains,
 )
 from swarm_envs.controllers import ControlSettings, resolve_settings
-from swarm_envs.observations import ObservationLayout, group_layout, robot_layout
+from swarm_envs.observations import (
+    ObservationLayout,
+    group_layout,
+    robot_layout,
+    wall_point_slots,
+)
+from swarm_envs.obstacles import StaticScene
 from swarm_envs.robots import make_robot_model
 from swarm_envs.scenarios import Scenario, make_scenario
 from swarm_envs.sim import SwarmSim, run_episode
@@ -254,8 +260,9 @@ class _ScriptedPolicy:
         needs ``for_env(env)`` or a scenario.
     hierarchical, group, flat : gain overrides (dataclasses of ``swarm_envs.control`` or
         dicts of their fields), for both faces.
-    n_neighbors, n_nearby_groups : K and M of the observations the policy reads (the env's
-        ``n_neighbors`` and ``n_nearby_groups``).
+    n_neighbors, n_nearby_groups, n_wall_points : K, M and W of the observations the
+        policy reads (the env's ``n_neighbors``, ``n_nearby_groups`` and
+        ``n_wall_points``; the policy reads no wall entries, they only set the size).
     shape_control : the env's ``shape_control`` (group actions then have 5 entries; the
         policy leaves the shape alone: zero rotation and stretch).
     **scenario_kwargs : keyword arguments of the named scenario.
@@ -274,6 +281,7 @@ class _ScriptedPolicy:
         flat: FlatGains | dict | None = None,
         n_neighbors: int = 8,
         n_nearby_groups: int = 3,
+        n_wall_points: int | str = "auto",
         shape_control: bool = False,
         **scenario_kwargs: Any,
     ) -> None:
@@ -293,12 +301,13 @@ class _ScriptedPolicy:
         velocity_input = model.input_kind == "velocity"
         settings = resolve_settings(scenario, self.robot_controller, self.group_controller,
                                     self.overrides, damping=not velocity_input)
+        walls = wall_point_slots(n_wall_points, StaticScene.from_scenario(scenario))
         self._bind(
             scenario, settings,
             robot_action_scale=float(model.max_speed if velocity_input else model.max_accel),
             group_action_scale=float(settings.group.max_accel),
-            robot_layout=robot_layout(n_neighbors, n_nearby_groups),
-            group_layout=group_layout(n_nearby_groups),
+            robot_layout=robot_layout(n_neighbors, n_nearby_groups, walls),
+            group_layout=group_layout(n_nearby_groups, walls),
             group_action_dim=5 if shape_control else 2,
         )
 

@@ -9,7 +9,10 @@ through the 6 m doorway of ``bottleneck``. Methods, on the same seeds:
 - ``local_repulsion`` and ``local_repulsion+walls``: the paper's baseline, likewise (the
   two methods share F_r, so the wall term is given to both);
 - ``hierarchical+walls+group``: also the group level's wall term (``GroupGains.k_obstacle``);
-- ``orca``: ORCA (``baselines/orca.py``) on the env's robots track; it sees no walls.
+- ``orca``: ORCA (``baselines/orca.py``) on the env's robots track, ignoring the walls
+  its observations hold (``walls=False``);
+- ``orca+walls``: the same avoiding the observed wall points (each the half-plane of an
+  RVO2 obstacle line, ``ORCAPolicy``'s default).
 
 Every episode runs to its end (every robot at its goal) or the horizon of 3,000
 iterations. The episodes already in ``--out``'s ``bottleneck.json`` (or in the
@@ -23,6 +26,16 @@ rate.
         --methods hierarchical,hierarchical+walls,local_repulsion,local_repulsion+walls,orca
     python examples/bottleneck_walls.py --workers 2 --out docs/results/bottleneck \
         --methods hierarchical+walls+group --seeds 3
+    python examples/bottleneck_walls.py --workers 1 --out docs/results/bottleneck \
+        --methods orca+walls
+
+With ``--v1`` it runs instead ``orca`` and ``orca+walls`` on the leaderboard suite v1's
+other walled entries (``V1_WALLED``: a 3 m door, a corridor, a + junction; holonomic
+robots, ``slide``) with their frozen arguments, into ``v1_orca.json`` and
+``v1_orca.md``:
+
+    python examples/bottleneck_walls.py --workers 1 --out docs/results/bottleneck \
+        --v1 --seeds 3
 """
 
 from __future__ import annotations
@@ -49,18 +62,21 @@ METHODS: dict[str, dict] = {
                                  "group": {"k_obstacle": 2.0}},
     "local_repulsion": {"policy": "local_repulsion"},
     "local_repulsion+walls": {"policy": "local_repulsion", "flat": WALLS},
-    "orca": {"policy": "orca"},
+    "orca": {"policy": "orca", "orca": {"walls": False}},
+    "orca+walls": {"policy": "orca", "orca": {"walls": True}},
 }
+#: The v1 suite's walled entries ``--v1`` runs (bottleneck-40x2-stall is the main table).
+V1_WALLED = ("bottleneck-40x2-door3", "corridor-40x2", "cross_corridors-4x10")
 KEPT = ("paper_time", "censored", "n_not_passed", "makespan", "makespan_censored",
         "success_rate", "stall_fraction", "collisions", "steps")
 
 
-def _orca(seed: int, kwargs: dict) -> dict:
+def _orca(seed: int, kwargs: dict, params: dict, scenario: str = "bottleneck") -> dict:
     from baselines.orca import ORCAPolicy
     from swarm_envs.env import parallel_env
 
-    env = parallel_env("bottleneck", control="robots", **kwargs)
-    policy = ORCAPolicy.for_env(env)
+    env = parallel_env(scenario, control="robots", **kwargs)
+    policy = ORCAPolicy.for_env(env, **params)
     obs, _ = env.reset(seed=seed)
     infos: dict = {}
     while env.agents:
@@ -74,12 +90,15 @@ def run_one(job: dict) -> dict:
     spec = METHODS[job["method"]]
     start = time.perf_counter()
     if spec["policy"] == "orca":
-        summary = _orca(job["seed"], job["kwargs"])
+        summary = _orca(job["seed"], job["kwargs"], spec["orca"],
+                        job.get("scenario", "bottleneck"))
     else:
         cls = HierarchicalPolicy if spec["policy"] == "hierarchical" else LocalRepulsionPolicy
         policy = cls(**{k: v for k, v in spec.items() if k != "policy"})
         summary = policy.run("bottleneck", seed=job["seed"], until="end", **job["kwargs"])
     record = {"method": job["method"], "seed": job["seed"]}
+    if "config" in job:
+        record["config"] = job["config"]
     record.update({k: summary[k] for k in KEPT})
     record["wall_time"] = round(time.perf_counter() - start, 3)
     return record
@@ -100,15 +119,44 @@ def table(runs: list[dict], methods: list[str]) -> str:
     return "\n".join(lines)
 
 
+def run_v1(seeds: int, workers: int, out: Path) -> None:
+    """``orca`` and ``orca+walls`` on ``V1_WALLED``, seeds ``0 .. seeds - 1``."""
+    from swarm_envs.leaderboard.suites import V1
+
+    configs = {c.id: c for c in V1.configs}
+    methods = ["orca", "orca+walls"]
+    jobs = [{"method": m, "seed": s, "config": cid, "scenario": configs[cid].scenario,
+             "kwargs": configs[cid].env_arguments()}
+            for cid in V1_WALLED for m in methods for s in range(seeds)]
+    with ProcessPoolExecutor(workers) as pool:
+        runs = list(pool.map(run_one, jobs))
+    (out / "v1_orca.json").write_text(json.dumps(
+        {"suite": "v1", "configs": {cid: configs[cid].to_dict() for cid in V1_WALLED},
+         "methods": {m: METHODS[m] for m in methods}, "runs": runs},
+        indent=1, default=float))
+    parts = []
+    for cid in V1_WALLED:
+        sel = [r for r in runs if r["config"] == cid]
+        parts.append(f"{cid}\n\n{table(sel, methods)}")
+    text = "\n\n".join(parts)
+    (out / "v1_orca.md").write_text(text + "\n")
+    print(text)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--methods", default=",".join(METHODS))
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--v1", action="store_true",
+                        help="ORCA with and without walls on the v1 suite's walled entries")
     args = parser.parse_args()
     methods = args.methods.split(",")
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.v1:
+        run_v1(args.seeds, args.workers, args.out)
+        return
     result = args.out / "bottleneck.json"
     log = args.out / "runs.jsonl"  # the episodes of an unfinished run
     runs = json.loads(result.read_text())["runs"] if result.exists() else []

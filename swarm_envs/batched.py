@@ -148,7 +148,8 @@ class BatchedSwarmEnv:
     seed : if given, the first ``reset()`` without a seed uses it.
     auto_reset : reset the worlds that end, within the step that ends them.
     max_cycles : steps before truncation (default: the scenario's).
-    n_neighbors, n_nearby_groups, sensing_radius : the observations (``SwarmEnv``).
+    n_neighbors, n_nearby_groups, sensing_radius, n_wall_points : the observations
+        (``SwarmEnv``).
     reward_weights : dict of term name to weight, updating ``rewards.DEFAULT_WEIGHTS``.
     shape_control : group actions get rotation and stretching of the ellipse (5,).
     robot_controller, group_controller, hierarchical, group, flat : the scripted level
@@ -179,6 +180,7 @@ class BatchedSwarmEnv:
         n_neighbors: int = 8,
         n_nearby_groups: int = 3,
         sensing_radius: float | None = None,
+        n_wall_points: int | str = "auto",
         reward_weights: Mapping[str, float] | None = None,
         shape_control: bool = False,
         robot_controller: str = "hierarchical",
@@ -218,7 +220,8 @@ class BatchedSwarmEnv:
         self.shape_control = bool(shape_control)
         self._max_cycles = int(scenario.max_cycles)
         self.reward_weights = rw.resolve_weights(reward_weights)
-        self.observer = ObservationBuilder(sim, n_neighbors, n_nearby_groups, sensing_radius)
+        self.observer = ObservationBuilder(sim, n_neighbors, n_nearby_groups, sensing_radius,
+                                           n_wall_points=n_wall_points)
         self.robot_layout = self.observer.robot_layout
         self.group_layout = self.observer.group_layout
         self.rewards = rw.Rewards(sim, self.reward_weights, groups="groups" in self.kinds)

@@ -161,8 +161,9 @@ class SwarmEnv(pettingzoo.ParallelEnv):
     for the layouts as tables, and ``env.robot_layout`` / ``env.group_layout`` to read
     fields by name). All vectors are world-frame differences (translation invariant), in
     metres and m/s; values are clipped into the bounds (lengths to twice the arena
-    diagonal, velocities to four times the top speed). With K = ``n_neighbors`` (8) and
-    M = ``n_nearby_groups`` (3):
+    diagonal, velocities to four times the top speed). With K = ``n_neighbors`` (8),
+    M = ``n_nearby_groups`` (3) and W = ``n_wall_points`` (``"auto"``: 0 in a scene
+    without obstacles, 4 in one with them):
 
     ===============  =========  ========================================================
     robot field      shape      content
@@ -178,9 +179,13 @@ class SwarmEnv(pettingzoo.ParallelEnv):
                                 same_group, mask (0 for padding)
     nearby_groups    (M, 9)     other groups, nearest border first: dx, dy, cos, sin, s, t,
                                 vx, vy, mask
+    walls (W > 0)    (W, 3)     the nearest point of each solid (obstacle polygon or arena
+                                wall), the W nearest within ``sensing_radius``, nearest
+                                first: dx, dy (point - itself), mask (0 for padding)
     ===============  =========  ========================================================
 
-    Robot D = 16 + 6 K + 9 M (91). Group D = 11 + 9 M (38):
+    Robot D = 16 + 6 K + 9 M + 3 W (91 without walls, 103 with 4). Group D = 11 + 9 M +
+    4 W (38, or 54):
 
     ===============  =========  ========================================================
     group field      shape      content
@@ -192,6 +197,9 @@ class SwarmEnv(pettingzoo.ParallelEnv):
                                 t, vx, vy, mask
     robots           (3,)       fraction of its robots inside its ellipse, their mean
                                 radial distance to its border (m), fraction at goal
+    walls (W > 0)    (W, 4)     the W solids nearest its border by radial distance phi:
+                                dx, dy (the solid's point of least phi - centre), phi
+                                (m, negative where the solid enters the ellipse), mask
     ===============  =========  ========================================================
 
     Action Space
@@ -259,13 +267,17 @@ class SwarmEnv(pettingzoo.ParallelEnv):
     Arguments
     ---------
     scenario : a name of ``swarm_envs.SCENARIOS`` (headon, crossing, epuck, shared_goal,
-        bottleneck, scale) or a ``Scenario``.
+        bottleneck, scale, corridor, cross_corridors) or a ``Scenario``.
     control : ``"robots"``, ``"groups"`` or ``"both"``.
     max_cycles : steps before truncation (default: the scenario's).
     render_mode : None, ``"rgb_array"`` or ``"human"``.
     n_neighbors, n_nearby_groups : K and M of the observations (8 and 3).
-    sensing_radius : neighbour range (m); default the robot controller's repulsion range
-        ``delta + 2 r``.
+    sensing_radius : neighbour range (m), also the robots' wall range; default the robot
+        controller's repulsion range ``delta + 2 r``.
+    n_wall_points : W, the wall slots of both observations: an integer >= 0, or
+        ``"auto"`` (the default): 0 when the scene has no obstacle besides the arena's
+        walls (headon, crossing, epuck, shared_goal, scale: their spaces stay as
+        without walls), 4 when it has (bottleneck, corridor, cross_corridors).
     reward_weights : dict of term name to weight, updating the defaults.
     shape_control : add group shape actions (needs group agents).
     robot_controller, group_controller : the scripted level that is not controlled
@@ -296,6 +308,7 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         n_neighbors: int = 8,
         n_nearby_groups: int = 3,
         sensing_radius: float | None = None,
+        n_wall_points: int | str = "auto",
         reward_weights: Mapping[str, float] | None = None,
         shape_control: bool = False,
         robot_controller: str = "hierarchical",
@@ -313,7 +326,8 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         core = BatchedSwarmEnv(
             scenario, control, None, max_cycles=max_cycles, n_neighbors=n_neighbors,
             n_nearby_groups=n_nearby_groups, sensing_radius=sensing_radius,
-            reward_weights=reward_weights, shape_control=shape_control,
+            n_wall_points=n_wall_points, reward_weights=reward_weights,
+            shape_control=shape_control,
             robot_controller=robot_controller, group_controller=group_controller,
             hierarchical=hierarchical, group=group, flat=flat, **scenario_kwargs)
         self._core = core

@@ -5,6 +5,8 @@ What a robot of the paper knows: its own motion, its group's abstraction ``a_j``
 place in it, its goals, its K nearest neighbours within a sensing radius and the
 abstractions of the M nearest other groups. What a group (the high-level agent) knows:
 its own abstraction and goal, the M nearest other groups, and summaries of its robots.
+Where the scene has obstacles, both also see the nearest solids (walls and obstacles of
+the scene, ``swarm_envs.obstacles.StaticScene``): W wall entries (``n_wall_points``).
 
 Every function here works on whole arrays: one call returns the observations of all
 robots, (N, D) float32, or of all groups, (G, D) float32, with one ``scipy`` cKDTree query
@@ -31,7 +33,8 @@ Conventions
   clip never binds; it keeps a group an outside policy drove far away inside the space.
 
 Robot observation (K = ``n_neighbors``, default 8; M = ``n_nearby_groups``, default 3;
-the size is 16 + 6 K + 9 M, 91 by default)
+W = ``n_wall_points``, by default 0 in a scene without obstacles and 4 in one with them;
+the size is 16 + 6 K + 9 M + 3 W, 91 or 103 by default)
 
 =================  ========  ==============================================================
 field              shape     content
@@ -50,9 +53,12 @@ nearby_groups      (M, 9)    M other groups whose border is nearest (smallest ra
                              distance ``phi`` of the robot to the border), nearest first:
                              dx, dy (centre - robot), cos, sin (theta), s, t, vx, vy
                              (the group's velocity), mask
+walls (W > 0)      (W, 3)    the nearest point of each solid (an obstacle polygon, or one
+                             arena wall), the W nearest within ``sensing_radius``, nearest
+                             first: dx, dy (point - robot), mask
 =================  ========  ==============================================================
 
-Group observation (size 11 + 9 M, 38 by default)
+Group observation (size 11 + 9 M + 4 W, 38 or 54 by default)
 
 =================  ========  ==============================================================
 field              shape     content
@@ -65,6 +71,10 @@ nearby_groups      (M, 9)    M other groups with the nearest centres, nearest fi
 robots             (3,)      inside (fraction of its robots inside its ellipse),
                              mean_phi (mean signed radial distance of its robots to its
                              border, m, negative inside), at_goal (fraction at their goal)
+walls (W > 0)      (W, 4)    the W solids with the smallest radial distance ``phi`` to its
+                             border (``geometry.segment_radial_distance``, negative where a
+                             solid enters the ellipse), nearest first: dx, dy (the solid's
+                             point of that distance - centre), phi, mask
 =================  ========  ==============================================================
 
 The group summaries use the robots' body centres, as the metrics do (``cohesion``,
@@ -81,22 +91,34 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from swarm_envs import validation
-from swarm_envs.geometry import local_from_columns, squared_pair_distances
+from swarm_envs.geometry import (
+    local_from_columns,
+    point_segment_distance,
+    segment_radial_distance,
+    squared_pair_distances,
+)
 
 if TYPE_CHECKING:
+    from swarm_envs.obstacles import StaticScene
     from swarm_envs.sim import SwarmSim
 
 __all__ = [
+    "AUTO_WALL_POINTS",
     "GROUP_COLUMNS",
+    "GROUP_WALL_COLUMNS",
     "NEIGHBOR_COLUMNS",
     "ROBOT_SUMMARY_COLUMNS",
+    "WALL_COLUMNS",
     "Field",
     "ObservationBuilder",
     "ObservationLayout",
     "group_layout",
     "group_observations",
+    "group_wall_points",
     "robot_layout",
     "robot_observations",
+    "robot_wall_points",
+    "wall_point_slots",
 ]
 
 #: Columns of one neighbour entry of a robot observation.
@@ -105,6 +127,13 @@ NEIGHBOR_COLUMNS: tuple[str, ...] = ("dx", "dy", "dvx", "dvy", "same_group", "ma
 GROUP_COLUMNS: tuple[str, ...] = ("dx", "dy", "cos", "sin", "s", "t", "vx", "vy", "mask")
 #: Columns of a group observation's robot summaries.
 ROBOT_SUMMARY_COLUMNS: tuple[str, ...] = ("inside", "mean_phi", "at_goal")
+#: Columns of one wall entry of a robot observation: the nearest point of a solid.
+WALL_COLUMNS: tuple[str, ...] = ("dx", "dy", "mask")
+#: Columns of one wall entry of a group observation: the point of a solid with the
+#: smallest radial distance to the group's border, and that distance.
+GROUP_WALL_COLUMNS: tuple[str, ...] = ("dx", "dy", "phi", "mask")
+#: The wall slots ``n_wall_points="auto"`` gives a scene with obstacles.
+AUTO_WALL_POINTS = 4
 
 # What each column measures, for the bounds: "length", "speed", "unit" ([-1, 1]) or
 # "fraction" ([0, 1]); "positive_length" for semi-axes ([0, L]).
@@ -112,7 +141,7 @@ _KIND = {
     "dx": "length", "dy": "length", "dvx": "speed", "dvy": "speed", "vx": "speed",
     "vy": "speed", "cos": "unit", "sin": "unit", "s": "positive_length",
     "t": "positive_length", "same_group": "fraction", "mask": "fraction",
-    "inside": "fraction", "mean_phi": "length", "at_goal": "fraction",
+    "inside": "fraction", "mean_phi": "length", "at_goal": "fraction", "phi": "length",
 }
 
 
@@ -233,8 +262,26 @@ class ObservationLayout:
         return low, high
 
 
-def robot_layout(n_neighbors: int = 8, n_nearby_groups: int = 3) -> ObservationLayout:
-    """The layout of a robot observation (see the module docstring's table)."""
+def wall_point_slots(n_wall_points: object, scene: StaticScene) -> int:
+    """The wall slots W of the observations of ``scene``: ``n_wall_points`` itself (an
+    integer >= 0), or for ``"auto"`` 0 when the scene has no obstacle besides the arena's
+    walls and ``AUTO_WALL_POINTS`` when it has. A ValueError naming ``n_wall_points``
+    otherwise."""
+    if isinstance(n_wall_points, str) and n_wall_points == "auto":
+        return AUTO_WALL_POINTS if len(scene.polygons) else 0
+    if isinstance(n_wall_points, (bool, np.bool_)) or not isinstance(
+            n_wall_points, (int, np.integer)) or n_wall_points < 0:
+        raise ValueError(f"n_wall_points must be 'auto' or an integer >= 0, got "
+                         f"{n_wall_points!r}")
+    return int(n_wall_points)
+
+
+def robot_layout(n_neighbors: int = 8, n_nearby_groups: int = 3, n_wall_points: int = 0
+                 ) -> ObservationLayout:
+    """The layout of a robot observation (see the module docstring's table); the
+    ``walls`` field only with ``n_wall_points > 0``."""
+    walls = [("walls", (n_wall_points, 3), WALL_COLUMNS,
+              "nearest points of the nearest solids within the sensing radius")]
     return ObservationLayout([
         ("velocity", (2,), ("vx", "vy"), "velocity of the robot's control point"),
         ("pos_in_group", (2,), ("dx", "dy"), "robot - its group's centre"),
@@ -248,11 +295,14 @@ def robot_layout(n_neighbors: int = 8, n_nearby_groups: int = 3) -> ObservationL
          "nearest robots within the sensing radius, nearest first"),
         ("nearby_groups", (n_nearby_groups, 9), GROUP_COLUMNS,
          "other groups with the nearest borders, nearest first"),
-    ])
+    ] + (walls if n_wall_points > 0 else []))
 
 
-def group_layout(n_nearby_groups: int = 3) -> ObservationLayout:
-    """The layout of a group observation (see the module docstring's table)."""
+def group_layout(n_nearby_groups: int = 3, n_wall_points: int = 0) -> ObservationLayout:
+    """The layout of a group observation (see the module docstring's table); the
+    ``walls`` field only with ``n_wall_points > 0``."""
+    walls = [("walls", (n_wall_points, 4), GROUP_WALL_COLUMNS,
+              "solids with the smallest radial distance to the border, nearest first")]
     return ObservationLayout([
         ("goal", (2,), ("dx", "dy"), "goal - group centre"),
         ("velocity", (2,), ("vx", "vy"), "group velocity"),
@@ -261,7 +311,7 @@ def group_layout(n_nearby_groups: int = 3) -> ObservationLayout:
          "other groups with the nearest centres, nearest first"),
         ("robots", (3,), ROBOT_SUMMARY_COLUMNS,
          "fraction inside the ellipse, mean radial distance, fraction at goal"),
-    ])
+    ] + (walls if n_wall_points > 0 else []))
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -510,6 +560,113 @@ def _neighbor_block_from_pairs(dest: np.ndarray, pairs: np.ndarray, points: np.n
     dest[rows, slot] = e
 
 
+# ------------------------------------------------------------------------------ walls
+
+
+def _nearest_segment_of_solids(dist: np.ndarray, solid_starts: np.ndarray) -> np.ndarray:
+    """(A, P) index of the segment of each solid with the smallest entry of ``dist``
+    (A, S) (the solids' segments are contiguous from ``solid_starts``): a loop over the
+    few solids, each an argmin over all rows at once."""
+    bounds = np.append(solid_starts, dist.shape[1])
+    return np.stack([lo + np.argmin(dist[:, lo:hi], axis=1)
+                     for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist(),
+                                       strict=True)], axis=1)
+
+
+def _per_solid(dist: np.ndarray, solid_starts: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's smallest ``dist`` per solid (A, P) and the segment that has it."""
+    nearest = _nearest_segment_of_solids(dist, solid_starts)
+    return np.take_along_axis(dist, nearest, axis=1), nearest
+
+
+def _ranked_solids(value: np.ndarray, nearest: np.ndarray, w: int
+                   ) -> tuple[np.ndarray, np.ndarray, int]:
+    """The first ``min(w, P)`` solids of each row by ``value`` (A, P), ascending (ties by
+    solid order): their segment indices (A, take) from ``nearest`` and their values."""
+    take = min(w, value.shape[1])
+    order = np.argsort(value, axis=1, kind="stable")[:, :take]
+    return (np.take_along_axis(nearest, order, axis=1),
+            np.take_along_axis(value, order, axis=1), take)
+
+
+def robot_wall_points(points: np.ndarray, scene: StaticScene, n_wall_points: int,
+                      sensing_radius: float = math.inf) -> np.ndarray:
+    """The wall entries of robot observations (docs/design.md section 11).
+
+    For each robot, the nearest point of each solid of ``scene`` (an obstacle polygon,
+    or one arena wall: the nearest point over its edges), the W nearest of those within
+    ``sensing_radius`` (strictly), nearest first.
+
+    Parameters
+    ----------
+    points : (N, 2) the robots' control points.
+    scene : the static scene (``StaticScene``: its ``segments`` and ``solid_starts``).
+    n_wall_points : W, wall slots per robot.
+    sensing_radius : points at this distance or farther are padding (m).
+
+    Returns
+    -------
+    (N, W, 3) float64 rows ``dx, dy, mask`` (``WALL_COLUMNS``): the point minus the
+    robot, and 1; padding rows all zero.
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    n, w = len(points), int(n_wall_points)
+    out = np.zeros((n, w, 3))
+    if n == 0 or w == 0:
+        return out
+    dist, away = point_segment_distance(points, scene.segments)
+    seg, d, take = _ranked_solids(*_per_solid(dist, scene.solid_starts), w)
+    rows = np.arange(n)[:, None]
+    real = d < sensing_radius  # False for NaN
+    out[:, :take, 0:2] = np.where(real[..., None], -away[rows, seg], 0.0)
+    out[:, :take, 2] = real
+    return out
+
+
+def group_wall_points(ellipses: np.ndarray, scene: StaticScene, n_wall_points: int
+                      ) -> np.ndarray:
+    """The wall entries of group observations (docs/design.md section 11).
+
+    For each group and each solid of ``scene``, the radial distance of the solid to the
+    group's border, ``d = min over the solid's edges of geometry.segment_radial_distance``
+    (the paper's ``phi`` against the obstacle: negative when the solid enters the
+    ellipse), and the point ``p*`` where it is reached; the W solids with the smallest
+    ``d``, nearest first. Every solid is seen (no range), as the other groups are.
+
+    Parameters
+    ----------
+    ellipses : (G, 5) group abstractions ``[x, y, theta, s, t]``.
+    scene : the static scene.
+    n_wall_points : W, wall slots per group.
+
+    Returns
+    -------
+    (G, W, 4) float64 rows ``dx, dy, phi, mask`` (``GROUP_WALL_COLUMNS``): ``p*`` minus
+    the centre, ``d``, and 1; padding rows (fewer solids than W, or a non-finite
+    ellipse) all zero.
+    """
+    e = np.asarray(ellipses, dtype=float).reshape(-1, 5)
+    g, w = len(e), int(n_wall_points)
+    out = np.zeros((g, w, 4))
+    if g == 0 or w == 0:
+        return out
+    segs = scene.segments
+    s = len(segs)
+    # every (group, segment) pair in one call: G S pairs, a few dozen per world
+    with np.errstate(invalid="ignore"):
+        d, p = segment_radial_distance(np.repeat(e, s, axis=0), np.tile(segs, (g, 1, 1)))
+    d, p = d.reshape(g, s), p.reshape(g, s, 2)
+    seg, dd, take = _ranked_solids(*_per_solid(d, scene.solid_starts), w)
+    rows = np.arange(g)[:, None]
+    real = np.isfinite(dd)
+    out[:, :take, 0:2] = p[rows, seg] - e[:, None, 0:2]
+    out[:, :take, 2] = dd
+    out[:, :take, 3] = 1.0
+    out[:, :take] = np.where(real[..., None], out[:, :take], 0.0)
+    return out
+
+
 # ------------------------------------------------------------------------ observations
 
 
@@ -530,6 +687,8 @@ def robot_observations(
     high: np.ndarray | None = None,
     tree: cKDTree | None = None,
     groups_per_world: int | None = None,
+    scene: StaticScene | None = None,
+    n_wall_points: int = 0,
 ) -> np.ndarray:
     """Observations of every robot, ``(N, D)`` float32 in ``robot_layout`` order.
 
@@ -551,15 +710,22 @@ def robot_observations(
         ``w m + m - 1``, see ``SwarmSim``) and a robot sees only the groups of its world;
         its neighbours must then come from ``tree`` or be its world's (the points of
         different worlds, in their own frames, overlap). None: one world.
+    scene : the static scene whose solids the wall entries hold (``robot_wall_points``);
+        needed when ``n_wall_points > 0``.
+    n_wall_points : W, wall slots (within ``sensing_radius``, like the neighbours).
 
     Returns
     -------
-    (N, 16 + 6 K + 9 M) float32 array.
+    (N, 16 + 6 K + 9 M + 3 W) float32 array.
     """
+    if n_wall_points and scene is None:
+        raise ValueError(f"n_wall_points={n_wall_points} needs the scene's walls: pass "
+                         "scene=StaticScene")
     return _robot_observations(points, velocities, headings, group_of, ellipses,
                                group_velocities, robot_goals, group_goals, n_neighbors,
                                n_nearby_groups, sensing_radius, low, high, tree,
-                               groups_per_world=groups_per_world)
+                               groups_per_world=groups_per_world, scene=scene,
+                               n_wall_points=n_wall_points)
 
 
 def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np.ndarray,
@@ -569,7 +735,9 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
                         low: np.ndarray | None, high: np.ndarray | None,
                         tree: cKDTree | None, pairs: np.ndarray | None = None,
                         neighbors: np.ndarray | None = None,
-                        groups_per_world: int | None = None) -> np.ndarray:
+                        groups_per_world: int | None = None,
+                        scene: StaticScene | None = None,
+                        n_wall_points: int = 0) -> np.ndarray:
     """``robot_observations``; ``pairs`` (``_neighbor_block_from_pairs``) or
     ``neighbors`` (the (N, K) indices of ``_neighbor_indices``), if given, replace the
     neighbour query."""
@@ -591,7 +759,8 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
     table[:, 9:11] = group_goals
     # one gather of the own group's row (its centre, shape, velocity and goal) per robot
     own = table.take(group_of, axis=0)
-    out = np.empty((n, 16 + 6 * k + 9 * m), dtype=np.float32)
+    walls = 16 + 6 * k + 9 * m  # the first column of the wall entries
+    out = np.empty((n, walls + 3 * n_wall_points), dtype=np.float32)
     out[:, 0:2] = velocities
     np.subtract(points, own[:, 0:2], out=out[:, 2:4])
     out[:, 4:10] = own[:, 2:8]
@@ -617,7 +786,13 @@ def _robot_observations(points: np.ndarray, velocities: np.ndarray, headings: np
 
     # M other groups of its world with the nearest borders (radial distance phi)
     if m > 0:
-        _nearby_groups_into(out[:, 16 + 6 * k:].reshape(n, m, 9), points, group_of, table, g)
+        _nearby_groups_into(out[:, 16 + 6 * k:walls].reshape(n, m, 9), points, group_of,
+                            table, g)
+
+    # the nearest points of the W nearest solids within the sensing radius
+    if n_wall_points > 0:
+        out[:, walls:] = robot_wall_points(points, scene, n_wall_points,
+                                           sensing_radius).reshape(n, -1)
 
     if low is not None and high is not None:
         _clip_into(out, low, high)
@@ -693,6 +868,8 @@ def group_observations(
     low: np.ndarray | None = None,
     high: np.ndarray | None = None,
     groups_per_world: int | None = None,
+    scene: StaticScene | None = None,
+    n_wall_points: int = 0,
 ) -> np.ndarray:
     """Observations of every group, ``(G, D)`` float32 in ``group_layout`` order.
 
@@ -708,15 +885,22 @@ def group_observations(
     low, high : optional float32 bounds to clip into.
     groups_per_world : the groups form worlds of this many groups (see
         ``robot_observations``); a group sees only the groups of its world.
+    scene : the static scene whose solids the wall entries hold (``group_wall_points``);
+        needed when ``n_wall_points > 0``.
+    n_wall_points : W, wall slots.
 
     Returns
     -------
-    (G, 11 + 9 M) float32 array.
+    (G, 11 + 9 M + 4 W) float32 array.
     """
+    if n_wall_points and scene is None:
+        raise ValueError(f"n_wall_points={n_wall_points} needs the scene's walls: pass "
+                         "scene=StaticScene")
     g = len(ellipses)
     per = g if groups_per_world is None else int(groups_per_world)
     m = n_nearby_groups
-    out = np.empty((g, 11 + 9 * m), dtype=np.float32)
+    summary = 8 + 9 * m  # the first column of the robot summaries
+    out = np.empty((g, summary + 3 + 4 * n_wall_points), dtype=np.float32)
     table = _group_table(ellipses, group_velocities)
     centres = ellipses[:, 0:2]
     out[:, 0:2] = group_goals - centres
@@ -746,9 +930,12 @@ def group_observations(
     own = table[:, 0:6].T.take(group_of, axis=1)
     phi = _radial_distance_parts(robot_positions[:, 0], robot_positions[:, 1], own)
     sizes = np.bincount(group_of, minlength=g).astype(float)
-    out[:, -3] = np.bincount(group_of, weights=phi < 0, minlength=g) / sizes
-    out[:, -2] = np.bincount(group_of, weights=phi, minlength=g) / sizes
-    out[:, -1] = np.bincount(group_of, weights=at_goal, minlength=g) / sizes
+    out[:, summary] = np.bincount(group_of, weights=phi < 0, minlength=g) / sizes
+    out[:, summary + 1] = np.bincount(group_of, weights=phi, minlength=g) / sizes
+    out[:, summary + 2] = np.bincount(group_of, weights=at_goal, minlength=g) / sizes
+    if n_wall_points > 0:
+        out[:, summary + 3:] = group_wall_points(ellipses, scene, n_wall_points
+                                                 ).reshape(g, -1)
     if low is not None and high is not None:
         _clip_into(out, low, high)
     return out
@@ -767,16 +954,23 @@ class ObservationBuilder:
         one robot diameter: the paper's N_i, centre to centre).
     length_bound, speed_bound : observation bounds (m, m/s); None gives twice the arena
         diagonal and four times the robots' top speed.
+    n_wall_points : W, wall slots of both observations (``robot_wall_points``,
+        ``group_wall_points``) against the sim's static scene; ``"auto"``: 0 when the
+        scene has no obstacle besides the arena's walls, ``AUTO_WALL_POINTS`` when it
+        has (``wall_point_slots``).
 
     Attributes
     ----------
     robot_layout, group_layout : the layouts.
+    n_wall_points : the resolved W.
+    scene : the sim's static scene.
     robot_low, robot_high, group_low, group_high : float32 ``Box`` bounds.
     """
 
     def __init__(self, sim: SwarmSim, n_neighbors: int = 8, n_nearby_groups: int = 3,
                  sensing_radius: float | None = None, length_bound: float | None = None,
-                 speed_bound: float | None = None) -> None:
+                 speed_bound: float | None = None, n_wall_points: int | str = "auto"
+                 ) -> None:
         for name, value in (("n_neighbors", n_neighbors), ("n_nearby_groups", n_nearby_groups)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
@@ -790,11 +984,14 @@ class ObservationBuilder:
             speed_bound = 4.0 * sim.scenario.max_speed
         self.length_bound = validation.positive("length_bound", length_bound)
         self.speed_bound = validation.positive("speed_bound", speed_bound)
+        self.scene = sim.world.scene
+        self.n_wall_points = wall_point_slots(n_wall_points, self.scene)
         self.n_neighbors = int(n_neighbors)
         self.n_nearby_groups = int(n_nearby_groups)
         self.sensing_radius = sensing_radius
-        self.robot_layout = robot_layout(self.n_neighbors, self.n_nearby_groups)
-        self.group_layout = group_layout(self.n_nearby_groups)
+        self.robot_layout = robot_layout(self.n_neighbors, self.n_nearby_groups,
+                                         self.n_wall_points)
+        self.group_layout = group_layout(self.n_nearby_groups, self.n_wall_points)
         self.robot_low, self.robot_high = self.robot_layout.bounds(self.length_bound,
                                                                    self.speed_bound)
         self.group_low, self.group_high = self.group_layout.bounds(self.length_bound,
@@ -818,7 +1015,7 @@ class ObservationBuilder:
             points, velocities, sim.headings, sim.group_of, sim.ellipses,
             sim.group_velocities, sim.robot_goals, sim.group_goals, self.n_neighbors,
             self.n_nearby_groups, self.sensing_radius, self.robot_low, self.robot_high, None,
-            pairs, neighbors, sim.n_groups)
+            pairs, neighbors, sim.n_groups, self.scene, self.n_wall_points)
 
     def groups(self, sim: SwarmSim, at_goal: np.ndarray | None = None) -> np.ndarray:
         """(B g, D) float32 group observations of the sim's current state (every world);
@@ -828,4 +1025,5 @@ class ObservationBuilder:
         return group_observations(
             sim.ellipses, sim.group_velocities, sim.group_goals, sim.group_of,
             sim.positions, at_goal, n_nearby_groups=self.n_nearby_groups,
-            low=self.group_low, high=self.group_high, groups_per_world=sim.n_groups)
+            low=self.group_low, high=self.group_high, groups_per_world=sim.n_groups,
+            scene=self.scene, n_wall_points=self.n_wall_points)
