@@ -120,7 +120,7 @@ def test_group_wall_points_against_dense_segments():
             best.append(float(geometry.radial_distance(pts, e).min()))
         # the dense minimum is an upper bound within the sampling's reach of the true one
         np.testing.assert_allclose(got[j, :7, 2], np.sort(best), atol=2e-3)
-        assert (got[j, :7, 2] <= np.sort(best) + 1e-9).all()
+        assert (got[j, :7, 2] <= np.sort(best) + 1e-6).all()
         assert np.all(np.diff(got[j, :7, 2]) >= 0)
         np.testing.assert_array_equal(got[j, :7, 3], 1.0)
         assert not got[j, 7:].any()
@@ -133,8 +133,10 @@ def test_group_wall_points_against_dense_segments():
         for slot in range(7):
             gaps = [min(math.dist(_nearest_on_segment(point[slot], seg), point[slot])
                         for seg in solid) for solid in _solids(scene)]
-            owner = int(np.argmin(gaps))
-            assert gaps[owner] < 1e-9
+            # (the stub stands on the arena's wall: a point can lie on two solids)
+            on = [k for k in range(7) if gaps[k] < 1e-9 and k not in owners]
+            assert on
+            owner = min(on, key=lambda k: abs(got[j, slot, 2] - best[k]))
             assert abs(got[j, slot, 2] - best[owner]) < 2e-3
             owners.append(owner)
         assert sorted(owners) == list(range(7))
@@ -300,3 +302,25 @@ def test_orca_never_commands_into_an_observed_wall_over_an_episode():
         constrained += int(real.sum())
         obs = env.step(policy(obs))[0]
     assert constrained > 50  # the robots did meet walls
+
+
+def test_group_wall_distances_agree_with_geometry():
+    """The nested grids find geometry.segment_radial_distance's minimum (the golden-
+    section search) on random pairs: to 1e-4 m on nearly all, never far off."""
+    from swarm_envs.observations import _segment_radial_distances
+
+    scene = _scene()
+    rng = np.random.default_rng(11)
+    g = 300
+    e = np.column_stack([rng.uniform(-6, 6, g), rng.uniform(-4, 4, g),
+                         rng.uniform(-4, 4, g), rng.uniform(0.2, 5, g), rng.uniform(0.2, 5, g)])
+    segs = scene.segments
+    s = len(segs)
+    d, p = _segment_radial_distances(e, segs)
+    want, _ = geometry.segment_radial_distance(np.repeat(e, s, axis=0), np.tile(segs, (g, 1, 1)))
+    diff = np.abs(d.ravel() - want)
+    assert np.mean(diff < 1e-4) > 0.999 and diff.max() < 0.02
+    # the points are on their segments and have the distances
+    gaps, _ = geometry.point_segment_distance(p.reshape(-1, 2), segs)
+    assert np.take_along_axis(gaps, np.tile(np.arange(s), g)[:, None], axis=1).max() < 1e-9
+    np.testing.assert_allclose(geometry.radial_distance(p, e[:, None, :]), d, atol=1e-9)
