@@ -30,9 +30,9 @@ rate.
         --methods orca+walls
 
 With ``--v1`` it runs instead ``orca`` and ``orca+walls`` on the leaderboard suite v1's
-other walled entries (``V1_WALLED``: a 3 m door, a corridor, a + junction; holonomic
-robots, ``slide``) with their frozen arguments, into ``v1_orca.json`` and
-``v1_orca.md``:
+other walled entries (``V1_WALLED``: v0's doorway, a 3 m door, a corridor, a +
+junction; holonomic robots, ``slide``) with their frozen arguments, into
+``v1_orca.json`` and ``v1_orca.md``:
 
     python examples/bottleneck_walls.py --workers 1 --out docs/results/bottleneck \
         --v1 --seeds 3
@@ -66,7 +66,8 @@ METHODS: dict[str, dict] = {
     "orca+walls": {"policy": "orca", "orca": {"walls": True}},
 }
 #: The v1 suite's walled entries ``--v1`` runs (bottleneck-40x2-stall is the main table).
-V1_WALLED = ("bottleneck-40x2-door3", "corridor-40x2", "cross_corridors-4x10")
+V1_WALLED = ("bottleneck-40x2", "bottleneck-40x2-door3", "corridor-40x2",
+             "cross_corridors-4x10")
 KEPT = ("paper_time", "censored", "n_not_passed", "makespan", "makespan_censored",
         "success_rate", "stall_fraction", "collisions", "steps")
 
