@@ -52,8 +52,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reproduce_paper import cell  # noqa: E402
 
+#: the walls' F_r is off in the scenario and given per method (``WALLS``)
 SCENARIO = {"n_robots": 40, "n_groups": 2, "robot_model": "unicycle", "contact": "stall",
-            "max_cycles": 3000}
+            "max_cycles": 3000, "wall_repulsion": False}
 WALLS = {"repulsion": {"walls": True}}
 METHODS: dict[str, dict] = {
     "hierarchical": {"policy": "hierarchical"},

@@ -553,14 +553,15 @@ def bottleneck(*, n_robots: int = 40, n_groups: int = 2, robot_radius: float = 0
                robot_model: str = "holonomic", contact: str = "slide",
                max_cycles: int = 2000, dt: float = 0.05, distance: float = 24.0,
                door_width: float = 6.0, wall_thickness: float = 0.5,
-               max_speed: float | None = None, wall_repulsion: bool = False) -> Scenario:
+               max_speed: float | None = None, wall_repulsion: bool = True) -> Scenario:
     """Two groups swap sides through a doorway in a wall across the arena (the paper's
     future work: obstacles). The checkpoint line lies beyond the door.
 
     Extras: ``distance`` between the start centres, ``door_width`` (m; the 6 m default
     is already narrower than a group of 20), ``wall_thickness`` (m), ``max_speed``,
-    ``wall_repulsion`` (both methods' F_r from the walls too, ``RepulsionGains.walls``;
-    off by default, the paper's method as published, docs/design.md section 5.7).
+    ``wall_repulsion`` (both methods' F_r from the walls too, ``RepulsionGains.walls``,
+    as in ``corridor`` and ``cross_corridors``; ``False`` is the paper's method as
+    published, blind to walls, docs/design.md section 5.7).
     """
     common = common_parameters(n_robots=n_robots, n_groups=n_groups, robot_radius=robot_radius,
                                robot_model=robot_model, contact=contact,

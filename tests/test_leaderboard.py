@@ -61,7 +61,7 @@ def reference(tmp_path_factory):
 
 def test_frozen_suite_hashes_are_stable():
     assert lb.SUITES["quick"].hash == "9f6d7c387019"
-    assert lb.SUITES["v0"].hash == "d5c4ea25ccb4"
+    assert lb.SUITES["v0"].hash == "275874fa0951"
     assert {c.id: c.hash for c in lb.SUITES["quick"].configs} == {
         "headon-20-slide": "9f64d3a57fcb",
         "headon-20-stall": "3b5f55fe2088",
@@ -80,7 +80,7 @@ def test_frozen_suite_hashes_are_stable():
         "crossing-8x5-stall": "d05be90560d2",
         "epuck-12x2": "65ddd992449c",
         "shared_goal-30x3": "dd57837ee035",
-        "bottleneck-40x2": "e1bfc46af7f3",
+        "bottleneck-40x2": "29315f6de439",
         "scale-1000x8": "a435b1cbfd7e",
     }
     # the head-on configs pin the distance the suites were frozen with (24 m), which the

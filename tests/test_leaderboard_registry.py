@@ -159,6 +159,9 @@ def test_the_envinfo_holds_configuration_and_spaces_only():
     assert info.action_space("group_0").shape == (5,)
     assert info.sim.scenario == env.sim.scenario and info.sim.dt == env.sim.dt
     assert info.observer.sensing_radius == env.observer.sensing_radius
+    assert info.observer.n_wall_points == env.observer.n_wall_points == 0
+    walled = parallel_env("bottleneck", control="both", n_robots=6)
+    assert lb.EnvInfo.from_env(walled).observer.n_wall_points == walled.observer.n_wall_points > 0
     for state in ("world", "positions", "step", "reset", "robot_goals"):
         assert not hasattr(info.sim, state)
     assert not hasattr(info, "step") and not hasattr(info, "reset")

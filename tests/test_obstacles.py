@@ -199,7 +199,7 @@ def test_the_sim_passes_its_scene_to_both_levels() -> None:
     sim = SwarmSim("bottleneck", n_robots=6, hierarchical=walls, flat=walls,
                    group={"k_obstacle": 2.0})
     sim.reset(0)
-    plain = SwarmSim("bottleneck", n_robots=6)
+    plain = SwarmSim("bottleneck", n_robots=6, wall_repulsion=False)
     plain.reset(0)
     assert len(sim.world.scene.segments) == 12
     points, _ = sim.control_points()
@@ -217,14 +217,14 @@ def test_the_sim_passes_its_scene_to_both_levels() -> None:
 def test_the_walls_share_of_f_r_takes_a_stalled_group_through_a_door_narrower_than_it():
     """10 unicycles under stall, a 2 m door (seed 0): without the wall terms 7 robots
     are still short of their checkpoints at 1,500 iterations, pinned at the wall; with
-    them every robot reaches its goal."""
+    them (the scene's default) every robot reaches its goal."""
     from baselines.scripted import HierarchicalPolicy
 
     kwargs = dict(n_robots=10, door_width=2.0, contact="stall", robot_model="unicycle",
                   max_cycles=1500)
-    plain = HierarchicalPolicy().run("bottleneck", seed=0, until="end", **kwargs)
-    walls = HierarchicalPolicy().run("bottleneck", seed=0, until="end", wall_repulsion=True,
+    plain = HierarchicalPolicy().run("bottleneck", seed=0, until="end", wall_repulsion=False,
                                      **kwargs)
+    walls = HierarchicalPolicy().run("bottleneck", seed=0, until="end", **kwargs)
     assert plain["censored"] and plain["n_not_passed"] == 7
     assert not walls["censored"] and walls["success_rate"] == 1.0
     assert walls["makespan"] < kwargs["max_cycles"]

@@ -286,12 +286,12 @@ def test_cross_corridors_is_a_plus_of_corridors_with_groups_at_the_arm_ends():
     assert np.all(3.0 * sc.spreads.max(axis=1) + sc.robot_radius <= 4.0)
 
 
-def test_walled_scenarios_give_both_methods_the_wall_repulsion_bottleneck_only_on_request():
-    """corridor and cross_corridors turn the walls' F_r on for both methods; bottleneck
-    keeps it off by default (its published results) and on with ``wall_repulsion``."""
+def test_walled_scenarios_give_both_methods_the_wall_repulsion_unless_turned_off():
+    """The scenes with walls turn the walls' F_r on for both methods by default;
+    ``wall_repulsion=False`` is the paper's method, blind to walls."""
     for name, kwargs, want in (("corridor", {}, True), ("cross_corridors", {}, True),
-                               ("bottleneck", {}, False),
-                               ("bottleneck", {"wall_repulsion": True}, True),
+                               ("bottleneck", {}, True),
+                               ("bottleneck", {"wall_repulsion": False}, False),
                                ("corridor", {"wall_repulsion": False}, False),
                                ("headon", {}, False)):
         sc = make_scenario(name, **kwargs)

@@ -146,6 +146,8 @@ class ObserverConfig:
     sensing_radius: float
     n_neighbors: int
     n_nearby_groups: int
+    #: the wall slots of both observations (0 in scenes without obstacles)
+    n_wall_points: int = 0
 
 
 @dataclass(frozen=True)
@@ -199,7 +201,8 @@ class EnvInfo:
                           bool(sim.damping), float(sim.radius), float(sim.dt),
                           int(sim.n_robots), int(sim.n_groups), sim.settings),
             observer=ObserverConfig(float(observer.sensing_radius), int(observer.n_neighbors),
-                                    int(observer.n_nearby_groups)),
+                                    int(observer.n_nearby_groups),
+                                    int(observer.n_wall_points)),
             spaces={k: (env.observation_space(a), env.action_space(a))
                     for k, a in first.items()},
         )

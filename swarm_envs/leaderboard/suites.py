@@ -129,6 +129,11 @@ def _cfg(id: str, scenario: str, **kwargs: Any) -> ScenarioConfig:
     return ScenarioConfig(id, scenario, kwargs)
 
 
+def _walled(id: str, scenario: str, **kwargs: Any) -> ScenarioConfig:
+    """An entry of a scene with walls: its observations hold the 4 nearest walls."""
+    return ScenarioConfig(id, scenario, kwargs, {"n_wall_points": 4})
+
+
 def _headon(n: int, contact: str, max_cycles: int) -> ScenarioConfig:
     # the distance the suites were frozen with (headon's default grows with large groups)
     return _cfg(f"headon-{n}-{contact}", "headon", n_robots=n, n_groups=2,
@@ -174,8 +179,13 @@ V0 = Suite(
              contact="slide", max_cycles=1200),
         _cfg("shared_goal-30x3", "shared_goal", n_robots=30, n_groups=3,
              robot_model="holonomic", contact="slide", max_cycles=1200),
-        _cfg("bottleneck-40x2", "bottleneck", n_robots=40, n_groups=2,
-             robot_model="holonomic", contact="slide", max_cycles=2000),
+        # as its records were measured: blind to walls in the robots' F_r and in the
+        # observations, which the scene's defaults now both include
+        ScenarioConfig("bottleneck-40x2", "bottleneck",
+                       dict(n_robots=40, n_groups=2, robot_model="holonomic",
+                            contact="slide", max_cycles=2000, distance=24.0, door_width=6.0,
+                            wall_thickness=0.5, wall_repulsion=False),
+                       {"n_wall_points": 0}),
         _cfg("scale-1000x8", "scale", n_robots=1000, n_groups=8, robot_model="holonomic",
              contact="slide", max_cycles=3000),
     ),
@@ -184,25 +194,26 @@ V0 = Suite(
 
 #: v0's entries and the scenes with walls: the doorway of ``bottleneck`` in the paper's
 #: setup (unicycles, stall) and with a door half as wide, a long corridor, a + junction.
-#: Every obstacle entry names its geometry and turns the robots' wall repulsion on
-#: (``wall_repulsion``), for every method alike.
+#: Every obstacle entry names its geometry, turns the robots' wall repulsion on
+#: (``wall_repulsion``), for every method alike, and gives the observations the 4 nearest
+#: walls (``n_wall_points``).
 V1 = Suite(
     name="v1",
     version=1,
     description="v0 and scenes with walls: doorways, a corridor, a junction",
     configs=V0.configs + (
-        _cfg("bottleneck-40x2-stall", "bottleneck", n_robots=40, n_groups=2,
-             robot_model="unicycle", contact="stall", max_cycles=3000, distance=24.0,
-             door_width=6.0, wall_thickness=0.5, wall_repulsion=True),
-        _cfg("bottleneck-40x2-door3", "bottleneck", n_robots=40, n_groups=2,
-             robot_model="holonomic", contact="slide", max_cycles=3000, distance=24.0,
-             door_width=3.0, wall_thickness=0.5, wall_repulsion=True),
-        _cfg("corridor-40x2", "corridor", n_robots=40, n_groups=2, robot_model="holonomic",
-             contact="slide", max_cycles=3000, corridor_width=5.0, corridor_length=12.0,
-             wall_repulsion=True),
-        _cfg("cross_corridors-4x10", "cross_corridors", n_robots=40, n_groups=4,
-             robot_model="holonomic", contact="slide", max_cycles=3000, corridor_width=7.0,
-             arm_length=12.0, wall_repulsion=True),
+        _walled("bottleneck-40x2-stall", "bottleneck", n_robots=40, n_groups=2,
+                robot_model="unicycle", contact="stall", max_cycles=3000, distance=24.0,
+                door_width=6.0, wall_thickness=0.5, wall_repulsion=True),
+        _walled("bottleneck-40x2-door3", "bottleneck", n_robots=40, n_groups=2,
+                robot_model="holonomic", contact="slide", max_cycles=3000, distance=24.0,
+                door_width=3.0, wall_thickness=0.5, wall_repulsion=True),
+        _walled("corridor-40x2", "corridor", n_robots=40, n_groups=2,
+                robot_model="holonomic", contact="slide", max_cycles=3000, corridor_width=5.0,
+                corridor_length=12.0, wall_repulsion=True),
+        _walled("cross_corridors-4x10", "cross_corridors", n_robots=40, n_groups=4,
+                robot_model="holonomic", contact="slide", max_cycles=3000, corridor_width=7.0,
+                arm_length=12.0, wall_repulsion=True),
     ),
     dev_seeds=tuple(range(10)),
 )
