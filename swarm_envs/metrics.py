@@ -15,8 +15,9 @@ multiplying with ``dt``; rates (``throughput``, ``collisions_per_robot_minute``)
 already in seconds or minutes of simulated time.
 
 Geometry that is expensive or belongs elsewhere (ellipse intersection areas, surface
-clearance, who is inside which ellipse) is computed by the caller and passed in, so this
-module depends on numpy alone.
+clearance, who is inside which ellipse) is computed by the caller and passed in; the one
+test made here, a slow robot's distance to the static scene's segments (``pinned``), uses
+``geometry.point_segment_distance``.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs import validation
+from swarm_envs.geometry.segment_distance import point_segment_distance
 
 __all__ = [
     "STEP_KEYS",
@@ -54,6 +56,7 @@ STEP_KEYS: tuple[str, ...] = (
     "mean_accel",
     "arrivals",
     "out_of_group_fraction",
+    "pinned_fraction",
 )
 
 #: Keys of the dict returned by :meth:`MetricsTracker.summary`.
@@ -85,6 +88,8 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "smoothness",
     "out_of_group_fraction",
     "out_of_group_longest",
+    "pinned_fraction",
+    "pinned_longest",
 )
 
 # A unit direction is checked with this tolerance: callers normalise in float64, so any
@@ -245,6 +250,18 @@ class MetricsTracker:
     contact_tolerance : float, optional
         Surface gap (m) below which a contact pair counts as touching for
         ``contacts_begun``; default ``0.01 radius``, the world's.
+    segments : array_like, shape (S, 2, 2), optional
+        The static scene's segments (arena walls and obstacle edges,
+        ``StaticScene.segments``), for ``pinned``; without them no robot is ever pinned.
+    pin_gap : float, optional
+        Surface gap (m) to a segment within which a robot can be pinned against it;
+        default ``radius + max_speed * dt``: the band in which ``control.wall_command``
+        takes the push out of a command, and one step at top speed beyond it.
+    pin_smoothing : float, default 0.5
+        Time constant (s) of the exponential averages of the velocity and of the velocity
+        asked for that ``pinned`` tests: a robot that jitters against a wall without
+        getting anywhere, pushed in and bounced off in turn, is held and pushing, one
+        that slides along it is not held.
     n_worlds : int or None
         None (default): one world; :meth:`update` returns floats and :meth:`summary` one
         dict. An integer B >= 1: B worlds of ``n`` robots each (robot ``w n + i`` is
@@ -260,7 +277,11 @@ class MetricsTracker:
     Notes
     -----
     Contacts are counted between robots only (robot-wall and robot-obstacle contacts
-    are not collisions between robots). A pair counts as a *begun* contact at an update
+    are not collisions between robots). A robot is *pinned* at an update (docs/design.md
+    section 10.2) when its mean velocity (over ``pin_smoothing``) is below the slow
+    speed and it is not at its goal, its body is within ``pin_gap`` of a segment, and
+    the mean of the velocities its robot level asked for has a component of more than
+    the slow speed into that segment. A pair counts as a *begun* contact at an update
     where it is in contact and was not at the previous update, mirroring pymunk's
     ``begin`` callback; a pair already touching at the first update therefore counts
     once, since nothing is in contact before the episode starts. Every reduction is per
@@ -277,6 +298,9 @@ class MetricsTracker:
         slow_fraction: float = 0.1,
         n_worlds: int | None = None,
         contact_tolerance: float | None = None,
+        segments: ArrayLike | None = None,
+        pin_gap: float | None = None,
+        pin_smoothing: float = 0.5,
     ) -> None:
         n_groups = validation.integer("n_groups", n_groups, low=1)
         groups = np.asarray(group_of)
@@ -307,6 +331,16 @@ class MetricsTracker:
         self.contact_tolerance: float = (0.01 * self.radius if contact_tolerance is None
                                          else validation.positive("contact_tolerance",
                                                                   contact_tolerance))
+        #: (S, 2, 2) segments a robot can be pinned against (none: never pinned).
+        self.segments: NDArray[np.float64] = (
+            np.empty((0, 2, 2)) if segments is None
+            else validation.real_array("segments", segments, (None, 2, 2), row="segment"))
+        #: Surface gap (m) within which a robot can be pinned against a segment.
+        self.pin_gap: float = (self.radius + self.max_speed * self.dt if pin_gap is None
+                               else validation.positive("pin_gap", pin_gap))
+        #: Time constant (s) of the mean velocity ``pinned`` tests.
+        self.pin_smoothing: float = validation.positive("pin_smoothing", pin_smoothing)
+        self._pin_rate = min(1.0, self.dt / self.pin_smoothing)
         b, n, g = self.n_worlds, self.n_robots, self.n_groups
         #: (n,) group of each robot of one world.
         self.group_of: NDArray[np.int64] = groups.astype(np.int64)
@@ -349,6 +383,14 @@ class MetricsTracker:
         # longest such stretch of each world's episode
         self._outside_run = np.zeros(rows, dtype=np.int64)
         self._outside_longest = np.zeros(b, dtype=np.int64)
+        # the same for being pinned against a wall, and the pinned robot-steps
+        self._pinned_run = np.zeros(rows, dtype=np.int64)
+        self._pinned_longest = np.zeros(b, dtype=np.int64)
+        self._pinned_count = np.zeros(b, dtype=np.int64)
+        # exponential averages over pin_smoothing of the velocities and of the velocities
+        # asked for, for ``pinned``
+        self._mean_vel: NDArray[np.float64] = np.zeros((rows, 2))
+        self._mean_cmd: NDArray[np.float64] = np.zeros((rows, 2))
         self.events: RobotEvents | None = None
 
     # ------------------------------------------------------------------ episode state
@@ -380,16 +422,19 @@ class MetricsTracker:
             self._init_state()
             if vel is not None:
                 self._prev_vel = vel
+                self._mean_vel = vel.copy()
             return
         rows = np.repeat(mask, self.n_robots)
         self._prev_vel[rows] = 0.0 if vel is None else vel
+        self._mean_vel[rows] = 0.0 if vel is None else vel
+        self._mean_cmd[rows] = 0.0
         for name in ("_pass_iter", "_arrive_iter", "_passed_ever", "_arrived_ever",
-                     "_last_at_goal", "_outside_run"):
+                     "_last_at_goal", "_outside_run", "_pinned_run"):
             getattr(self, name)[rows] = 0
         for name in ("_steps", "_n_passed", "_n_arrived", "_paper_time", "_makespan",
                      "_collisions", "_intergroup", "_touches", "_cohesion_sum",
                      "_overlap_integral", "_stall_count", "_blocked_count", "_accel_sum",
-                     "_outside_longest"):
+                     "_outside_longest", "_pinned_longest", "_pinned_count"):
             getattr(self, name)[mask] = 0
         self._min_clearance[mask] = math.inf
         keys = self._prev_keys
@@ -486,6 +531,7 @@ class MetricsTracker:
         overlap_area: ArrayLike,
         clearance: ArrayLike,
         positions: ArrayLike | None = None,
+        commanded: ArrayLike | None = None,
         check: bool = True,
     ) -> dict[str, float] | dict[str, NDArray[np.float64]]:
         """Record one simulation step of every world and return its metrics.
@@ -522,6 +568,12 @@ class MetricsTracker:
             gap is below ``contact_tolerance`` are the touching ones that
             ``contacts_begun`` counts (under ``stall`` the world's pairs also hold
             blocked moves); without them every contact pair counts as touching.
+        commanded : array_like, shape (B n, 2), optional
+            The velocity (m/s) each robot's robot level asked for this step, before the
+            walls' share of F_r (the robot model's velocity command from it): with
+            ``positions`` and the tracker's ``segments``, its mean over
+            ``pin_smoothing`` says whether a held robot is pushed into a wall
+            (``pinned_fraction``). Without it no robot is pinned.
         check : bool
             Validate the arguments (default). ``False`` is for callers that build them
             themselves (the simulation): boolean and float64 arrays of the shapes above,
@@ -551,6 +603,9 @@ class MetricsTracker:
             - ``arrivals``: robots at their goal for the first time this episode.
             - ``out_of_group_fraction``: fraction of robots outside their own ellipse
               (``1 - cohesion``).
+            - ``pinned_fraction``: fraction of robots pinned against a wall (held in
+              place, not at the goal, within ``pin_gap`` of a segment and asking to move
+              into it faster than the slow speed; see :meth:`pinned`).
 
             The per-robot findings are kept as :attr:`events` (:class:`RobotEvents`).
 
@@ -563,6 +618,8 @@ class MetricsTracker:
             rows = self._rows
             if positions is not None:
                 positions = _float_array("positions", positions, (rows, 2))
+            if commanded is not None:
+                commanded = _float_array("commanded", commanded, (rows, 2))
             velocities = _float_array("velocities", velocities, (rows, 2))
             passed = validation.bool_array("passed", passed, (rows,))
             at_goal = validation.bool_array("at_goal", at_goal, (rows,))
@@ -576,13 +633,14 @@ class MetricsTracker:
         else:
             keys = _sorted_pair_keys(np.asarray(contact_pairs), self._rows)
         return self._record(velocities, passed, at_goal, inside_own, keys, stalled,
-                            overlap_area, clearance, positions)
+                            overlap_area, clearance, positions, commanded)
 
     def _record(self, vel: NDArray[np.float64], passed_now: NDArray[np.bool_],
                 goal_now: NDArray[np.bool_], inside: NDArray[np.bool_],
                 keys: NDArray[np.int64], blocked: NDArray[np.bool_],
                 area: NDArray[np.float64], gap: NDArray[np.float64],
-                positions: NDArray[np.float64] | None = None
+                positions: NDArray[np.float64] | None = None,
+                commanded: NDArray[np.float64] | None = None,
                 ) -> dict[str, float] | dict[str, NDArray[np.float64]]:
         b, n, rows = self.n_worlds, self.n_robots, self._rows
         # np.linalg.norm(., axis=1) as x * x + y * y (the same sums), squares taken on
@@ -674,11 +732,8 @@ class MetricsTracker:
 
         cohesion = n_inside / n
         self._cohesion_sum += cohesion
-        run = self._outside_run
-        run += 1
-        run *= ~inside
-        np.maximum(self._outside_longest, run.max(keepdims=True) if b == 1
-                   else run.reshape(b, n).max(axis=1), out=self._outside_longest)
+        self._extend_runs(self._outside_run, ~inside, self._outside_longest)
+        n_pinned = self._record_pinned(vel, goal_now, positions, commanded)
         self._overlap_integral += area * self.dt
         np.minimum(self._min_clearance, gap, out=self._min_clearance)
 
@@ -696,10 +751,71 @@ class MetricsTracker:
             "mean_accel": accel,
             "arrivals": n_arrivals.astype(float),
             "out_of_group_fraction": (n - n_inside) / n,
+            "pinned_fraction": n_pinned / n,
         }
         if self.batched:
             return values
         return {key: float(v[0]) for key, v in values.items()}
+
+    def _record_pinned(self, vel: NDArray[np.float64], goal_now: NDArray[np.bool_],
+                       positions: NDArray[np.float64] | None,
+                       commanded: NDArray[np.float64] | None) -> NDArray[np.int64]:
+        """Advance the averages of ``pinned``, count the pinned robot-steps and runs;
+        returns the (B,) robots pinned now."""
+        mean = self._mean_vel
+        mean += (vel - mean) * self._pin_rate
+        held = np.hypot(mean[:, 0], mean[:, 1]) < self._slow_speed
+        held &= ~goal_now
+        if commanded is not None:
+            asked = self._mean_cmd
+            asked += (commanded - asked) * self._pin_rate
+            commanded = asked
+        pinned = self.pinned(held, positions, commanded)
+        n_pinned = (np.count_nonzero(pinned, keepdims=True) if self.n_worlds == 1
+                    else np.count_nonzero(pinned.reshape(self.n_worlds, self.n_robots),
+                                          axis=1))
+        self._pinned_count += n_pinned
+        self._extend_runs(self._pinned_run, pinned, self._pinned_longest)
+        return n_pinned
+
+    def _extend_runs(self, run: NDArray[np.int64], flag: NDArray[np.bool_],
+                     longest: NDArray[np.int64]) -> None:
+        """Count, in place, one more step of each robot's run of ``flag`` (a robot without
+        the flag starts again at 0) and raise each world's ``longest`` run."""
+        run += 1
+        run *= flag
+        np.maximum(longest, run.max(keepdims=True) if self.n_worlds == 1
+                   else run.reshape(self.n_worlds, self.n_robots).max(axis=1), out=longest)
+
+    def pinned(self, held: NDArray[np.bool_], positions: NDArray[np.float64] | None,
+               commanded: NDArray[np.float64] | None) -> NDArray[np.bool_]:
+        """(B n,) which robots are pinned against a wall (docs/design.md section 10.2).
+
+        A robot is pinned when it is ``held`` (what :meth:`update` passes: its mean
+        velocity over :attr:`pin_smoothing` below the slow speed, and not at its goal;
+        ``commanded`` is then the mean of the velocities asked for),
+        the gap between its body and some segment ``k`` of :attr:`segments` is below
+        :attr:`pin_gap`, ``|c_i - p_ik| - r < pin_gap`` (``p_ik`` the segment's nearest
+        point to the body centre ``c_i``), and its ``commanded`` velocity points into that
+        segment faster than the slow speed,
+        ``-commanded_i . (c_i - p_ik) / |c_i - p_ik| > slow_speed``: it asks to move into
+        the wall and the wall (or the walls' share of F_r) holds it. Only the held robots
+        are tested, against every segment at once.
+        """
+        out = np.zeros(self._rows, dtype=bool)
+        if positions is None or commanded is None or not len(self.segments):
+            return out
+        rows = np.flatnonzero(held)
+        if not rows.size:
+            return out
+        dist, away = point_segment_distance(positions[rows], self.segments)
+        cmd = commanded[rows]
+        # the speed into segment k: -cmd . away / dist, compared without dividing
+        into = -(cmd[:, None, 0] * away[..., 0] + cmd[:, None, 1] * away[..., 1])
+        near = dist < self.radius + self.pin_gap
+        near &= into > self._slow_speed * dist
+        out[rows] = near.any(axis=1)
+        return out
 
     def _touching(self, keys: NDArray[np.int64], positions: NDArray[np.float64] | None
                   ) -> NDArray[np.int64]:
@@ -776,6 +892,10 @@ class MetricsTracker:
               ``out_of_group_fraction`` (``1 - cohesion``).
             - ``out_of_group_longest`` (int): the most consecutive updates any robot
               spent outside its own ellipse (0 if none ever was).
+            - ``pinned_fraction`` (float): pinned robot-steps (:meth:`pinned`) over
+              ``N * steps``.
+            - ``pinned_longest`` (int): the most consecutive updates any robot spent
+              pinned (0 if none ever was).
         """
         if world is not None:
             if isinstance(world, (bool, np.bool_)) or not isinstance(world, (int, np.integer)) \
@@ -853,4 +973,6 @@ class MetricsTracker:
             "out_of_group_fraction": (1.0 - float(self._cohesion_sum[w]) / steps) if steps
             else nan,
             "out_of_group_longest": int(self._outside_longest[w]),
+            "pinned_fraction": int(self._pinned_count[w]) / robot_steps if steps else nan,
+            "pinned_longest": int(self._pinned_longest[w]),
         }

@@ -338,7 +338,8 @@ class SwarmSim:
         self.world = World(scenario.robot_radius, scenario.arena, scenario.obstacles,
                            contact=scenario.contact, dt=scenario.dt, n_worlds=b)
         self.tracker = MetricsTracker(scenario.group_of, g, scenario.dt, scenario.max_speed,
-                                      scenario.robot_radius, n_worlds=b)
+                                      scenario.robot_radius, n_worlds=b,
+                                      segments=self.world.scene.segments)
         self._steps = np.zeros(b, dtype=np.int64)
         self._pairs_cache: tuple | None = None
         self._state = 0  # counts the states the sim has been in: the caches' key
@@ -509,6 +510,7 @@ class SwarmSim:
             "mean_accel": zeros,
             "arrivals": zeros,
             "out_of_group_fraction": (n - count(own)) / n,
+            "pinned_fraction": zeros,
         }
         if self.batched:
             return values
@@ -575,10 +577,12 @@ class SwarmSim:
         pairs: np.ndarray | None = None,
         controller: str | None = None,
         gains: control.HierarchicalGains | control.FlatGains | None = None,
+        walls: bool = True,
     ) -> np.ndarray:
         """(B n, 2) robot commands of a scripted robot level (``ROBOT_CONTROLLERS``: eq.
         (4), the flat one, ...); by default the sim's own ``robot_controller`` and
-        gains."""
+        gains. ``walls=False`` leaves out the walls' share of F_r where the gains ask
+        for it (``_wall_share`` adds it)."""
         name = validation.choice("controller", controller or self.robot_controller,
                                  tuple(ROBOT_CONTROLLERS))
         if gains is None:
@@ -590,10 +594,16 @@ class SwarmSim:
                                    self.robot_goals, self.group_of, self.ellipses,
                                    self.group_velocities, self.n_groups)
         u = ROBOT_CONTROLLERS[name].command(scene, gains)
-        if gains.repulsion.walls:
-            # the walls' share of F_r (docs/design.md section 5.7)
-            u = control.wall_command(points, u, self.world.scene, self.radius, gains.repulsion)
-        return u
+        return self._wall_share(u, gains) if walls else u
+
+    def _wall_share(self, u: np.ndarray, gains: control.HierarchicalGains | control.FlatGains
+                    ) -> np.ndarray:
+        """``u`` with the walls' share of F_r (docs/design.md section 5.7) where ``gains``
+        ask for it, else ``u`` itself."""
+        if not gains.repulsion.walls:
+            return u
+        return control.wall_command(self.control_points()[0], u, self.world.scene,
+                                    self.radius, gains.repulsion)
 
     def step(self, robot_actions: np.ndarray | None = None,
              group_actions: np.ndarray | None = None,
@@ -628,8 +638,14 @@ class SwarmSim:
         # both levels act on the same observed state, as an external policy does
         pairs = self.neighbor_pairs()
         u_groups = self.scripted_group_actions() if group_actions is None else group_actions
-        u_robots = (self.scripted_robot_actions(pairs) if robot_actions is None
-                    else robot_actions)
+        if robot_actions is None:
+            # what the robot level asks for before the walls' share: the metrics' test
+            # of a robot pinned against a wall (docs/design.md section 10.2)
+            u_asked = self.scripted_robot_actions(pairs, walls=False)
+            u_robots = self._wall_share(u_asked,
+                                        self.settings.robot_gains[self.robot_controller])
+        else:
+            u_asked = u_robots = robot_actions
         ellipses = self.ellipses
         if shape_actions is not None:
             ellipses = control.shape_step(ellipses, self.start_ellipses, shape_actions,
@@ -649,11 +665,13 @@ class SwarmSim:
         w = self.world
         vel_cmd, omega_cmd = self.model.command(u_robots, w.velocities, w.headings,
                                                 w.angular_velocities, self.dt, check=False)
+        asked = vel_cmd if u_asked is u_robots else self.model.command(
+            u_asked, w.velocities, w.headings, w.angular_velocities, self.dt, check=False)[0]
         result = w.step(vel_cmd, omega_cmd, check=False)
         self.last_world_step = result
         self._steps += 1
         self._state += 1
-        metrics, pair_areas = self._measure(result, pairs)
+        metrics, pair_areas = self._measure(result, pairs, asked)
         terminated = metrics["at_goal_fraction"] >= 1.0
         truncated = ~terminated & (self._steps >= self.scenario.max_cycles)
         return SimStep(metrics, terminated, truncated, self.tracker.events, result,
@@ -682,10 +700,11 @@ class SwarmSim:
             return np.array([float(area.sum())]), area
         return np.add.reduce(area.reshape(b, len(i) // b), axis=1), area
 
-    def _measure(self, result: WorldStep, pairs: np.ndarray
+    def _measure(self, result: WorldStep, pairs: np.ndarray, asked: np.ndarray
                  ) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """The step's per-world metrics from the state after the step and the pre-step
-        neighbour ``pairs``, and the overlap area of each pair of groups."""
+        """The step's per-world metrics from the state after the step, the pre-step
+        neighbour ``pairs`` and the velocities the robot level ``asked`` for, and the
+        overlap area of each pair of groups."""
         w = self.world
         pos = w.positions
         inside, at_goal = self._inside_own_and_goal(pos)
@@ -702,7 +721,7 @@ class SwarmSim:
         metrics = self.tracker.update(
             velocities=w.velocities, passed=passed, at_goal=at_goal, inside_own=inside,
             contact_pairs=contacts, stalled=result.stalled, overlap_area=area,
-            clearance=clearance, positions=pos, check=False)
+            clearance=clearance, positions=pos, commanded=asked, check=False)
         return metrics, pair_areas
 
     def _inside_own_and_goal(self, pos: np.ndarray) -> np.ndarray:
