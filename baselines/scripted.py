@@ -231,9 +231,10 @@ class _ObservedScene:
         # padding: a harmless unit circle off the robot, masked out of the sum
         ellipses[~valid] = (2.0, 0.0, 0.0, 1.0, 1.0)
         gamma = control.group_gamma(ellipses.reshape(-1, 5), gains).reshape(n, 1 + m)
-        # the robot at the origin of its frame, its own group in slot 0
+        # the robot at the origin of its frame, its own group in slot 0; its group level
+        # is taken as the sim's own (release "external" is off)
         return control.grouping_force_slots(self.points, ellipses, 0, gamma, gains.k1,
-                                            valid, gains.release)
+                                            valid, gains.releases(False))
 
     def repulsion(self, gains: control.RepulsionGains) -> np.ndarray:
         neighbors = self.layout.get(self.rows, "neighbors")

@@ -88,7 +88,10 @@ class HierarchicalGains:
         semi-axis; gamma is derived from each group's size unless ``gamma`` is given.
     gamma : fixed potential width parameter of eq. (2) for every group, or None.
     release : a robot outside its own ellipse feels no other group's term, only the
-        pull back into its own (docs/design.md section 4.5).
+        pull back into its own (docs/design.md section 4.5): ``True``, ``False`` (the
+        default), or ``"external"``: while the group level is driven from outside (group
+        or shape actions: the groups track), as ``GroupGains.confine``. ``releases``
+        resolves it.
     repulsion : local repulsion between robots.
     """
 
@@ -97,16 +100,27 @@ class HierarchicalGains:
     wall_ratio: float = 0.25
     gamma: float | None = None
     relative_damping: bool = True
-    release: bool = False
+    release: bool | str = False
     repulsion: RepulsionGains = RepulsionGains()
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k1", "k2", "wall_ratio"), allow_zero=("k2",))
         _check_flag(self, "relative_damping")
-        _check_flag(self, "release")
+        if not (isinstance(self.release, str) and self.release == "external"):
+            try:
+                _check_flag(self, "release")
+            except TypeError:
+                raise validation.ParameterTypeError(
+                    f"{type(self).__name__}.release must be True, False or 'external', "
+                    f"got {self.release!r}") from None
         _check_repulsion(self)
         if self.gamma is not None:
             _check_positive(self, ("gamma",))
+
+    def releases(self, external: bool) -> bool:
+        """Whether ``release`` is on when the group level is (``external``) or is not
+        driven from outside."""
+        return self.release is True or (self.release == "external" and external)
 
 
 @dataclass(frozen=True)
@@ -571,6 +585,7 @@ def grouping_force(
     -------
     (N, 2) world-frame force.
     """
+    release = validation.flag("release", release)
     points = np.asarray(points, dtype=float)
     ellipses = np.asarray(ellipses, dtype=float)
     own_group = np.asarray(own_group)
@@ -649,6 +664,7 @@ def grouping_force_slots(
     -------
     (N, 2) world-frame force.
     """
+    release = validation.flag("release", release)
     points = np.asarray(points, dtype=float)
     ellipses = np.asarray(ellipses, dtype=float)
     n, s = ellipses.shape[:2]
@@ -721,7 +737,8 @@ class ArrayScene:
     ``groups_per_world`` splits the groups into worlds (see ``grouping_force``); the
     neighbour ``pairs`` must then pair robots of one world only. ``goals`` is needed by
     the flat controller, ``own_group``, ``ellipses`` and ``group_state`` (the (G, 2)
-    group velocities) by eq. (4).
+    group velocities) by eq. (4). ``external``: the group level is driven from outside
+    this step (``HierarchicalGains.releases``).
     """
 
     points: np.ndarray
@@ -734,6 +751,7 @@ class ArrayScene:
     ellipses: np.ndarray | None = None
     group_state: np.ndarray | None = None
     groups_per_world: int | None = None
+    external: bool = False
 
     @property
     def group_velocities(self) -> np.ndarray:
@@ -742,7 +760,7 @@ class ArrayScene:
     def grouping(self, gains: HierarchicalGains) -> np.ndarray:
         gamma = group_gamma(self.ellipses, gains)
         return grouping_force(self.points, self.own_group, self.ellipses, gamma, gains.k1,
-                              self.groups_per_world, gains.release)
+                              self.groups_per_world, gains.releases(self.external))
 
     def repulsion(self, gains: RepulsionGains) -> np.ndarray:
         return local_repulsion(self.points, self.pairs, self.radius, gains)

@@ -57,6 +57,7 @@ STEP_KEYS: tuple[str, ...] = (
     "arrivals",
     "out_of_group_fraction",
     "pinned_fraction",
+    "captured_fraction",
 )
 
 #: Keys of the dict returned by :meth:`MetricsTracker.summary`.
@@ -90,6 +91,8 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "out_of_group_longest",
     "pinned_fraction",
     "pinned_longest",
+    "captured_fraction",
+    "captured_longest",
 )
 
 # A unit direction is checked with this tolerance: callers normalise in float64, so any
@@ -387,6 +390,10 @@ class MetricsTracker:
         self._pinned_run = np.zeros(rows, dtype=np.int64)
         self._pinned_longest = np.zeros(b, dtype=np.int64)
         self._pinned_count = np.zeros(b, dtype=np.int64)
+        # robots outside their own ellipse and inside another group's
+        self._captured_run = np.zeros(rows, dtype=np.int64)
+        self._captured_longest = np.zeros(b, dtype=np.int64)
+        self._captured_count = np.zeros(b, dtype=np.int64)
         # exponential averages over pin_smoothing of the velocities and of the velocities
         # asked for, for ``pinned``
         self._mean_vel: NDArray[np.float64] = np.zeros((rows, 2))
@@ -429,12 +436,13 @@ class MetricsTracker:
         self._mean_vel[rows] = 0.0 if vel is None else vel
         self._mean_cmd[rows] = 0.0
         for name in ("_pass_iter", "_arrive_iter", "_passed_ever", "_arrived_ever",
-                     "_last_at_goal", "_outside_run", "_pinned_run"):
+                     "_last_at_goal", "_outside_run", "_pinned_run", "_captured_run"):
             getattr(self, name)[rows] = 0
         for name in ("_steps", "_n_passed", "_n_arrived", "_paper_time", "_makespan",
                      "_collisions", "_intergroup", "_touches", "_cohesion_sum",
                      "_overlap_integral", "_stall_count", "_blocked_count", "_accel_sum",
-                     "_outside_longest", "_pinned_longest", "_pinned_count"):
+                     "_outside_longest", "_pinned_longest", "_pinned_count",
+                     "_captured_longest", "_captured_count"):
             getattr(self, name)[mask] = 0
         self._min_clearance[mask] = math.inf
         keys = self._prev_keys
@@ -532,6 +540,7 @@ class MetricsTracker:
         clearance: ArrayLike,
         positions: ArrayLike | None = None,
         commanded: ArrayLike | None = None,
+        inside_other: ArrayLike | None = None,
         check: bool = True,
     ) -> dict[str, float] | dict[str, NDArray[np.float64]]:
         """Record one simulation step of every world and return its metrics.
@@ -574,6 +583,10 @@ class MetricsTracker:
             ``positions`` and the tracker's ``segments``, its mean over
             ``pin_smoothing`` says whether a held robot is pushed into a wall
             (``pinned_fraction``). Without it no robot is pinned.
+        inside_other : array_like of bool, shape (B n,), optional
+            Whether each robot is inside the ellipse of another group of its world; with
+            ``inside_own`` False it is *captured* (``captured_fraction``). Without it
+            no robot is captured.
         check : bool
             Validate the arguments (default). ``False`` is for callers that build them
             themselves (the simulation): boolean and float64 arrays of the shapes above,
@@ -606,6 +619,8 @@ class MetricsTracker:
             - ``pinned_fraction``: fraction of robots pinned against a wall (held in
               place, not at the goal, within ``pin_gap`` of a segment and asking to move
               into it faster than the slow speed; see :meth:`pinned`).
+            - ``captured_fraction``: fraction of robots outside their own ellipse and
+              inside another group's.
 
             The per-robot findings are kept as :attr:`events` (:class:`RobotEvents`).
 
@@ -620,6 +635,8 @@ class MetricsTracker:
                 positions = _float_array("positions", positions, (rows, 2))
             if commanded is not None:
                 commanded = _float_array("commanded", commanded, (rows, 2))
+            if inside_other is not None:
+                inside_other = validation.bool_array("inside_other", inside_other, (rows,))
             velocities = _float_array("velocities", velocities, (rows, 2))
             passed = validation.bool_array("passed", passed, (rows,))
             at_goal = validation.bool_array("at_goal", at_goal, (rows,))
@@ -633,7 +650,7 @@ class MetricsTracker:
         else:
             keys = _sorted_pair_keys(np.asarray(contact_pairs), self._rows)
         return self._record(velocities, passed, at_goal, inside_own, keys, stalled,
-                            overlap_area, clearance, positions, commanded)
+                            overlap_area, clearance, positions, commanded, inside_other)
 
     def _record(self, vel: NDArray[np.float64], passed_now: NDArray[np.bool_],
                 goal_now: NDArray[np.bool_], inside: NDArray[np.bool_],
@@ -641,6 +658,7 @@ class MetricsTracker:
                 area: NDArray[np.float64], gap: NDArray[np.float64],
                 positions: NDArray[np.float64] | None = None,
                 commanded: NDArray[np.float64] | None = None,
+                inside_other: NDArray[np.bool_] | None = None,
                 ) -> dict[str, float] | dict[str, NDArray[np.float64]]:
         b, n, rows = self.n_worlds, self.n_robots, self._rows
         # np.linalg.norm(., axis=1) as x * x + y * y (the same sums), squares taken on
@@ -732,8 +750,13 @@ class MetricsTracker:
 
         cohesion = n_inside / n
         self._cohesion_sum += cohesion
-        self._extend_runs(self._outside_run, ~inside, self._outside_longest)
+        self._count_runs(~inside, self._outside_run, self._outside_longest)
         n_pinned = self._record_pinned(vel, goal_now, positions, commanded)
+        # captured: inside another group's ellipse and not in the own
+        captured = (np.zeros(rows, dtype=bool) if inside_other is None
+                    else inside_other > inside)
+        n_captured = self._count_runs(captured, self._captured_run, self._captured_longest,
+                                      self._captured_count)
         self._overlap_integral += area * self.dt
         np.minimum(self._min_clearance, gap, out=self._min_clearance)
 
@@ -752,6 +775,7 @@ class MetricsTracker:
             "arrivals": n_arrivals.astype(float),
             "out_of_group_fraction": (n - n_inside) / n,
             "pinned_fraction": n_pinned / n,
+            "captured_fraction": n_captured / n,
         }
         if self.batched:
             return values
@@ -771,21 +795,25 @@ class MetricsTracker:
             asked += (commanded - asked) * self._pin_rate
             commanded = asked
         pinned = self.pinned(held, positions, commanded)
-        n_pinned = (np.count_nonzero(pinned, keepdims=True) if self.n_worlds == 1
-                    else np.count_nonzero(pinned.reshape(self.n_worlds, self.n_robots),
-                                          axis=1))
-        self._pinned_count += n_pinned
-        self._extend_runs(self._pinned_run, pinned, self._pinned_longest)
-        return n_pinned
+        return self._count_runs(pinned, self._pinned_run, self._pinned_longest,
+                                self._pinned_count)
 
-    def _extend_runs(self, run: NDArray[np.int64], flag: NDArray[np.bool_],
-                     longest: NDArray[np.int64]) -> None:
-        """Count, in place, one more step of each robot's run of ``flag`` (a robot without
-        the flag starts again at 0) and raise each world's ``longest`` run."""
+    def _count_runs(self, flag: NDArray[np.bool_], run: NDArray[np.int64],
+                    longest: NDArray[np.int64], count: NDArray[np.int64] | None = None
+                    ) -> NDArray[np.int64]:
+        """Extend, in place, each robot's run of ``flag`` by this step (a robot without
+        the flag starts again at 0), raise each world's ``longest`` run, add the robots
+        flagged to ``count``; returns the (B,) robots flagged."""
+        b, n = self.n_worlds, self.n_robots
         run += 1
         run *= flag
-        np.maximum(longest, run.max(keepdims=True) if self.n_worlds == 1
-                   else run.reshape(self.n_worlds, self.n_robots).max(axis=1), out=longest)
+        np.maximum(longest, run.max(keepdims=True) if b == 1
+                   else run.reshape(b, n).max(axis=1), out=longest)
+        flagged = (np.count_nonzero(flag, keepdims=True) if b == 1
+                   else np.count_nonzero(flag.reshape(b, n), axis=1))
+        if count is not None:
+            count += flagged
+        return flagged
 
     def pinned(self, held: NDArray[np.bool_], positions: NDArray[np.float64] | None,
                commanded: NDArray[np.float64] | None) -> NDArray[np.bool_]:
@@ -896,6 +924,9 @@ class MetricsTracker:
               ``N * steps``.
             - ``pinned_longest`` (int): the most consecutive updates any robot spent
               pinned (0 if none ever was).
+            - ``captured_fraction`` (float): robot-steps outside the own ellipse and
+              inside another group's, over ``N * steps``; ``captured_longest`` (int):
+              the most consecutive updates any robot spent so.
         """
         if world is not None:
             if isinstance(world, (bool, np.bool_)) or not isinstance(world, (int, np.integer)) \
@@ -975,4 +1006,7 @@ class MetricsTracker:
             "out_of_group_longest": int(self._outside_longest[w]),
             "pinned_fraction": int(self._pinned_count[w]) / robot_steps if steps else nan,
             "pinned_longest": int(self._pinned_longest[w]),
+            "captured_fraction": (int(self._captured_count[w]) / robot_steps if steps
+                                  else nan),
+            "captured_longest": int(self._captured_longest[w]),
         }

@@ -511,6 +511,7 @@ class SwarmSim:
             "arrivals": zeros,
             "out_of_group_fraction": (n - count(own)) / n,
             "pinned_fraction": zeros,
+            "captured_fraction": count(self._captured(pos, own)) / n,
         }
         if self.batched:
             return values
@@ -578,11 +579,13 @@ class SwarmSim:
         controller: str | None = None,
         gains: control.HierarchicalGains | control.FlatGains | None = None,
         walls: bool = True,
+        external: bool = False,
     ) -> np.ndarray:
         """(B n, 2) robot commands of a scripted robot level (``ROBOT_CONTROLLERS``: eq.
         (4), the flat one, ...); by default the sim's own ``robot_controller`` and
         gains. ``walls=False`` leaves out the walls' share of F_r where the gains ask
-        for it (``_wall_share`` adds it)."""
+        for it (``_wall_share`` adds it); ``external``: the group level is driven from
+        outside this step (``HierarchicalGains.release="external"`` then releases)."""
         name = validation.choice("controller", controller or self.robot_controller,
                                  tuple(ROBOT_CONTROLLERS))
         if gains is None:
@@ -592,7 +595,7 @@ class SwarmSim:
             pairs = self.neighbor_pairs(gains.repulsion.delta)
         scene = control.ArrayScene(points, velocities, pairs, self.radius, self.damping,
                                    self.robot_goals, self.group_of, self.ellipses,
-                                   self.group_velocities, self.n_groups)
+                                   self.group_velocities, self.n_groups, external)
         u = ROBOT_CONTROLLERS[name].command(scene, gains)
         return self._wall_share(u, gains) if walls else u
 
@@ -641,7 +644,9 @@ class SwarmSim:
         if robot_actions is None:
             # what the robot level asks for before the walls' share: the metrics' test
             # of a robot pinned against a wall (docs/design.md section 10.2)
-            u_asked = self.scripted_robot_actions(pairs, walls=False)
+            u_asked = self.scripted_robot_actions(
+                pairs, walls=False,
+                external=group_actions is not None or shape_actions is not None)
             u_robots = self._wall_share(u_asked,
                                         self.settings.robot_gains[self.robot_controller])
         else:
@@ -721,8 +726,24 @@ class SwarmSim:
         metrics = self.tracker.update(
             velocities=w.velocities, passed=passed, at_goal=at_goal, inside_own=inside,
             contact_pairs=contacts, stalled=result.stalled, overlap_area=area,
-            clearance=clearance, positions=pos, commanded=asked, check=False)
+            clearance=clearance, positions=pos, commanded=asked,
+            inside_other=self._captured(pos, inside), check=False)
         return metrics, pair_areas
+
+    def _captured(self, pos: np.ndarray, inside: np.ndarray) -> np.ndarray:
+        """(B n,) whether each robot is outside its own ellipse (``inside`` False) and
+        inside another group's of its world: only the robots outside are tested, against
+        the ellipse columns ``_inside_own_and_goal`` filled for the state."""
+        out = np.zeros(len(pos), dtype=bool)
+        rows = np.flatnonzero(~inside)
+        if not rows.size or self.n_groups == 1:
+            return out
+        g = self.n_groups
+        groups = (rows // self.n_robots * g)[:, None] + np.arange(g)
+        cols = self._inside_cols.take(groups.ravel(), axis=1)
+        hit = _inside_columns(np.repeat(pos[rows], g, axis=0), cols)
+        out[rows] = hit.reshape(len(rows), g).any(axis=1)
+        return out
 
     def _inside_own_and_goal(self, pos: np.ndarray) -> np.ndarray:
         """(2, B n): row 0 whether each robot is inside its own group's ellipse, row 1

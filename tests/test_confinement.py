@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from swarm_envs import SwarmSim, control, geometry
+from swarm_envs.control import HierarchicalGains
 
 ARENA = (-10.0, -5.0, 10.0, 5.0)
 
@@ -146,3 +147,28 @@ def test_the_scripted_group_level_is_confined_only_when_asked() -> None:
 def test_confine_must_be_a_mode() -> None:
     with pytest.raises(ValueError, match="GroupGains.confine must be one of"):
         SwarmSim("headon", n_robots=20, group={"confine": "sometimes"})
+
+
+def _positions_after(release: object, steps: int, actions: bool) -> np.ndarray:
+    """Robot positions after ``steps`` of crossing, the scripted group controller acting
+    from inside the sim or (``actions``) handed in as group actions."""
+    sim = SwarmSim("crossing", n_robots=20, n_groups=4, hierarchical={"release": release})
+    sim.reset(0)
+    for _ in range(steps):
+        sim.step(group_actions=sim.scripted_group_actions() if actions else None)
+    return sim.positions
+
+
+def test_release_external_is_on_exactly_while_the_group_level_is_driven_from_outside(
+) -> None:
+    # 300 steps of crossing take robots outside their ellipses near other groups, where
+    # releasing changes their commands
+    for actions, same in ((True, True), (False, False)):
+        got = _positions_after("external", 300, actions)
+        np.testing.assert_array_equal(got, _positions_after(same, 300, actions))
+        assert not np.array_equal(got, _positions_after(not same, 300, actions))
+    gains = HierarchicalGains(release="external")
+    assert gains.releases(True) and not gains.releases(False)
+    assert HierarchicalGains(release=True).releases(False)
+    with pytest.raises(TypeError, match="release must be True, False or 'external'"):
+        HierarchicalGains(release="sometimes")

@@ -82,3 +82,41 @@ def test_the_sim_reports_the_robots_outside_their_ellipse() -> None:
     out = sim.step()
     assert out.metrics["out_of_group_fraction"] == pytest.approx(2 / 8)
     assert sim.summary()["out_of_group_longest"] >= 1
+
+
+def test_captured_is_outside_the_own_ellipse_and_inside_another() -> None:
+    tr = MetricsTracker(np.array([0, 0, 1]), 2, 0.1, 1.0, 0.2)
+    n = 3
+
+    def update(inside: list[int], other: list[int]) -> dict:
+        return tr.update(
+            velocities=np.ones((n, 2)), passed=np.zeros(n, bool), at_goal=np.zeros(n, bool),
+            inside_own=np.array(inside, bool), inside_other=np.array(other, bool),
+            contact_pairs=NO_PAIRS, stalled=np.zeros(n, bool), overlap_area=0.0,
+            clearance=math.inf)
+
+    # robot 0: outside and in the other group (captured) twice, then outside alone;
+    # robot 1: in both ellipses (not captured); robot 2: outside, in no other
+    steps = [([0, 1, 0], [1, 1, 0]), ([0, 1, 0], [1, 1, 0]), ([0, 1, 0], [0, 1, 0])]
+    got = [update(*s)["captured_fraction"] for s in steps]
+    assert got == [pytest.approx(1 / 3), pytest.approx(1 / 3), 0.0]
+    s = tr.summary()
+    assert s["captured_fraction"] == pytest.approx(2 / 9)
+    assert s["captured_longest"] == 2
+    assert s["out_of_group_longest"] == 3
+
+
+def test_the_sim_reports_robots_captured_by_another_group() -> None:
+    sim = SwarmSim("crossing", n_robots=8, n_groups=4)
+    sim.reset(0)
+    assert sim.reset_metrics()["captured_fraction"] == 0.0
+    # group 1's ellipse over group 0's robots, group 0's far away: group 0's two robots
+    # are captured, group 1's (outside their moved ellipse, in no other) are not
+    ellipses = sim.ellipses.copy()
+    ellipses[1] = ellipses[0]
+    ellipses[0, :2] = [0.0, 0.0]
+    sim.ellipses = ellipses
+    assert sim.reset_metrics()["captured_fraction"] == pytest.approx(2 / 8)
+    out = sim.step()
+    assert out.metrics["captured_fraction"] == pytest.approx(2 / 8)
+    assert out.metrics["out_of_group_fraction"] == pytest.approx(4 / 8)
