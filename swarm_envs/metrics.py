@@ -15,9 +15,9 @@ multiplying with ``dt``; rates (``throughput``, ``collisions_per_robot_minute``)
 already in seconds or minutes of simulated time.
 
 Geometry that is expensive or belongs elsewhere (ellipse intersection areas, surface
-clearance, who is inside which ellipse) is computed by the caller and passed in; the one
-test made here, a slow robot's distance to the static scene's segments (``pinned``), uses
-``geometry.point_segment_distance``.
+clearance, who is inside which ellipse) is computed by the caller and passed in, so this
+module depends on numpy alone; the one test made here, a held robot's distance to the
+static scene's segments (``pinned``), is a few products.
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs import validation
-from swarm_envs.geometry.segment_distance import point_segment_distance
 
 __all__ = [
     "STEP_KEYS",
@@ -338,6 +337,9 @@ class MetricsTracker:
         self.segments: NDArray[np.float64] = (
             np.empty((0, 2, 2)) if segments is None
             else validation.real_array("segments", segments, (None, 2, 2), row="segment"))
+        edge = self.segments[:, 1] - self.segments[:, 0]
+        self._segment_frame = (self.segments[:, 0], edge,
+                               1.0 / np.maximum(np.sum(edge * edge, axis=1), 1e-300))
         #: Surface gap (m) within which a robot can be pinned against a segment.
         self.pin_gap: float = (self.radius + self.max_speed * self.dt if pin_gap is None
                                else validation.positive("pin_gap", pin_gap))
@@ -788,8 +790,9 @@ class MetricsTracker:
         returns the (B,) robots pinned now."""
         mean = self._mean_vel
         mean += (vel - mean) * self._pin_rate
-        held = np.hypot(mean[:, 0], mean[:, 1]) < self._slow_speed
-        held &= ~goal_now
+        sq = mean * mean
+        held = np.add(sq[:, 0], sq[:, 1]) < self._slow_speed * self._slow_speed
+        np.greater(held, goal_now, out=held)  # and not at the goal
         if commanded is not None:
             asked = self._mean_cmd
             asked += (commanded - asked) * self._pin_rate
@@ -802,17 +805,23 @@ class MetricsTracker:
                     longest: NDArray[np.int64], count: NDArray[np.int64] | None = None
                     ) -> NDArray[np.int64]:
         """Extend, in place, each robot's run of ``flag`` by this step (a robot without
-        the flag starts again at 0), raise each world's ``longest`` run, add the robots
-        flagged to ``count``; returns the (B,) robots flagged."""
+        the flag starts again at 0), raise each world's ``longest`` run and, given
+        ``count``, add the robots flagged to it and return them per world (B,); without
+        ``count``, ``longest`` is returned."""
         b, n = self.n_worlds, self.n_robots
+        if count is not None and not flag.any():
+            # the usual step for the rare flags: nothing flagged, every run ends
+            run[:] = 0
+            return np.zeros(b, dtype=np.int64)
         run += 1
         run *= flag
         np.maximum(longest, run.max(keepdims=True) if b == 1
                    else run.reshape(b, n).max(axis=1), out=longest)
+        if count is None:
+            return longest
         flagged = (np.count_nonzero(flag, keepdims=True) if b == 1
                    else np.count_nonzero(flag.reshape(b, n), axis=1))
-        if count is not None:
-            count += flagged
+        count += flagged
         return flagged
 
     def pinned(self, held: NDArray[np.bool_], positions: NDArray[np.float64] | None,
@@ -836,10 +845,18 @@ class MetricsTracker:
         rows = np.flatnonzero(held)
         if not rows.size:
             return out
-        dist, away = point_segment_distance(positions[rows], self.segments)
-        cmd = commanded[rows]
-        # the speed into segment k: -cmd . away / dist, compared without dividing
-        into = -(cmd[:, None, 0] * away[..., 0] + cmd[:, None, 1] * away[..., 1])
+        # the vectors (ax, ay) from each segment's nearest point to the body centre, as
+        # geometry.point_segment_distance has them, on (rows, S) coordinate arrays
+        p0, edge, inv_len2 = self._segment_frame
+        ax = positions[rows, 0:1] - p0[:, 0]
+        ay = positions[rows, 1:2] - p0[:, 1]
+        t = (ax * edge[:, 0] + ay * edge[:, 1]) * inv_len2
+        np.clip(t, 0.0, 1.0, out=t)
+        ax -= t * edge[:, 0]
+        ay -= t * edge[:, 1]
+        dist = np.sqrt(ax * ax + ay * ay)
+        # the speed into segment k, -cmd . (ax, ay) / dist, compared without dividing
+        into = -(commanded[rows, 0:1] * ax + commanded[rows, 1:2] * ay)
         near = dist < self.radius + self.pin_gap
         near &= into > self._slow_speed * dist
         out[rows] = near.any(axis=1)
