@@ -44,6 +44,12 @@ in a frame centred on the agent, and the ``control`` functions are evaluated on 
   robot-slot pairs.
 - the flat controller: ``control.flat_robot_control`` itself, on the same stacked scenes
   (the goal relative to the robot is the ``goal`` field).
+- the walls' share of F_r (where the gains have ``RepulsionGains.walls`` on, as
+  ``SwarmSim.scripted_robot_actions`` adds it to either robot controller's command):
+  ``control.wall_command_nearest``, the core of the sim's ``control.wall_command``, on
+  the observed wall entries: each is the nearest point of a solid minus the robot's
+  control point (the point the sim's wall term acts on, 0.6 radii ahead of a unicycle's
+  centre), so ``q_i - p_k`` is minus the entry; masked slots hold no solid.
 - eq. (5)-(7): ``control.group_control`` itself, on all groups' local scenes at once
   (own ellipse at the origin, the nearby groups at their relative centres, the goal
   relative), each scene translated far from the others so that no cross-scene pair
@@ -64,7 +70,18 @@ observations hold everything the controllers sum over:
   the policy's repulsion (the env's default is that of its ``robot_controller``);
 - every other group: ``n_nearby_groups >= n_groups - 1`` (with fewer, robots sum over
   the nearest borders and groups avoid the nearest centres, which is what a robot of
-  the paper senses, but may differ from the simulation's all-group sums).
+  the paper senses, but may differ from the simulation's all-group sums);
+- with the walls on, every solid within their range: F_w acts within ``delta + r`` of a
+  solid and the removal of the push into it within ``2 r``, so the two differ where a
+  solid that near lies beyond the env's ``sensing_radius`` (its default ``delta + 2 r``
+  covers both) or where more solids are that near than the W wall slots hold (the
+  default W = 4 holds them in ``bottleneck``, ``corridor`` and ``cross_corridors``: no
+  point of their free space has more than three that near;
+  ``tests/test_scripted_walls.py``). The entries list the solids nearest first, the
+  scene in its own order: where a robot touches two solids whose normals at it are
+  neither orthogonal nor opposite (in those scenes only in a door narrower than 4 r),
+  the removal's order and so its result may differ (``control.wall_command_nearest``).
+  With ``n_wall_points=0`` the policy's robots get no wall term (``for_env`` warns).
 
 With the env's defaults (K = 8, M = 3) the policies stay local and approximate.
 """
@@ -247,6 +264,21 @@ class _ObservedScene:
         robot_rows = np.arange(len(self.rows)) * (neighbors.shape[1] + 1)
         return control.local_repulsion(scene, pairs, self.radius, gains)[robot_rows]
 
+    def wall_command(self, commands: np.ndarray, gains: control.RepulsionGains
+                     ) -> np.ndarray:
+        """``commands`` with the walls' share of F_r (``control.wall_command_nearest``)
+        from the observed wall entries: ``dx, dy`` is the solid's nearest point minus the
+        robot's control point, so ``q_i - p_k = -(dx, dy)``; a masked slot holds no
+        solid (distance ``inf``). Without wall entries (W = 0), ``commands`` unchanged."""
+        if "walls" not in self.layout:
+            return commands
+        walls = self.layout.get(self.rows, "walls")  # (N, W, 3)
+        away = -walls[..., 0:2]
+        real = walls[..., 2] > 0.5
+        away[~real] = 0.0
+        dist = np.where(real, np.sqrt(away[..., 0] ** 2 + away[..., 1] ** 2), np.inf)
+        return control.wall_command_nearest(commands, dist, away, self.radius, gains)
+
 
 class _ScriptedPolicy:
     """Base of the scripted policies: the observation face and the simulation face.
@@ -262,7 +294,8 @@ class _ScriptedPolicy:
         dicts of their fields), for both faces.
     n_neighbors, n_nearby_groups, n_wall_points : K, M and W of the observations the
         policy reads (the env's ``n_neighbors``, ``n_nearby_groups`` and
-        ``n_wall_points``; the policy reads no wall entries, they only set the size).
+        ``n_wall_points``; the robots' wall entries give the walls' share of F_r where
+        the gains have ``RepulsionGains.walls`` on).
     shape_control : the env's ``shape_control`` (group actions then have 5 entries; the
         policy leaves the shape alone: zero rotation and stretch).
     **scenario_kwargs : keyword arguments of the named scenario.
@@ -361,6 +394,12 @@ class _ScriptedPolicy:
                           f"({env.observer.sensing_radius:g} m) is shorter than the "
                           f"policy's repulsion range delta + 2 r ({needed:g} m); robots "
                           "miss some of the neighbours that repel them", stacklevel=2)
+        if (policy.settings.gains.repulsion.walls and env.control != "groups"
+                and "walls" not in policy.robot_layout):
+            warnings.warn(f"{cls.__name__}: the gains give the robots the walls' share of "
+                          "F_r (RepulsionGains.walls) but their observations hold no wall "
+                          "entries (n_wall_points=0): the policy's robots ignore the "
+                          "walls the simulation's scripted robots avoid", stacklevel=2)
         return policy
 
     # ----------------------------------------------------------- observation face
@@ -398,7 +437,12 @@ class _ScriptedPolicy:
         lay = self.robot_layout
         scene = _ObservedScene(lay, self._rows(obs, lay, "robot"), self.radius,
                                self.settings.damping)
-        return self.settings.robot.command(scene, self.settings.gains)
+        gains = self.settings.gains
+        u = self.settings.robot.command(scene, gains)
+        if gains.repulsion.walls:
+            # the walls' share of F_r, as SwarmSim.scripted_robot_actions adds it
+            u = scene.wall_command(u, gains.repulsion)
+        return u
 
     def group_commands(self, obs: np.ndarray) -> np.ndarray:
         """The group controller's accelerations from group observations, eq. (7):

@@ -332,7 +332,7 @@ def wall_command(points: np.ndarray, commands: np.ndarray, scene: StaticScene,
     """The walls in a robot command (eq. (4), and the flat baseline's; docs/design.md
     section 5.7): within one robot radius of a solid, the part of ``commands`` that points
     into it is removed (a wall takes the push, as a contact would), then ``wall_repulsion``
-    is added.
+    is added. ``wall_command_nearest`` on the nearest point of each of the scene's solids.
 
     ``commands`` (N, 2) are the controller's robot commands without the walls; returns
     new (N, 2) commands. Under ``stall`` a robot whose move would overlap a wall does not
@@ -340,15 +340,47 @@ def wall_command(points: np.ndarray, commands: np.ndarray, scene: StaticScene,
     the removal keeps what slides along the wall.
     """
     points = np.asarray(points, dtype=float)
-    u = np.array(commands, dtype=float)
     if len(points) == 0:
-        return u
+        return np.array(commands, dtype=float)
     dist, away = _nearest_of_solids(points, scene)
-    unit = away / np.maximum(dist, _EPS)[..., None]
-    for k in range(dist.shape[1]):  # the few solids, in order; never a loop over robots
-        inward = np.minimum(u[:, 0] * unit[:, k, 0] + u[:, 1] * unit[:, k, 1], 0.0)
-        inward *= dist[:, k] - radius < radius
-        u -= inward[:, None] * unit[:, k]
+    return wall_command_nearest(commands, dist, away, radius, gains)
+
+
+def wall_command_nearest(commands: np.ndarray, dist: np.ndarray, away: np.ndarray,
+                         radius: float, gains: RepulsionGains) -> np.ndarray:
+    """``wall_command`` given each robot's nearest points of the solids, wherever they
+    come from: the scene (``wall_command``) or the robots' observations (the scripted
+    policies of ``baselines.scripted``).
+
+    Parameters
+    ----------
+    commands : (N, 2) the controller's robot commands without the walls.
+    dist : (N, K) distance from each robot's control point ``q_i`` to the nearest point
+        ``p_k`` of solid k; ``inf`` for a slot that holds no solid (it contributes
+        nothing).
+    away : (N, K, 2) the vectors ``q_i - p_k`` (zero for an ``inf`` slot).
+    radius : robot radius r.
+    gains : the gains of F_r.
+
+    Returns
+    -------
+    (N, 2) commands. The removal goes through the solids in slot order: the scene's
+    order in ``wall_command``, nearest first in the observations. Where a robot is within
+    one radius of two solids whose normals at it are neither orthogonal nor opposite,
+    removing the push into one can leave a push into the other and the result depends
+    on that order; otherwise the removals commute, up to rounding.
+    """
+    u = np.array(commands, dtype=float)
+    dist = np.asarray(dist, dtype=float)
+    away = np.asarray(away, dtype=float)
+    touching = dist - radius < radius
+    # the solids some robot touches, in slot order (a loop over a few solids, never over
+    # robots); the others would remove nothing
+    for k in np.flatnonzero(touching.any(axis=0)):
+        unit = away[:, k] / np.maximum(dist[:, k], _EPS)[:, None]
+        inward = np.minimum(u[:, 0] * unit[:, 0] + u[:, 1] * unit[:, 1], 0.0)
+        inward *= touching[:, k]
+        u -= inward[:, None] * unit
     return u + _wall_force(dist, away, radius, gains)
 
 
@@ -367,6 +399,8 @@ def _nearest_of_solids(points: np.ndarray, scene: StaticScene
 
 def _wall_force(dist: np.ndarray, away: np.ndarray, radius: float,
                 gains: RepulsionGains) -> np.ndarray:
+    """F_w of (N, K) distances to the solids' nearest points and (N, K, 2) vectors from
+    them (an ``inf`` distance gives nothing), summed over K and clipped to norm ``cap``."""
     gap = np.maximum(dist - radius, 1e-3 * radius)
     magnitude = gains.k_r * (1.0 / gap - 1.0 / gains.delta) / (gap * gap)
     np.clip(magnitude, 0.0, gains.cap, out=magnitude)
