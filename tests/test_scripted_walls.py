@@ -3,11 +3,15 @@
 In the scenes with walls the simulation's scripted robots get the walls' share of F_r
 (``RepulsionGains.walls``: ``control.wall_command`` from the scene); the observation face
 of ``baselines.scripted`` gets the same term from the observed wall entries (the nearest
-point of each solid within the sensing radius, W slots). The two agree to the
-observations' float32 rounding whenever every solid within F_r's range of a robot is in
-its wall entries: at the env's defaults (sensing radius ``delta + 2 r``, W = 4) in
-``bottleneck``, ``corridor`` and ``cross_corridors``. They differ when a solid within that
-range is beyond the sensing radius or when more solids are that near than W slots hold.
+point of each solid within the sensing radius, W slots), through the same core
+(``control.wall_command_nearest``). The two agree to the observations' float32 rounding
+whenever the wall entries hold every solid within the term's range of a robot
+(``delta + r`` for F_w, ``2 r`` for the removal of the push into a wall): at the env's
+defaults (sensing radius ``delta + 2 r``, W = 4) in ``bottleneck``, ``corridor`` and
+``cross_corridors``. They differ where a solid within that range is beyond the sensing
+radius, or where more solids are that near than W slots hold (and where a robot touches
+two solids whose normals are neither orthogonal nor opposite, which these scenes do not
+have: the removal's order then matters).
 """
 
 from __future__ import annotations
@@ -16,7 +20,6 @@ import warnings
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
 from baselines import scripted
 from baselines.scripted import HierarchicalPolicy, LocalRepulsionPolicy
@@ -60,15 +63,8 @@ def _normalised(u, scale):
 
 
 def _sim_actions(env, controller):
-    """The sim's scripted robot actions (``scripted_robot_actions``) as env actions, with
-    the neighbour pairs found on the control points (as the observations' neighbours
-    are; the sim finds them on the body centres, which for the unicycle differ)."""
-    sim = env.sim
-    points, _ = sim.control_points()
-    gains = sim.settings.robot_gains[controller]
-    pairs = cKDTree(points).query_pairs(gains.repulsion.delta + 2 * sim.radius,
-                                        output_type="ndarray")
-    u = sim.scripted_robot_actions(pairs=pairs, controller=controller)
+    """The sim's scripted robot actions (``scripted_robot_actions``) as env actions."""
+    u = env.sim.scripted_robot_actions(controller=controller)
     return _normalised(u, env.robot_action_scale)
 
 
