@@ -25,6 +25,18 @@ interval lies above, below or across the scripted controller's mean on the same 
 
 ``--eval-at`` also evaluates each seed's policy on the held-out seeds when its training
 passes those agent-step counts (the table then has a row block per budget from one run).
+An evaluation during training leaves training as it was: it runs between two rollouts
+(at the first rollout start at or past each budget, so the policy evaluated at ``b``
+agent-steps is the final policy of a run of ``--timesteps b``) in an env of its own,
+with every random generator it could draw on (Python's, numpy's global one, torch's,
+the model's action and observation spaces') saved before and restored after
+(``rng_preserved``): a run with ``--eval-at`` ends with the final model of the same run
+without it.
+
+``--reward-weight TERM=W`` (repeatable) changes a reward weight
+(``swarm_envs.rewards.DEFAULT_WEIGHTS``) for training and for every evaluation, PPO's and
+the scripted controllers' alike; ``--tag`` adds a suffix to the file names.
+
 ``--residual`` trains residual PPO (``baselines.residual``: the network's action is
 added to ``HierarchicalPolicy``'s, eq. (5)-(7) for groups, eq. (4) for robots, computed
 from the observation); its files are named ``..._residual``.
@@ -44,10 +56,12 @@ import json
 import math
 import os
 import platform
+import random
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +82,7 @@ from baselines.sb3 import (
 from swarm_envs.env import parallel_env
 from swarm_envs.leaderboard.canonical import json_safe
 from swarm_envs.leaderboard.statistics import bootstrap_ci, iqm
+from swarm_envs.rewards import resolve_weights
 
 #: Metrics summarised over training seeds: (episode record key, label, higher is better).
 METRICS: tuple[tuple[str, str, bool], ...] = (
@@ -105,6 +120,44 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+def parse_weights(items: Sequence[str]) -> dict[str, float] | None:
+    """``["group_time=-0.02", ...]`` -> ``{"group_time": -0.02}``, checked by
+    ``rewards.resolve_weights``; None when empty (the default reward)."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise ValueError(f"{item!r} is not TERM=NUMBER") from None
+        if not sep:
+            raise ValueError(f"{item!r} is not TERM=NUMBER")
+    resolve_weights(out)
+    return out or None
+
+
+@contextmanager
+def rng_preserved(model: Any) -> Iterator[None]:
+    """Run the body and restore every random generator it could advance: Python's,
+    numpy's global one, torch's (CPU) and those of the model's action and observation
+    spaces (SB3 seeds them; PPO's own sampling draws on torch's)."""
+    import torch
+
+    # numpy's legacy global generator is the one SB3's set_random_seed seeds
+    np_state = np.random.get_state()  # noqa: NPY002
+    py, th_state = random.getstate(), torch.get_rng_state()
+    spaces = [(sp.np_random, sp.np_random.bit_generator.state)
+              for sp in (model.action_space, model.observation_space)]
+    try:
+        yield
+    finally:
+        random.setstate(py)
+        np.random.set_state(np_state)  # noqa: NPY002
+        torch.set_rng_state(th_state)
+        for gen, state in spaces:
+            gen.bit_generator.state = state
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """The command line."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
@@ -134,6 +187,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--eval-at", default="",
                    help="agent-step budgets (comma list) at which each seed's policy is "
                         "also evaluated on the held-out seeds")
+    p.add_argument("--reward-weight", action="append", default=[], metavar="TERM=W",
+                   help="a reward weight (swarm_envs.rewards.DEFAULT_WEIGHTS), for training "
+                        "and every evaluation; repeatable")
+    p.add_argument("--tag", default="", help="suffix of the file names (e.g. 'time')")
     p.add_argument("--eval-seeds", type=int, default=10, help="held-out episodes")
     p.add_argument("--eval-seed-start", type=int, default=10_000,
                    help="first held-out seed")
@@ -165,6 +222,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     if any(b < 1 or b >= args.timesteps for b in budgets):
         p.error(f"--eval-at budgets must lie in [1, --timesteps), got {budgets}")
     args.budgets = budgets
+    try:
+        args.reward_weights = parse_weights(args.reward_weight)
+    except ValueError as e:
+        p.error(f"--reward-weight: {e}")
+    if args.tag and not args.tag.replace("-", "").replace("_", "").isalnum():
+        p.error(f"--tag must be letters, digits, '-' or '_', got {args.tag!r}")
     if not (math.isfinite(args.residual_scale) and args.residual_scale > 0):
         p.error(f"--residual-scale must be > 0, got {args.residual_scale}")
     return args
@@ -173,8 +236,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 class EpisodeLog(BaseCallback):
     """Records every training episode as it ends: the agent-step count, the mean return
     of the world's slots (VecMonitor's, before reward normalisation) and the world's
-    episode metrics; and, when training passes each of ``budgets`` agent-steps, the
-    current policy's held-out episodes (``evaluate(SB3Policy(model), ...)``)."""
+    episode metrics; and, at the first rollout start at or past each of ``budgets``
+    agent-steps (or at the end of training), the current policy's held-out episodes
+    (``evaluate_now(model)``, inside ``rng_preserved``).
+
+    At a rollout start the policy has had every update of the agent-steps counted so
+    far, so the policy evaluated at ``b`` is the final policy of a run of ``b``
+    agent-steps (SB3 trains after each rollout until ``total_timesteps`` is reached; the
+    PPO settings here have no schedule that depends on the total)."""
 
     def __init__(self, budgets: Sequence[int] = (),
                  evaluate_now: Callable[[Any], list[dict[str, Any]]] | None = None) -> None:
@@ -191,9 +260,18 @@ class EpisodeLog(BaseCallback):
             env = env.venv
         self._per_world = int(env.agents_per_world)
 
+    def _evaluate_due(self, final: bool) -> None:
+        while self._budgets and (final or self.num_timesteps >= self._budgets[0]):
+            with rng_preserved(self.model):
+                self.evals[self._budgets.pop(0)] = self._evaluate_now(self.model)
+
+    def _on_rollout_start(self) -> None:
+        self._evaluate_due(final=False)
+
+    def _on_training_end(self) -> None:
+        self._evaluate_due(final=True)
+
     def _on_step(self) -> bool:
-        if self._budgets and self.num_timesteps >= self._budgets[0]:
-            self.evals[self._budgets.pop(0)] = self._evaluate_now(self.model)
         dones = self.locals["dones"]
         if not dones.any():
             return True
@@ -284,13 +362,15 @@ def curve_band(runs: list[dict[str, Any]], key: str) -> dict[str, list[float]]:
 
 def scripted_policies(control: str, scenario: str, env_kwargs: dict[str, Any],
                       orca: bool) -> list[tuple[str, Any]]:
-    """The scripted controllers evaluated next to PPO."""
+    """The scripted controllers evaluated next to PPO (bound to the scenario; the reward
+    weights are the env's, not theirs)."""
+    world = {k: v for k, v in env_kwargs.items() if k != "reward_weights"}
     if control == "groups":
-        return [("hierarchical (eq. 5-7)", scripted.HierarchicalPolicy(scenario, **env_kwargs)),
-                ("straight groups", scripted.StraightGroupPolicy(scenario, **env_kwargs))]
+        return [("hierarchical (eq. 5-7)", scripted.HierarchicalPolicy(scenario, **world)),
+                ("straight groups", scripted.StraightGroupPolicy(scenario, **world))]
     out: list[tuple[str, Any]] = [
-        ("hierarchical (eq. 4)", scripted.HierarchicalPolicy(scenario, **env_kwargs)),
-        ("local repulsion", scripted.LocalRepulsionPolicy(scenario, **env_kwargs))]
+        ("hierarchical (eq. 4)", scripted.HierarchicalPolicy(scenario, **world)),
+        ("local repulsion", scripted.LocalRepulsionPolicy(scenario, **world))]
     if orca:
         try:
             from baselines.orca import ORCAPolicy
@@ -350,7 +430,8 @@ def policy_kwargs(args: argparse.Namespace) -> dict[str, Any] | None:
 
 def stem(args: argparse.Namespace) -> str:
     """``<scenario>_<control>[_residual]``: the name of the sweep's files."""
-    return f"{args.scenario}_{args.control}" + ("_residual" if args.residual else "")
+    return (f"{args.scenario}_{args.control}" + ("_residual" if args.residual else "")
+            + (f"_{args.tag}" if args.tag else ""))
 
 
 def train_one(args: argparse.Namespace, seed: int, env_kwargs: dict[str, Any],
@@ -444,7 +525,8 @@ def compare_table(results: Sequence[dict[str, Any]]) -> str:
     if len(seeds) != 1:
         raise ValueError(f"the sweeps were evaluated on different held-out seeds: {seeds}")
     tasks = {(r["args"]["scenario"], r["args"]["control"], r["args"]["n_robots"],
-              r["args"].get("n_groups")) for r in results}
+              r["args"].get("n_groups"), json.dumps(r["args"].get("reward_weights"),
+                                                    sort_keys=True)) for r in results}
     if len(tasks) != 1:
         raise ValueError(f"the sweeps are of different tasks: {sorted(tasks, key=str)}")
     lines = ["| policy | agent-steps | seeds | " + " | ".join(m[1] for m in METRICS) + " |",
@@ -497,8 +579,11 @@ def plot(result: dict[str, Any], path: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     a = result["args"]
+    weights = a.get("reward_weights")
+    reward = ("" if not weights else
+              "; reward weights " + ", ".join(f"{k} {v:g}" for k, v in weights.items()))
     fig.suptitle(f"{_label(result)} on {a['scenario']}, {a['control']} track, "
-                 f"{a['n_robots']} robots: training episodes", fontsize=10)
+                 f"{a['n_robots']} robots: training episodes{reward}", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -516,7 +601,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if args.replot is not None:
         result = json.loads(args.replot.read_text())
         a = result["args"]
-        name = f"{a['scenario']}_{a['control']}" + ("_residual" if a.get("residual") else "")
+        name = (f"{a['scenario']}_{a['control']}" + ("_residual" if a.get("residual") else "")
+                + (f"_{a['tag']}" if a.get("tag") else ""))
         png = plot(result, args.replot.parent / f"curves_{name}.png")
         print(f"curves: {png}")
         return result
@@ -525,6 +611,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         env_kwargs["n_groups"] = args.n_groups
     if args.max_cycles is not None:
         env_kwargs["max_cycles"] = args.max_cycles
+    if args.reward_weights is not None:
+        env_kwargs["reward_weights"] = args.reward_weights
     args.n_worlds = args.n_worlds or PPO_DEFAULTS[args.control]["n_worlds"]
     eval_seeds = list(range(args.eval_seed_start, args.eval_seed_start + args.eval_seeds))
     print(f"{'residual ' if args.residual else ''}PPO sweep on {args.scenario} "

@@ -134,12 +134,12 @@ def _space_per_agent(agents: list[str], kind_of: Mapping[str, str],
 def _term_dicts(names: tuple[str, ...], rows: list[list[float]]) -> list[dict[str, float]]:
     """One ``{term: value}`` dict per row; dict displays for the env's fixed term tuples
     (about twice as fast as ``dict(zip(names, row))`` per agent)."""
+    if len(names) == 5:
+        a, b, c, d, e = names
+        return [{a: w, b: x, c: y, d: z, e: v} for w, x, y, z, v in rows]
     if len(names) == 4:
         a, b, c, d = names
         return [{a: w, b: x, c: y, d: z} for w, x, y, z in rows]
-    if len(names) == 3:
-        a, b, c = names
-        return [{a: w, b: x, c: y} for w, x, y in rows]
     return [dict(zip(names, row, strict=True)) for row in rows]
 
 
@@ -612,14 +612,14 @@ class SwarmEnv(pettingzoo.ParallelEnv):
                metrics: dict[str, float], summary: dict | None) -> dict[str, dict]:
         # one comprehension over the term columns builds each agent's dicts at once
         cols = terms.T.tolist()
+        if len(term_names) == 5 and summary is None:
+            a, b, c, d, e = term_names
+            return {name: {"reward_terms": {a: w, b: x, c: y, d: z, e: v}, "metrics": metrics}
+                    for name, w, x, y, z, v in zip(names, *cols, strict=True)}
         if len(term_names) == 4 and summary is None:
             a, b, c, d = term_names
             return {name: {"reward_terms": {a: w, b: x, c: y, d: z}, "metrics": metrics}
                     for name, w, x, y, z in zip(names, *cols, strict=True)}
-        if len(term_names) == 3 and summary is None:
-            a, b, c = term_names
-            return {name: {"reward_terms": {a: w, b: x, c: y}, "metrics": metrics}
-                    for name, w, x, y in zip(names, *cols, strict=True)}
         term_dicts = _term_dicts(term_names, terms.tolist())
         if summary is None:
             per_agent = [{"reward_terms": rt, "metrics": metrics} for rt in term_dicts]

@@ -14,6 +14,8 @@ progress     distance to its own goal before the step minus after (m)      +1.0
 contact      robot-robot contacts that began this step involving it        -0.5
 stall        1 if slower than 10 % of top speed and not at its goal        -0.01
 arrival      1 the first step it is at its goal this episode               +2.0
+time         1 every step it is not at its goal (with a negative weight, a     0.0
+             penalty on its time to goal)
 ===========  ============================================================  ==============
 
 Group terms (arrays (G,))
@@ -26,11 +28,19 @@ overlap         area of intersection with the other groups' ellipses,      -0.05
                 times dt (m^2 s; summed over pairs, the metric's
                 ``overlap_integral`` per step)
 robot_mean      mean reward of its robots (the weighted robot terms)       +1.0
+group_time      1 every step one of its robots is not at its goal (its     0.0
+                share of the makespan; a time penalty with a negative
+                weight)
 ==============  =========================================================  ==============
 
 The robots' "own goal" is the flat baseline's (``SwarmSim.robot_goals``: the start offset
 carried to the group goal); "at goal", "slow" and "contact" are the metrics' definitions
 (``MetricsTracker``), so the terms add up to the episode statistics.
+
+Progress telescopes (an episode's sum is the distance covered, the same for every policy
+that brings its robots home), so the default reward does not pay for being fast; the
+``time`` and ``group_time`` terms do, with a negative weight (default 0: the default
+reward leaves them out).
 """
 
 from __future__ import annotations
@@ -59,9 +69,9 @@ __all__ = [
 ]
 
 #: Names of the per-robot terms, in the column order of ``robot_terms``.
-ROBOT_TERMS: tuple[str, ...] = ("progress", "contact", "stall", "arrival")
+ROBOT_TERMS: tuple[str, ...] = ("progress", "contact", "stall", "arrival", "time")
 #: Names of the per-group terms, in the column order of ``group_terms``.
-GROUP_TERMS: tuple[str, ...] = ("group_progress", "overlap", "robot_mean")
+GROUP_TERMS: tuple[str, ...] = ("group_progress", "overlap", "robot_mean", "group_time")
 
 #: Default weights of every term.
 DEFAULT_WEIGHTS: dict[str, float] = {
@@ -69,9 +79,11 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "contact": -0.5,
     "stall": -0.01,
     "arrival": 2.0,
+    "time": 0.0,
     "group_progress": 1.0,
     "overlap": -0.05,
     "robot_mean": 1.0,
+    "group_time": 0.0,
 }
 
 
@@ -95,20 +107,21 @@ def resolve_weights(weights: Mapping[str, float] | None = None) -> dict[str, flo
 
 def robot_terms(distance_before: np.ndarray, distance_after: np.ndarray,
                 events: RobotEvents) -> np.ndarray:
-    """Per-robot terms, (N, 4) float64 in ``ROBOT_TERMS`` order.
+    """Per-robot terms, (N, 5) float64 in ``ROBOT_TERMS`` order.
 
     Parameters
     ----------
     distance_before, distance_after : (N,) distance to the own goal before and after the
         step (m).
     events : what the step's metrics found per robot (``SimStep.events``): contacts
-        begun, slow and not at goal, first arrival.
+        begun, slow and not at goal, first arrival, at goal.
     """
     out = np.empty((len(distance_after), len(ROBOT_TERMS)))
     np.subtract(distance_before, distance_after, out=out[:, 0])
     out[:, 1] = events.contacts_begun
     out[:, 2] = events.slow
     out[:, 3] = events.arrived
+    np.logical_not(events.at_goal, out=out[:, 4], casting="unsafe")
     return out
 
 
@@ -119,8 +132,9 @@ def group_terms(
     dt: float,
     robot_rewards: np.ndarray,
     group_of: np.ndarray,
+    robots_at_goal: np.ndarray,
 ) -> np.ndarray:
-    """Per-group terms, (G, 3) float64 in ``GROUP_TERMS`` order.
+    """Per-group terms, (G, 4) float64 in ``GROUP_TERMS`` order.
 
     Parameters
     ----------
@@ -130,6 +144,7 @@ def group_terms(
     dt : step length (s).
     robot_rewards : (N,) the robots' weighted rewards this step.
     group_of : (N,) group of each robot.
+    robots_at_goal : (N,) bool, each robot at its goal now (``RobotEvents.at_goal``).
     """
     g = len(distance_before)
     sizes = np.bincount(group_of, minlength=g)
@@ -137,6 +152,8 @@ def group_terms(
     out[:, 0] = distance_before - distance_after
     out[:, 1] = overlap_areas * dt
     out[:, 2] = np.bincount(group_of, weights=robot_rewards, minlength=g) / np.maximum(sizes, 1)
+    away = np.bincount(group_of, weights=~np.asarray(robots_at_goal, bool), minlength=g)
+    out[:, 3] = away > 0
     return out
 
 
@@ -152,9 +169,9 @@ class StepRewards:
     """The rewards of one step: weighted sums and their unweighted terms."""
 
     robot_rewards: np.ndarray  # (B n,)
-    robot_terms: np.ndarray  # (B n, 4)
+    robot_terms: np.ndarray  # (B n, 5)
     group_rewards: np.ndarray | None  # (B g,), or None where groups are not rewarded
-    group_terms: np.ndarray | None  # (B g, 3)
+    group_terms: np.ndarray | None  # (B g, 4)
 
 
 class Rewards:
@@ -202,7 +219,7 @@ class Rewards:
         if self.groups:
             g_distance = _distances(sim.group_goals, sim.ellipses[:, :2])
             g_terms = group_terms(self._group_distance, g_distance, out.group_overlap,
-                                  sim.dt, r_rewards, sim.group_of)
+                                  sim.dt, r_rewards, sim.group_of, out.events.at_goal)
             g_rewards = g_terms @ self._group_w
             self._group_distance = g_distance
         return StepRewards(r_rewards, r_terms, g_rewards, g_terms)

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swarm_envs import rewards as rw
 from swarm_envs.batched import BatchedSwarmEnv, episode_seed
 from swarm_envs.env import parallel_env
 from swarm_envs.sim import SwarmSim
@@ -227,8 +228,8 @@ def test_arrays_and_spaces():
     assert info["metrics"]["cohesion"].shape == (4,)
     obs, rewards, terminated, truncated, info = env.step(_random(env, np.random.default_rng(0)))
     assert rewards["robots"].shape == (4, 8) and rewards["groups"].shape == (4, 4)
-    assert info["reward_terms"]["robots"].shape == (4, 8, 4)
-    assert info["reward_terms"]["groups"].shape == (4, 4, 3)
+    assert info["reward_terms"]["robots"].shape == (4, 8, len(rw.ROBOT_TERMS))
+    assert info["reward_terms"]["groups"].shape == (4, 4, len(rw.GROUP_TERMS))
     assert terminated.shape == truncated.shape == info["ended"].shape == (4,)
     assert info["episode_metrics"] == [None] * 4
     for kind in ("robots", "groups"):

@@ -17,6 +17,7 @@ import pytest
 
 import swarm_envs
 from swarm_envs.integrations import FlatInfoWrapper, flat_parallel_env
+from swarm_envs.rewards import GROUP_TERMS
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "integrations"
 
@@ -189,7 +190,7 @@ def test_benchmarl_batched_task_builds_one_env_of_num_envs_worlds() -> None:
                                    "group": ["group_0", "group_1"]}
     assert task.observation_spec(env)["robot", "observation"].shape == (6, 91)
     assert set(task.info_spec(env)["group", "info"].keys()) == {
-        "reward_terms/group_progress", "reward_terms/overlap", "reward_terms/robot_mean"}
+        f"reward_terms/{t}" for t in GROUP_TERMS}
     with pytest.raises(ValueError, match="continuous"):
         task.get_env_fun(num_envs=5, continuous_actions=False, seed=0, device="cpu")
     with pytest.raises(ValueError, match="n_robots"):

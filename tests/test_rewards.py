@@ -14,36 +14,43 @@ from swarm_envs.metrics import RobotEvents
 from swarm_envs.sim import SwarmSim
 
 
-def _events(contacts, slow, arrived):
+def _events(contacts, slow, arrived, at_goal=None):
+    at_goal = arrived if at_goal is None else at_goal
     return RobotEvents(np.array(contacts, float), np.array(slow), np.array(arrived),
-                       np.array(arrived))
+                       np.array(at_goal))
 
 
 # ----------------------------------------------------------------------------- the terms
 def test_robot_terms_by_hand():
-    """progress = before - after (m); contact, stall and arrival are the step's events."""
-    terms = rw.robot_terms(np.array([3.0, 2.0, 1.0]), np.array([2.5, 2.0, 1.5]),
-                           _events([1, 0, 2], [False, True, False], [False, False, True]))
-    assert rw.ROBOT_TERMS == ("progress", "contact", "stall", "arrival")
-    np.testing.assert_array_equal(terms, [[0.5, 1, 0, 0], [0.0, 0, 1, 0], [-0.5, 2, 0, 1]])
+    """progress = before - after (m); contact, stall and arrival are the step's events;
+    time is 1 while not at the goal (the third robot arrived, the fourth arrived earlier)."""
+    terms = rw.robot_terms(np.array([3.0, 2.0, 1.0, 0.0]), np.array([2.5, 2.0, 1.5, 0.0]),
+                           _events([1, 0, 2, 0], [False, True, False, False],
+                                   [False, False, True, False], [False, False, True, True]))
+    assert rw.ROBOT_TERMS == ("progress", "contact", "stall", "arrival", "time")
+    np.testing.assert_array_equal(terms, [[0.5, 1, 0, 0, 1], [0.0, 0, 1, 0, 1],
+                                          [-0.5, 2, 0, 1, 0], [0.0, 0, 0, 0, 0]])
 
 
 def test_group_terms_by_hand():
     """group_progress = before - after, overlap = area * dt, robot_mean = the mean of the
-    group's robots' rewards (0 for a group without robots)."""
+    group's robots' rewards (0 for a group without robots), group_time = 1 while one of
+    its robots is not at its goal (group 0: one of two is; group 1: both are there; group
+    2 has no robot)."""
     terms = rw.group_terms(np.array([4.0, 1.0, 2.0]), np.array([3.0, 1.5, 2.0]),
                            np.array([0.5, 0.5, 0.0]), 0.1, np.array([1.0, 2.0, 3.0, 5.0]),
-                           np.array([0, 0, 1, 1]))
-    assert rw.GROUP_TERMS == ("group_progress", "overlap", "robot_mean")
-    np.testing.assert_allclose(terms, [[1.0, 0.05, 1.5], [-0.5, 0.05, 4.0], [0.0, 0.0, 0.0]],
-                               rtol=0, atol=1e-15)
+                           np.array([0, 0, 1, 1]), np.array([True, False, True, True]))
+    assert rw.GROUP_TERMS == ("group_progress", "overlap", "robot_mean", "group_time")
+    np.testing.assert_allclose(terms, [[1.0, 0.05, 1.5, 1.0], [-0.5, 0.05, 4.0, 0.0],
+                                       [0.0, 0.0, 0.0, 0.0]], rtol=0, atol=1e-15)
 
 
 def test_weights_default_override_and_refusals():
     assert rw.resolve_weights() == rw.DEFAULT_WEIGHTS
+    # the time terms are off by default: the default reward is the one without them
     assert rw.DEFAULT_WEIGHTS == {"progress": 1.0, "contact": -0.5, "stall": -0.01,
-                                  "arrival": 2.0, "group_progress": 1.0, "overlap": -0.05,
-                                  "robot_mean": 1.0}
+                                  "arrival": 2.0, "time": 0.0, "group_progress": 1.0,
+                                  "overlap": -0.05, "robot_mean": 1.0, "group_time": 0.0}
     w = rw.resolve_weights({"stall": -1, "overlap": 0.0})
     assert w == {**rw.DEFAULT_WEIGHTS, "stall": -1.0, "overlap": 0.0}
     assert isinstance(w["stall"], float)
@@ -63,8 +70,8 @@ def _lens(r: float, d: float) -> float:
     return 2 * r * r * math.acos(d / (2 * r)) - d / 2 * math.sqrt(4 * r * r - d * d)
 
 
-WEIGHTS = {"progress": 1.5, "contact": -0.5, "stall": -0.25, "arrival": 3.0,
-           "group_progress": 2.0, "overlap": -0.1, "robot_mean": 0.5}
+WEIGHTS = {"progress": 1.5, "contact": -0.5, "stall": -0.25, "arrival": 3.0, "time": -0.02,
+           "group_progress": 2.0, "overlap": -0.1, "robot_mean": 0.5, "group_time": -0.03}
 
 
 def test_the_terms_of_a_batched_sim_world_by_world():
@@ -100,7 +107,8 @@ def test_the_terms_of_a_batched_sim_world_by_world():
     np.testing.assert_allclose(step.robot_terms[:, 0], progress, rtol=0, atol=1e-12)
     ev = out.events
     np.testing.assert_array_equal(step.robot_terms[:, 1:],
-                                  np.stack([ev.contacts_begun, ev.slow, ev.arrived], 1))
+                                  np.stack([ev.contacts_begun, ev.slow, ev.arrived,
+                                            ~ev.at_goal], 1))
     for i in range(12):
         want = sum(WEIGHTS[t] * step.robot_terms[i, k] for k, t in enumerate(rw.ROBOT_TERMS))
         assert step.robot_rewards[i] == pytest.approx(want, abs=1e-12)
@@ -116,6 +124,7 @@ def test_the_terms_of_a_batched_sim_world_by_world():
     for j in range(4):
         mine = step.robot_rewards[sim.group_of == j]
         assert len(mine) == 3 and g[j, 2] == pytest.approx(mine.mean(), abs=1e-12)
+        assert g[j, 3] == float(not ev.at_goal[sim.group_of == j].all())
     for j in range(4):
         want = sum(WEIGHTS[t] * g[j, k] for k, t in enumerate(rw.GROUP_TERMS))
         assert step.group_rewards[j] == pytest.approx(want, abs=1e-12)
@@ -138,4 +147,4 @@ def test_without_group_rewards_there_are_no_group_terms():
     rewards.reset()
     step = rewards.step(sim.step())
     assert step.group_rewards is None and step.group_terms is None
-    assert step.robot_terms.shape == (6, 4) and step.robot_rewards.shape == (6,)
+    assert step.robot_terms.shape == (6, 5) and step.robot_rewards.shape == (6,)
