@@ -223,10 +223,12 @@ class SwarmEnv(pettingzoo.ParallelEnv):
 
     - robots: ``progress`` (m towards its own goal this step, +1.0), ``contact`` (robot
       contacts begun this step involving it, -0.5), ``stall`` (slower than 10 % of top
-      speed and not at goal, -0.01), ``arrival`` (first step at its goal, +2.0);
+      speed and not at goal, -0.01), ``arrival`` (first step at its goal, +2.0), ``time``
+      (1 while not at its goal, 0.0);
     - groups: ``group_progress`` (m of the centre towards the goal, +1.0), ``overlap``
       (intersection area with other groups times dt, m^2 s, -0.05), ``robot_mean`` (mean
-      reward of its robots, +1.0).
+      reward of its robots, +1.0), ``group_time`` (1 while one of its robots is not at
+      its goal, 0.0).
 
     Contacts are the world's robot pairs in contact after the step (a pair counts when it
     starts touching; under ``contact="stall"`` a pair also counts when one robot's move

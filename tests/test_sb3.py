@@ -251,3 +251,36 @@ def test_sweep_writes_runs_summary_and_plot(sweep, tmp_path, capsys):
     assert data["machine"]["torch"] == torch.__version__
     assert "PPO IQM" in capsys.readouterr().out
     assert result["summary"].keys() == data["summary"].keys()
+
+
+def test_sweep_evaluation_during_training_leaves_training_as_it_was(sweep):
+    """An evaluation that draws on every generator (a stochastic policy's torch samples,
+    numpy's and Python's global ones, the action space's) leaves the final model of a
+    run as it is without evaluations; the policy it sees at ``b`` agent-steps is the
+    final policy of a run of ``b`` agent-steps (rollouts of 64 agent-steps here: the
+    evaluation at 100 runs at the rollout start at 128)."""
+    import random
+
+    def stochastic_evaluation(model):
+        evaluate(SB3Policy(model, deterministic=False), "headon", "groups", [3], **ENV)
+        np.random.random()  # noqa: NPY002
+        random.random()
+        model.action_space.sample()
+        torch.rand(3)
+        return [{"digest": _digest(model), "steps": int(model.num_timesteps)}]
+
+    def run(total, budgets=()):
+        log = sweep.EpisodeLog(budgets, stochastic_evaluation)
+        model = train_ppo("headon", "groups", total_timesteps=total, seed=3, n_worlds=1,
+                          ppo_kwargs=TINY, callback=log, **ENV)
+        return _digest(model), log.evals
+
+    plain, none = run(256)
+    evaluated, evals = run(256, (100, 200))
+    assert none == {} and evaluated == plain
+    assert evals[100][0]["steps"] == 128 and evals[200][0]["steps"] == 256
+    assert evals[100][0]["digest"] == run(128)[0] == run(100)[0]
+    assert evals[200][0]["digest"] == plain  # past the last rollout: the final policy
+    with sweep.rng_preserved(PPO("MlpPolicy", "Pendulum-v1", seed=0)):
+        first = np.random.random()  # noqa: NPY002
+    assert np.random.random() == first  # noqa: NPY002
