@@ -177,6 +177,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     for name in ("n_steps", "batch_size", "n_epochs"):
         p.add_argument(f"--{name.replace('_', '-')}", type=int, default=None,
                        help=f"PPO {name} (default: PPO_DEFAULTS of the control)")
+    p.add_argument("--gamma", type=float, default=None,
+                   help="PPO's discount (default: PPO_DEFAULTS of the control)")
     p.add_argument("--residual", action="store_true",
                    help="residual PPO on HierarchicalPolicy's actions (baselines.residual)")
     p.add_argument("--residual-scale", type=float, default=1.0,
@@ -228,6 +230,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         p.error(f"--reward-weight: {e}")
     if args.tag and not args.tag.replace("-", "").replace("_", "").isalnum():
         p.error(f"--tag must be letters, digits, '-' or '_', got {args.tag!r}")
+    if args.gamma is not None and not (0.0 < args.gamma <= 1.0):
+        p.error(f"--gamma must lie in (0, 1], got {args.gamma}")
     if not (math.isfinite(args.residual_scale) and args.residual_scale > 0):
         p.error(f"--residual-scale must be > 0, got {args.residual_scale}")
     return args
@@ -410,10 +414,10 @@ def machine() -> dict[str, Any]:
             "commit": commit}
 
 
-def ppo_overrides(args: argparse.Namespace) -> dict[str, int]:
+def ppo_overrides(args: argparse.Namespace) -> dict[str, float]:
     """The PPO settings given on the command line."""
-    return {k: getattr(args, k) for k in ("n_steps", "batch_size", "n_epochs")
-            if getattr(args, k) is not None}
+    return {k: getattr(args, k) for k in ("n_steps", "batch_size", "n_epochs", "gamma")
+            if getattr(args, k, None) is not None}
 
 
 def residual_spec(args: argparse.Namespace) -> ResidualSpec | None:
