@@ -209,6 +209,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help="only print one table of these sweeps' JSON files (same task), "
                         "every evaluated budget side by side")
     args = p.parse_args(argv)
+    _check(p, args)
+    return args
+
+
+def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse out-of-range arguments (``p.error``); parse the seeds, budgets, weights."""
     for name in ("timesteps", "n_robots", "eval_seeds", "curve_points", "n_worlds",
                  "n_processes", "n_steps", "batch_size", "n_epochs"):
         if getattr(args, name) is not None and getattr(args, name) < 1:
@@ -234,7 +240,6 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         p.error(f"--gamma must lie in (0, 1], got {args.gamma}")
     if not (math.isfinite(args.residual_scale) and args.residual_scale > 0):
         p.error(f"--residual-scale must be > 0, got {args.residual_scale}")
-    return args
 
 
 class EpisodeLog(BaseCallback):
