@@ -16,8 +16,8 @@ already in seconds or minutes of simulated time.
 
 Geometry that is expensive or belongs elsewhere (ellipse intersection areas, surface
 clearance, who is inside which ellipse) is computed by the caller and passed in, so this
-module depends on numpy alone; the one test made here, a held robot's distance to the
-static scene's segments (``pinned``), is a few products.
+module depends on numpy and ``geometry.point_segment_distance`` alone: the one test
+made here is a held robot's distance to the static scene's segments (``pinned``).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs import validation
+from swarm_envs.geometry import point_segment_distance
 
 __all__ = [
     "STEP_KEYS",
@@ -337,9 +338,6 @@ class MetricsTracker:
         self.segments: NDArray[np.float64] = (
             np.empty((0, 2, 2)) if segments is None
             else validation.real_array("segments", segments, (None, 2, 2), row="segment"))
-        edge = self.segments[:, 1] - self.segments[:, 0]
-        self._segment_frame = (self.segments[:, 0], edge,
-                               1.0 / np.maximum(np.sum(edge * edge, axis=1), 1e-300))
         #: Surface gap (m) within which a robot can be pinned against a segment.
         self.pin_gap: float = (self.radius + self.max_speed * self.dt if pin_gap is None
                                else validation.positive("pin_gap", pin_gap))
@@ -845,18 +843,10 @@ class MetricsTracker:
         rows = np.flatnonzero(held)
         if not rows.size:
             return out
-        # the vectors (ax, ay) from each segment's nearest point to the body centre, as
-        # geometry.point_segment_distance has them, on (rows, S) coordinate arrays
-        p0, edge, inv_len2 = self._segment_frame
-        ax = positions[rows, 0:1] - p0[:, 0]
-        ay = positions[rows, 1:2] - p0[:, 1]
-        t = (ax * edge[:, 0] + ay * edge[:, 1]) * inv_len2
-        np.clip(t, 0.0, 1.0, out=t)
-        ax -= t * edge[:, 0]
-        ay -= t * edge[:, 1]
-        dist = np.sqrt(ax * ax + ay * ay)
-        # the speed into segment k, -cmd . (ax, ay) / dist, compared without dividing
-        into = -(commanded[rows, 0:1] * ax + commanded[rows, 1:2] * ay)
+        # (rows, S) distances and vectors from each segment's nearest point to the centre
+        dist, away = point_segment_distance(positions[rows], self.segments)
+        # the speed into segment k, -cmd . away / dist, compared without dividing
+        into = -(commanded[rows, 0:1] * away[..., 0] + commanded[rows, 1:2] * away[..., 1])
         near = dist < self.radius + self.pin_gap
         near &= into > self._slow_speed * dist
         out[rows] = near.any(axis=1)
