@@ -88,10 +88,11 @@ class HierarchicalGains:
         semi-axis; gamma is derived from each group's size unless ``gamma`` is given.
     gamma : fixed potential width parameter of eq. (2) for every group, or None.
     release : a robot outside its own ellipse feels no other group's term, only the
-        pull back into its own (docs/design.md section 4.5): ``True``, ``False`` (the
-        default), or ``"external"``: while the group level is driven from outside (group
-        or shape actions: the groups track), as ``GroupGains.confine``. ``releases``
-        resolves it.
+        pull back into its own (docs/design.md section 4.5): ``True``, ``False``, or
+        ``"external"`` (the default): while the group level is driven from outside (group
+        or shape actions: the groups track), as ``GroupGains.confine``, so the paper's
+        method is unchanged and the groups track frees robots that other groups pin
+        against the arena's walls (section 5.5). ``releases`` resolves it.
     repulsion : local repulsion between robots.
     """
 
@@ -100,19 +101,17 @@ class HierarchicalGains:
     wall_ratio: float = 0.25
     gamma: float | None = None
     relative_damping: bool = True
-    release: bool | str = False
+    release: bool | str = "external"
     repulsion: RepulsionGains = RepulsionGains()
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k1", "k2", "wall_ratio"), allow_zero=("k2",))
         _check_flag(self, "relative_damping")
-        if not (isinstance(self.release, str) and self.release == "external"):
-            try:
-                _check_flag(self, "release")
-            except TypeError:
-                raise validation.ParameterTypeError(
-                    f"{type(self).__name__}.release must be True, False or 'external', "
-                    f"got {self.release!r}") from None
+        if not (isinstance(self.release, (bool, np.bool_)) or (
+                isinstance(self.release, str) and self.release == "external")):
+            raise validation.ParameterTypeError(
+                f"{type(self).__name__}.release must be True, False or 'external', "
+                f"got {self.release!r}")
         _check_repulsion(self)
         if self.gamma is not None:
             _check_positive(self, ("gamma",))
@@ -180,8 +179,12 @@ class GroupGains:
         ``"external"`` (default) when the group level is driven from outside (group
         actions or shape control: the groups track), ``"always"`` (the scripted group
         controller too), ``"never"``. The scripted controller is not confined by default:
-        it has no term for walls, and in ``bottleneck`` confining it made the two
-        ellipses unable to pass (docs/design.md section 5.5).
+        it has no term for walls, and unconfined its trajectories are the paper's
+        method's (docs/design.md section 5.5).
+    confine_squash : how far the arena squashes an ellipse that reaches past a wall
+        before it holds the centre, as a fraction of the ellipse's extent along the
+        wall's normal, in (0, 1]; 1 holds the centre so that the unsquashed ellipse
+        stays inside (``confine_groups``'s ``min_squash``).
     eq5 : the form of eq. (5)'s force between crossing borders (``EQ5_FORMS``):
         ``"reinterpreted"`` (default) or ``"paper"``, the literal
         ``phi_m(p) (g_m_hat - p_hat)`` with unit vectors of world positions, which
@@ -208,6 +211,7 @@ class GroupGains:
     max_accel: float = 2.0
     avoidance: bool = True
     confine: str = "external"
+    confine_squash: float = 0.5
     eq5: str = "reinterpreted"
     abstraction_points: str = "centres"
     border_slowdown: float = 0.0
@@ -219,6 +223,8 @@ class GroupGains:
                         allow_zero=("k3", "k4", "r_goal", "border_slowdown", "k_obstacle"))
         _check_flag(self, "avoidance")
         validation.choice(f"{type(self).__name__}.confine", self.confine, CONFINE_MODES)
+        validation.positive(f"{type(self).__name__}.confine_squash", self.confine_squash,
+                            high=1.0)
         validation.choice(f"{type(self).__name__}.eq5", self.eq5, EQ5_FORMS)
         validation.choice(f"{type(self).__name__}.abstraction_points",
                           self.abstraction_points, ABSTRACTION_POINTS)
@@ -1234,48 +1240,62 @@ def confine_groups(
     velocities: np.ndarray,
     arena: Sequence[float],
     margin: float = 0.0,
+    min_squash: float = 0.5,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Keep the abstractions inside the arena (docs/design.md section 5.5): each centre is
-    projected onto the box where the ellipse's bounding box lies ``margin`` inside the
-    walls, and the velocity component that pointed out through a wall is set to zero (an
-    inelastic wall).
+    """Keep the abstractions inside the arena (docs/design.md section 5.5): an ellipse
+    that reaches past a wall is squashed along the wall's normal until it lies ``margin``
+    inside, down to ``min_squash`` of its extent; beyond that its centre is held, and the
+    velocity component that pointed out through the wall is set to zero (an inelastic
+    wall).
 
     Per axis, with the arena ``[lo, hi]`` and the half-extent ``h`` of
-    ``ellipse_half_extents``: ``x <- clip(x, lo + margin + h, hi - margin - h)``; an
-    ellipse too wide for that (``2 (h + margin) > hi - lo``) is centred, ``x <- (lo +
-    hi) / 2``, its velocity along the axis zero. A group whose ellipse already lies within
-    the box is returned bit for bit as it was: the rule acts only at the walls.
+    ``ellipse_half_extents``: ``x <- clip(x, lo + margin + m h, hi - margin - m h)`` with
+    ``m = min_squash``, then the ellipse is scaled about its centre by ``k = min(1,
+    (min(x - lo, hi - x) - margin) / h)`` along that axis (``geometry.squash_ellipses``).
+    An ellipse for which that box is empty (``2 (m h + margin) > hi - lo``) is centred,
+    ``x <- (lo + hi) / 2``, squashed below ``m`` to fit, its velocity along the axis zero.
+    Every returned ellipse lies ``margin`` inside the walls (for an arena wider than
+    ``2 margin``); one that already did is returned bit for bit: the rule acts only at
+    the walls.
 
     Parameters
     ----------
-    ellipses : (G, 5) the groups after the step.
+    ellipses : (G, 5) the groups after the step, as their controller made them.
     velocities : (G, 2) their velocities.
     arena : (xmin, ymin, xmax, ymax).
     margin : clearance between the ellipse and the walls (m), >= 0.
+    min_squash : the smallest squash along an axis before the centre is held, in (0, 1].
 
     Returns
     -------
     The (G, 5) ellipses and (G, 2) velocities: the arguments themselves when no group
-    touches the box's border, else new arrays.
+    reaches past the box, else new arrays. The caller keeps its own ellipses' shapes:
+    the squash is recomputed from them each step, so a group leaving the wall regains
+    its shape.
     """
     xmin, ymin, xmax, ymax = (float(v) for v in arena)
+    wall_lo, wall_hi = np.array([xmin, ymin]) + margin, np.array([xmax, ymax]) - margin
     half = ellipse_half_extents(ellipses)
-    half += margin
-    lo = np.array([xmin, ymin]) + half
-    hi = np.array([xmax, ymax]) - half
     centre = ellipses[:, :2]
-    below, above = centre < lo, centre > hi
-    if not (below.any() or above.any()):
+    if not ((centre - half < wall_lo) | (centre + half > wall_hi)).any():
         return ellipses, velocities
-    ellipses = np.array(ellipses, dtype=float)
-    velocities = np.array(velocities, dtype=float)
+    lo, hi = wall_lo + min_squash * half, wall_hi - min_squash * half
+    below, above = centre < lo, centre > hi
     wide = lo > hi
-    mid = np.broadcast_to(np.array([(xmin + xmax) / 2, (ymin + ymax) / 2]), lo.shape)
-    ellipses[:, :2] = np.where(wide, mid, np.clip(centre, lo, np.maximum(lo, hi)))
+    mid = np.broadcast_to((wall_lo + wall_hi) / 2, lo.shape)
+    held = np.where(wide, mid, np.clip(centre, lo, np.maximum(lo, hi)))
+    room = np.minimum(held - wall_lo, wall_hi - held)
+    factors = np.clip(room / np.maximum(half, 1e-300), 1e-9, 1.0)
+    out = geometry.squash_ellipses(ellipses, factors)
+    out[:, :2] = held
+    # a group the walls leave alone keeps its exact values
+    free = (factors == 1.0).all(axis=1) & (held == centre).all(axis=1)
+    out[free] = ellipses[free]
+    velocities = np.array(velocities, dtype=float)
     # only the outward part of the velocity is lost: a group at a wall may leave it
     outward = (below & (velocities < 0.0)) | (above & (velocities > 0.0)) | wide
     velocities[outward] = 0.0
-    return ellipses, velocities
+    return out, velocities
 
 
 #: Rate limits and bounds of the groups' shape control (the paper's future work:

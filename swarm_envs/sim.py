@@ -273,6 +273,8 @@ class SwarmSim:
     group_of : (B n,) the global group (``w g + j``) of each robot.
     positions, velocities, headings : the robots' state (B n rows, each world's frame).
     ellipses, group_velocities, group_goals, goal_regions : per group (B g rows).
+    free_ellipses : (B g, 5) the groups' ellipses as the group level made them, before the
+        arena squashed them (``ellipses`` differ only where the arena confines a group).
     robot_goals : (B n, 2) the flat baseline's goals (start offsets carried to the goal).
     settings : the resolved controllers and gains (``controllers.ControlSettings``).
     """
@@ -457,7 +459,8 @@ class SwarmSim:
         reach = _support(regions, -unit) + self.radius
         distance = np.minimum(sc.checkpoint_fraction * length, length - reach)
         fresh = {
-            "ellipses": (groups, followed), "start_ellipses": (groups, followed),
+            "_ellipses": (groups, followed), "free_ellipses": (groups, followed),
+            "start_ellipses": (groups, followed),
             "group_velocities": (groups, np.zeros((len(ellipses), 2))),
             "group_goals": (groups, goals), "goal_regions": (groups, regions),
             "checkpoint_origin": (groups, centres), "checkpoint_direction": (groups, unit),
@@ -519,6 +522,21 @@ class SwarmSim:
         if self.batched:
             return values
         return {k: float(v[0]) for k, v in values.items()}
+
+    @property
+    def ellipses(self) -> np.ndarray:
+        """(B g, 5) the groups' ellipses the robots follow, observe and are measured
+        against: ``free_ellipses`` as the arena squashes them (docs/design.md section
+        5.5). Setting it sets the groups' own ellipses (``free_ellipses``) too."""
+        return self._ellipses
+
+    @ellipses.setter
+    def ellipses(self, value: np.ndarray) -> None:
+        value = np.array(value, dtype=float)
+        if value.shape != self._ellipses.shape:
+            raise ValueError(f"ellipses must have shape {self._ellipses.shape}, got "
+                             f"{value.shape}")
+        self._ellipses = self.free_ellipses = value
 
     # ------------------------------------------------------------------- step
     def scripted_group_actions(self, controller: str | None = None,
@@ -655,22 +673,27 @@ class SwarmSim:
         else:
             u_asked = u_robots = robot_actions
         self.robots_external = robot_actions is not None
-        ellipses = self.ellipses
+        # the group level steers its own shapes; the arena only squashes what it shows
+        ellipses = self.free_ellipses
         if shape_actions is not None:
             ellipses = control.shape_step(ellipses, self.start_ellipses, shape_actions,
                                           self.dt)
         max_speed = self.group_max_speed
         if self.group_gains.border_slowdown > 0.0:
             max_speed = max_speed * self._border_speed_factor()
-        self.ellipses, self.group_velocities = control.integrate_groups(
+        free, self.group_velocities = control.integrate_groups(
             ellipses, self.group_velocities, u_groups, max_speed, self.dt,
             self.group_gains.max_accel)
+        shown = free
         confine = self.group_gains.confine
         if confine == "always" or (confine == "external" and (
                 group_actions is not None or shape_actions is not None)):
             # the groups track cannot leave the arena (docs/design.md section 5.5)
-            self.ellipses, self.group_velocities = control.confine_groups(
-                self.ellipses, self.group_velocities, self.scenario.arena, self.radius)
+            shown, self.group_velocities = control.confine_groups(
+                free, self.group_velocities, self.scenario.arena, self.radius,
+                self.group_gains.confine_squash)
+            free[:, :2] = shown[:, :2]
+        self._ellipses, self.free_ellipses = shown, free
         w = self.world
         vel_cmd, omega_cmd = self.model.command(u_robots, w.velocities, w.headings,
                                                 w.angular_velocities, self.dt, check=False)

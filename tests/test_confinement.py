@@ -33,38 +33,94 @@ def test_groups_well_inside_are_returned_as_they_were() -> None:
     assert out_e is e and out_v is v
 
 
-def test_a_group_past_a_wall_is_projected_and_loses_its_outward_velocity() -> None:
-    # group 0 past the right wall moving out and up; group 1 past the bottom wall moving
-    # back in; group 2 inside
-    e = np.array([[9.5, 0.0, 0.0, 2.0, 1.0], [0.0, -4.8, np.pi / 2, 2.0, 1.0],
+def test_a_group_past_a_wall_is_squashed_against_it() -> None:
+    # group 0 reaches 1.5 m past the right wall moving out and up; group 1 reaches 1.8 m
+    # past the bottom wall (its long axis upright) moving back in; group 2 inside
+    e = np.array([[9.5, 0.0, 0.0, 2.0, 1.0], [0.0, -4.8, np.pi / 2, 2.0, 1.5],
                   [0.0, 0.0, 0.0, 1.0, 1.0]])
     v = np.array([[0.8, 0.3], [-0.2, 0.5], [0.1, 0.1]])
     margin = 0.25
     out_e, out_v = control.confine_groups(e, v, ARENA, margin)
-    np.testing.assert_allclose(out_e[0, :2], [10.0 - margin - 2.0, 0.0])
-    np.testing.assert_allclose(out_e[1, :2], [0.0, -5.0 + margin + 2.0])
-    np.testing.assert_array_equal(out_e[:, 2:], e[:, 2:])
+    # group 0: its centre may stay 1 m (half its 2 m half-width) from the wall's margin,
+    # so it moves back to 8.75 and is squashed to the 1 m left along x
+    np.testing.assert_allclose(out_e[0], [10.0 - margin - 1.0, 0.0, 0.0, 1.0, 1.0])
+    # group 1: centred 1 m above the margin and squashed along y, where its axis s lies
+    # (theta = pi/2): s halves, t (along x) stays
+    np.testing.assert_allclose(out_e[1], [0.0, -5.0 + margin + 1.0, np.pi / 2, 1.0, 1.5],
+                               atol=1e-12)
     np.testing.assert_array_equal(out_e[2], e[2])
-    # the outward component is gone, the rest kept (group 1 was already moving back in)
+    # the outward component is gone where the centre was held, the rest kept (group 1
+    # was already moving back in)
     np.testing.assert_array_equal(out_v, [[0.0, 0.3], [-0.2, 0.5], [0.1, 0.1]])
     # the inputs are untouched
     assert e[0, 0] == 9.5 and v[0, 0] == 0.8
 
 
-def test_a_rotated_group_touches_the_wall_with_its_border() -> None:
-    e = np.array([[12.0, 6.0, 0.7, 3.0, 1.0]])
-    out_e, _ = control.confine_groups(e, np.zeros((1, 2)), ARENA, margin=0.0)
+def test_a_group_squashed_less_than_the_floor_keeps_its_centre() -> None:
+    # 0.5 m past the wall: squashed along x by 1.5 / 2, centre and velocity unchanged
+    e = np.array([[8.25, 1.0, 0.0, 2.0, 1.0]])
+    v = np.array([[0.4, -0.1]])
+    out_e, out_v = control.confine_groups(e, v, ARENA, margin=0.25)
+    np.testing.assert_allclose(out_e[0], [8.25, 1.0, 0.0, 1.5, 1.0])
+    np.testing.assert_array_equal(out_v, v)
+
+
+@pytest.mark.parametrize("theta", [0.0, 0.3, 0.7, np.pi / 2, -1.2, 2.5])
+@pytest.mark.parametrize("centre", [(12.0, 6.0), (9.0, 0.0), (-9.5, -4.5), (0.0, 4.9)])
+def test_a_confined_group_lies_inside_and_touches_the_wall(theta: float,
+                                                           centre: tuple) -> None:
+    e = np.array([[*centre, theta, 3.0, 1.0]])
+    out_e, _ = control.confine_groups(e, np.zeros((1, 2)), ARENA, margin=0.25)
     border = geometry.Ellipse.from_array(out_e[0]).boundary(20000)
-    np.testing.assert_allclose(border.max(axis=0), [10.0, 5.0], atol=1e-6)
+    lo, hi = np.array(ARENA[:2]) + 0.25, np.array(ARENA[2:]) - 0.25
+    assert (border >= lo - 1e-6).all() and (border <= hi + 1e-6).all()
+    touches = np.isclose(border.min(axis=0), lo, atol=1e-5) | np.isclose(
+        border.max(axis=0), hi, atol=1e-5)
+    assert touches.any()
+    # squashed by a factor of at least CONFINE_MIN_SQUASH of each half-extent
+    ratio = _bbox_half_widths(out_e[0]) / _bbox_half_widths(e[0])
+    assert (ratio >= 0.5 - 1e-6).all() and (ratio <= 1 + 1e-6).all()
 
 
-def test_a_group_wider_than_the_arena_is_centred_on_that_axis() -> None:
-    # 7 m tall in an arena 10 m tall (with the margin), so it fits along x only
-    e = np.array([[9.0, 4.0, 0.0, 2.0, 5.5]])
+def test_a_group_wider_than_the_arena_is_centred_and_squashed_to_fit() -> None:
+    # 11 m tall in an arena 10 m tall: even squashed to half it is centred on y
+    e = np.array([[9.0, 4.0, 0.0, 2.0, 11.0]])
     v = np.array([[0.5, 0.5]])
     out_e, out_v = control.confine_groups(e, v, ARENA, margin=0.25)
-    np.testing.assert_allclose(out_e[0, :2], [10.0 - 0.25 - 2.0, 0.0])
+    np.testing.assert_allclose(out_e[0], [10.0 - 0.25 - 1.0, 0.0, 0.0, 1.0, 4.75])
     np.testing.assert_array_equal(out_v, [[0.0, 0.0]])
+
+
+def test_squash_ellipses_maps_the_border_onto_the_border() -> None:
+    # the squashed ellipse of geometry.squash_ellipses holds exactly the scaled border
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        e = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-4, 4), *rng.uniform(0.3, 5, 2)])
+        k = rng.uniform(0.2, 1.5, 2)
+        border = geometry.Ellipse.from_array(e).boundary(400)
+        out = geometry.squash_ellipses(e, k)
+        phi = geometry.radial_distance(e[:2] + (border - e[:2]) * k, out)
+        np.testing.assert_allclose(phi, 0.0, atol=1e-9)
+        assert abs(out[2] - e[2]) <= np.pi / 4 + 1e-12
+        np.testing.assert_allclose(out[3] * out[4], e[3] * e[4] * k[0] * k[1])
+    with pytest.raises(ValueError, match="factors"):
+        geometry.squash_ellipses(e, [0.0, 1.0])
+
+
+def test_the_sim_keeps_the_free_shape_and_a_group_leaving_the_wall_regains_it() -> None:
+    sim = SwarmSim("headon", n_robots=20)
+    sim.reset(3)
+    start = sim.ellipses.copy()
+    for _ in range(200):
+        sim.step(group_actions=_outward(sim, 0))
+    squashed = ~np.isclose(sim.ellipses[:, 3:], sim.free_ellipses[:, 3:]).all(axis=1)
+    assert squashed.any()
+    np.testing.assert_array_equal(sim.free_ellipses[:, 2:], start[:, 2:])
+    np.testing.assert_array_equal(sim.free_ellipses[:, :2], sim.ellipses[:, :2])
+    for _ in range(300):
+        sim.step(group_actions=-_outward(sim, 0))
+    np.testing.assert_array_equal(sim.ellipses, sim.free_ellipses)
+    np.testing.assert_array_equal(sim.ellipses[:, 2:], start[:, 2:])
 
 
 def _outward(sim: SwarmSim, step: int) -> np.ndarray:
@@ -98,10 +154,9 @@ def test_groups_pushed_outwards_every_step_stay_in_the_arena(name: str, kwargs: 
         half = control.ellipse_half_extents(e) + sim.radius
         centre = e[:, :2]
         assert ((centre >= lo) & (centre <= hi)).all(), f"step {step}: a centre is outside"
-        fits = 2.0 * half <= hi - lo
         tol = 1e-9
         inside = (centre - half >= lo - tol) & (centre + half <= hi + tol)
-        assert (inside | ~fits).all(), f"step {step}: an ellipse reaches past the walls"
+        assert inside.all(), f"step {step}: an ellipse reaches past the walls"
         touched |= np.isclose(centre - half, lo).any(axis=1) | np.isclose(centre + half,
                                                                           hi).any(axis=1)
     assert touched.all()  # every group was driven onto the walls
@@ -144,9 +199,21 @@ def test_the_scripted_group_level_is_confined_only_when_asked() -> None:
     assert _farthest_past_the_walls(held, 400) <= -held.radius + 1e-9
 
 
-def test_confine_must_be_a_mode() -> None:
+def test_confine_must_be_a_mode_and_the_squash_a_fraction() -> None:
     with pytest.raises(ValueError, match="GroupGains.confine must be one of"):
         SwarmSim("headon", n_robots=20, group={"confine": "sometimes"})
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="GroupGains.confine_squash"):
+            SwarmSim("headon", n_robots=20, group={"confine_squash": bad})
+
+
+def test_a_squash_of_one_holds_the_centre_with_the_whole_ellipse_inside() -> None:
+    # the rule with confine_squash=1: the centre is projected, the shape untouched
+    e = np.array([[9.5, 0.0, 0.0, 2.0, 1.0]])
+    out_e, out_v = control.confine_groups(e, np.array([[0.8, 0.3]]), ARENA, 0.25,
+                                          min_squash=1.0)
+    np.testing.assert_allclose(out_e[0], [10.0 - 0.25 - 2.0, 0.0, 0.0, 2.0, 1.0])
+    np.testing.assert_array_equal(out_v, [[0.0, 0.3]])
 
 
 def _positions_after(release: object, steps: int, actions: bool) -> np.ndarray:

@@ -64,6 +64,6 @@ def test_the_slots_kernel_releases_alike() -> None:
 def test_release_is_an_option_of_the_settings() -> None:
     sim = SwarmSim("crossing", n_robots=8, n_groups=4, hierarchical={"release": True})
     assert sim.settings.gains.release is True
-    assert SwarmSim("crossing", n_robots=8, n_groups=4).settings.gains.release is False
+    assert SwarmSim("crossing", n_robots=8, n_groups=4).settings.gains.release == "external"
     with pytest.raises(TypeError, match="release"):
         HierarchicalGains(release=1)

@@ -60,6 +60,7 @@ from swarm_envs.geometry.frames import (
     local_from_columns,
     rotation_matrix,
     squared_pair_distances,
+    squash_ellipses,
     to_local,
     to_world_vectors,
 )
@@ -117,6 +118,7 @@ __all__ = [
     "segment_radial_distance",
     "segment_radial_distance_gradient",
     "squared_pair_distances",
+    "squash_ellipses",
     "to_local",
     "to_world_vectors",
 ]

@@ -118,6 +118,46 @@ def _ellipse_array(ellipses: ArrayLike) -> FloatArray:
     return e
 
 
+def squash_ellipses(ellipses: ArrayLike, factors: ArrayLike) -> FloatArray:
+    """The image of each ellipse under the scaling ``diag(k_x, k_y)`` of the world axes
+    about its centre: the ellipse of the points ``mu + diag(k) (q - mu)`` for ``q`` in it.
+
+    Its bounding box's half-widths are the ellipse's times ``k`` and its area is the
+    ellipse's times ``k_x k_y``. ``theta`` moves by less than pi/4 and ``s`` stays the
+    semi-axis nearer its direction, so the result is continuous in ``k``; ``k = (1, 1)``
+    gives the ellipse back to rounding.
+
+    Parameters
+    ----------
+    ellipses : array_like, shape (..., 5)
+    factors : array_like, shape (..., 2)
+        ``(k_x, k_y)``, each > 0.
+
+    Returns
+    -------
+    ndarray, shape (..., 5)
+    """
+    e = _ellipse_array(ellipses)
+    k = np.asarray(factors, dtype=float)
+    if k.shape[-1:] != (2,) or not np.all(k > 0.0):
+        raise ValueError(f"factors must be (..., 2) and > 0, got shape {k.shape}")
+    c, s = np.cos(e[..., 2]), np.sin(e[..., 2])
+    # A = diag(k) R(theta) diag(s, t) maps the unit disc onto the image; P = A A^T
+    a11, a12 = k[..., 0] * e[..., 3] * c, -k[..., 0] * e[..., 4] * s
+    a21, a22 = k[..., 1] * e[..., 3] * s, k[..., 1] * e[..., 4] * c
+    p00, p01, p11 = a11 * a11 + a12 * a12, a11 * a21 + a12 * a22, a21 * a21 + a22 * a22
+    major = 0.5 * np.arctan2(2.0 * p01, p00 - p11)
+    # of the two principal directions, the one within pi/4 of theta (modulo pi)
+    turn = (major - e[..., 2] + np.pi / 4) % (np.pi / 2) - np.pi / 4
+    theta = e[..., 2] + turn
+    u, v = np.cos(theta), np.sin(theta)
+    out = np.array(e, dtype=float)
+    out[..., 2] = theta
+    out[..., 3] = np.sqrt(np.maximum(u * u * p00 + 2.0 * u * v * p01 + v * v * p11, 0.0))
+    out[..., 4] = np.sqrt(np.maximum(v * v * p00 - 2.0 * u * v * p01 + u * u * p11, 0.0))
+    return out
+
+
 def _flat_pairs(a: ArrayLike, b: ArrayLike) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
     """Two ellipse arrays broadcast against each other, as flat (P, 5) rows of the pairs
     ``(a[i], b[i])``, and the leading shape to give the results back."""
