@@ -13,11 +13,14 @@ centre was outside the arena.
   pushes every group away from the arena's centre at full scale, towards its nearest
   corner every other 50 steps (as ``tests/test_confinement.py`` does). Every episode
   runs to its end (the scenario's ``max_cycles``, or every robot at its goal).
+  ``--part walls`` runs the same two on the groups track of scenes with walls inside
+  the arena (``corridor`` and ``bottleneck``, 40 robots in 2 groups).
 - Scripted (``SwarmSim``, scenario defaults, ``wall_repulsion=True``): the hierarchical
   method and local repulsion (``robot_controller="flat"``), to the end of the episode.
 
     python examples/pinned_robots.py --seeds 20
-    python examples/pinned_robots.py --seeds 20 --part groups --group confine_margin=0.5
+    python examples/pinned_robots.py --seeds 20 --part groups --hierarchical release=False
+    python examples/pinned_robots.py --seeds 5 --part walls
 
 ``--group`` / ``--hierarchical`` change gains (``KEY=VALUE``, values parsed as Python
 literals) in every row, for measuring a change side by side.
@@ -36,6 +39,8 @@ from swarm_envs.env import parallel_env
 
 GROUPS_TRACK = (("headon", {"n_robots": 20, "n_groups": 2}),
                 ("crossing", {"n_robots": 20, "n_groups": 4}))
+GROUPS_TRACK_WALLS = (("corridor", {"n_robots": 40, "n_groups": 2}),
+                      ("bottleneck", {"n_robots": 40, "n_groups": 2}))
 SCRIPTED = (("bottleneck", {"wall_repulsion": True}), ("corridor", {"wall_repulsion": True}),
             ("cross_corridors", {"wall_repulsion": True}))
 LIMIT = 100
@@ -108,7 +113,8 @@ def parse_gains(items: list[str]) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=20)
-    parser.add_argument("--part", choices=("all", "groups", "scripted"), default="all")
+    parser.add_argument("--part", choices=("all", "groups", "walls", "scripted"),
+                        default="all", help="'all' is groups and scripted")
     parser.add_argument("--group", nargs="*", default=[], metavar="KEY=VALUE")
     parser.add_argument("--hierarchical", nargs="*", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
@@ -119,8 +125,10 @@ def main() -> None:
     print("| run | seeds | longest pinned (max) | (median) | seeds > 100 | pinned % of "
           "robot-steps | out of group % | steps with a centre outside |")
     print("|---|---|---|---|---|---|---|---|")
-    if args.part in ("all", "groups"):
-        for name, kwargs in GROUPS_TRACK:
+    scenes = {"all": GROUPS_TRACK, "groups": GROUPS_TRACK,
+              "walls": GROUPS_TRACK_WALLS}.get(args.part, ())
+    if scenes:
+        for name, kwargs in scenes:
             for actions in ("random", "outward"):
                 runs = [groups_episode(name, kwargs, actions, s, gains) for s in seeds]
                 label = f"groups track, {name} {kwargs['n_robots']}/{kwargs['n_groups']}, {actions}"

@@ -88,11 +88,13 @@ class HierarchicalGains:
         semi-axis; gamma is derived from each group's size unless ``gamma`` is given.
     gamma : fixed potential width parameter of eq. (2) for every group, or None.
     release : a robot outside its own ellipse feels no other group's term, only the
-        pull back into its own (docs/design.md section 4.5): ``True``, ``False``, or
-        ``"external"`` (the default): while the group level is driven from outside (group
-        or shape actions: the groups track), as ``GroupGains.confine``, so the paper's
-        method is unchanged and the groups track frees robots that other groups pin
-        against the arena's walls (section 5.5). ``releases`` resolves it.
+        pull back into its own (docs/design.md section 4.5): ``True`` (always),
+        ``False``, ``"external"`` (while the group level is driven from outside, by group
+        or shape actions: the groups track, as ``GroupGains.confine``) or ``"walls"``
+        (the default: as ``"external"``, for the robots within ``RELEASE_WALL_RANGE``
+        robot radii of a wall only), so that the paper's method is unchanged and the
+        groups track frees robots that another group pins against a wall (section 5.5).
+        ``releases`` resolves when it is on.
     repulsion : local repulsion between robots.
     """
 
@@ -101,25 +103,32 @@ class HierarchicalGains:
     wall_ratio: float = 0.25
     gamma: float | None = None
     relative_damping: bool = True
-    release: bool | str = "external"
+    release: bool | str = "walls"
     repulsion: RepulsionGains = RepulsionGains()
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k1", "k2", "wall_ratio"), allow_zero=("k2",))
         _check_flag(self, "relative_damping")
         if not (isinstance(self.release, (bool, np.bool_)) or (
-                isinstance(self.release, str) and self.release == "external")):
+                isinstance(self.release, str) and self.release in ("external", "walls"))):
             raise validation.ParameterTypeError(
-                f"{type(self).__name__}.release must be True, False or 'external', "
-                f"got {self.release!r}")
+                f"{type(self).__name__}.release must be True, False, 'external' or "
+                f"'walls', got {self.release!r}")
         _check_repulsion(self)
         if self.gamma is not None:
             _check_positive(self, ("gamma",))
 
     def releases(self, external: bool) -> bool:
         """Whether ``release`` is on when the group level is (``external``) or is not
-        driven from outside."""
-        return self.release is True or (self.release == "external" and external)
+        driven from outside (for ``"walls"``: for the robots near a wall)."""
+        return bool(self.release is True or (
+            external and isinstance(self.release, str)))
+
+
+#: ``HierarchicalGains.release="walls"`` releases the robots whose control point is
+#: within this many robot radii of a wall (obstacle or arena), so within one radius of
+#: touching it.
+RELEASE_WALL_RANGE = 2.0
 
 
 @dataclass(frozen=True)
@@ -567,10 +576,13 @@ def _within_reach(
 
 
 def _release(fx: np.ndarray, fy: np.ndarray, phi: np.ndarray, own: np.ndarray,
-             m: int) -> None:
-    """Zero, in place, the other groups' terms of every robot outside its own border:
-    ``fx``, ``fy``, ``phi`` and ``own`` are (N m,) rows of N robots times m groups."""
+             m: int, eligible: np.ndarray | None) -> None:
+    """Zero, in place, the other groups' terms of every robot outside its own border
+    (and ``eligible``, (N,) bool, where given): ``fx``, ``fy``, ``phi`` and ``own`` are
+    (N m,) rows of N robots times m groups."""
     outside = (phi.reshape(-1, m) * own.reshape(-1, m)).sum(axis=1) > 0.0
+    if eligible is not None:
+        outside &= eligible
     drop = (outside[:, None] & ~own.reshape(-1, m)).ravel()
     fx[drop] = 0.0
     fy[drop] = 0.0
@@ -619,17 +631,23 @@ def grouping_force(
     groups_per_world : the groups form worlds of this many groups (groups ``w m`` to
         ``w m + m - 1`` are world w's), and a robot feels only the groups of its own
         world. None: every group is of one world.
-    release : a robot outside its own border feels no other group (its own pull alone).
+    release : a robot outside its own border feels no other group (its own pull alone);
+        an (N,) bool array releases only the robots it marks.
 
     Returns
     -------
     (N, 2) world-frame force.
     """
-    release = validation.flag("release", release)
     points = np.asarray(points, dtype=float)
     ellipses = np.asarray(ellipses, dtype=float)
     own_group = np.asarray(own_group)
     n, g = len(points), len(ellipses)
+    eligible = None
+    if isinstance(release, np.ndarray):
+        eligible = validation.bool_array("release", release, (n,))
+        release = bool(eligible.any())
+    else:
+        release = validation.flag("release", release)
     out = np.empty((n, 2))
     if n == 0:
         return out
@@ -646,7 +664,7 @@ def grouping_force(
             rows = table.take(groups.ravel(), axis=0)
         fx, fy, _, phi = _grouping_terms(np.repeat(px, m), np.repeat(py, m), rows, own)
         if release:
-            _release(fx, fy, phi, own, m)
+            _release(fx, fy, phi, own, m, eligible)
         np.sum(fx.reshape(n, m), axis=1, out=out[:, 0])
         np.sum(fy.reshape(n, m), axis=1, out=out[:, 1])
     else:
@@ -656,6 +674,8 @@ def grouping_force(
             robots, groups = _within_reach(px, py, own_group, r, ellipses, table, m)
             if release and len(robots):
                 keep = phi.take(robots) <= 0.0
+                if eligible is not None:
+                    keep |= ~eligible.take(robots)
                 robots, groups = robots[keep], groups[keep]
             if len(robots):
                 ox, oy, _, _ = _grouping_terms(px.take(robots), py.take(robots),
@@ -728,7 +748,7 @@ def grouping_force_slots(
     fx, fy, _, phi = _grouping_terms(points[:, 0].repeat(s), points[:, 1].repeat(s), table,
                                      own.ravel())
     if release:
-        _release(fx, fy, phi, own.ravel(), s)
+        _release(fx, fy, phi, own.ravel(), s, None)
     np.add.reduce(fx.reshape(n, s), axis=1, out=out[:, 0])
     np.add.reduce(fy.reshape(n, s), axis=1, out=out[:, 1])
     out *= k1
@@ -778,7 +798,9 @@ class ArrayScene:
     neighbour ``pairs`` must then pair robots of one world only. ``goals`` is needed by
     the flat controller, ``own_group``, ``ellipses`` and ``group_state`` (the (G, 2)
     group velocities) by eq. (4). ``external``: the group level is driven from outside
-    this step (``HierarchicalGains.releases``).
+    this step (``HierarchicalGains.releases``); ``near_wall``: (N,) the robots within
+    ``RELEASE_WALL_RANGE`` radii of a wall, whom ``release="walls"`` releases (none
+    when None).
     """
 
     points: np.ndarray
@@ -792,6 +814,7 @@ class ArrayScene:
     group_state: np.ndarray | None = None
     groups_per_world: int | None = None
     external: bool = False
+    near_wall: np.ndarray | None = None
 
     @property
     def group_velocities(self) -> np.ndarray:
@@ -799,8 +822,11 @@ class ArrayScene:
 
     def grouping(self, gains: HierarchicalGains) -> np.ndarray:
         gamma = group_gamma(self.ellipses, gains)
+        release: bool | np.ndarray = gains.releases(self.external)
+        if release and gains.release == "walls":
+            release = False if self.near_wall is None else self.near_wall
         return grouping_force(self.points, self.own_group, self.ellipses, gamma, gains.k1,
-                              self.groups_per_world, gains.releases(self.external))
+                              self.groups_per_world, release)
 
     def repulsion(self, gains: RepulsionGains) -> np.ndarray:
         return local_repulsion(self.points, self.pairs, self.radius, gains)

@@ -218,6 +218,12 @@ class SwarmEnv(pettingzoo.ParallelEnv):
       ``strain_rate`` per second (exponentially), within ``[min_factor, max_factor]`` of
       its value at reset and an area of at least ``min_area_factor`` of the reset area
       (expansion, contraction and rotation: the paper's future work).
+      The arena confines driven groups (``GroupGains.confine``): an ellipse that reaches
+      past a wall is squashed along the wall's normal, to half its extent
+      (``confine_squash``), before its centre is held; the observations show the
+      squashed ellipse, shape actions act on the group's own (``SwarmSim.free_ellipses``).
+      Robots outside their own ellipse feel its pull alone while groups are driven
+      (``HierarchicalGains.release="external"``; docs/design.md sections 4.5, 5.5).
 
     Finite out-of-range actions are clipped to ``[-1, 1]``. NaN or infinite values, wrong
     shapes, non-numeric dtypes (bool, str, object), unknown agent names and missing

@@ -95,6 +95,7 @@ from swarm_envs import validation
 from swarm_envs.geometry import (
     local_from_columns,
     point_segment_distance,
+    segment_radial_distances,
     squared_pair_distances,
 )
 
@@ -641,75 +642,6 @@ def robot_wall_points(points: np.ndarray, scene: StaticScene, n_wall_points: int
     return out
 
 
-#: Points per level of ``_segment_radial_distances``' nested grids: 65 along the segment,
-#: then 17 across the best node's two cells, three times (a resolution of 1/32768 of it).
-_WALL_GRIDS = (65, 17, 17, 17)
-_WALL_GRID_NODES = tuple(np.linspace(0.0, 1.0, k) for k in _WALL_GRIDS)
-
-
-def _phi_along(tau: np.ndarray, frame: list[np.ndarray], centre: np.ndarray) -> np.ndarray:
-    """``phi = r - r / rho`` (eq. (2)'s radial distance, ``geometry.radial_distance``) of
-    the points ``tau`` (G, S, k) along segments given in their ellipses' frames
-    (``_segment_radial_distances``' ``frame``); ``-min(s, t)`` at a centre. Call it
-    under ``np.errstate(divide="ignore", invalid="ignore")``."""
-    u0, v0, eu, ev, ua, vb, eua, evb = frame
-    x = tau * eu
-    x += u0
-    y = tau * ev
-    y += v0
-    r = np.sqrt(x * x + y * y)
-    np.multiply(tau, eua, out=x)
-    x += ua
-    np.multiply(tau, evb, out=y)
-    y += vb
-    rho = np.sqrt(x * x + y * y)
-    phi = r - r / rho  # (the caller silences rho = 0's warnings)
-    if not rho.all():
-        at = rho == 0.0
-        phi[at] = -np.broadcast_to(centre, phi.shape)[at]
-    return phi
-
-
-def _segment_radial_distances(ellipses: np.ndarray, segments: np.ndarray
-                              ) -> tuple[np.ndarray, np.ndarray]:
-    """``geometry.segment_radial_distance`` of every ellipse (G, 5) against every segment
-    (S, 2, 2) at once: (G, S) distances ``d = min over the segment of phi`` and the (G, S,
-    2) points where they are reached. Call it under ``np.errstate(divide="ignore",
-    invalid="ignore")`` (a point at an ellipse's centre, a non-finite ellipse).
-
-    The same minimum, found on nested grids instead of by golden-section search: the
-    best node of 65 along the segment, then 17 points across its two neighbouring
-    cells, three times. Each level is one array evaluation of ``phi`` over all (G, S,
-    k) points, in the ellipses' frames computed once, where the golden-section search
-    makes some 45 small evaluations: 214 to 229 against 2,102 to 2,332 us for 22 pairs
-    (2 ellipses, 11 segments), side by side on 2 shared cores at load average 2.0. On
-    44,000 random pairs the two agree to 5e-5 m but for 2, where this finds the lower
-    minimum, by 3 and 14 mm (the one a 200,001-point sampling of the segment finds)."""
-    g, s = len(ellipses), len(segments)
-    p0 = segments[:, 0]
-    edge = segments[:, 1] - p0
-    # the segments in each ellipse's frame, once: (G, S) start points and edges, also
-    # divided by the semi-axes for rho; each level then only walks along them
-    c, sn = np.cos(ellipses[:, 2])[:, None], np.sin(ellipses[:, 2])[:, None]
-    dx, dy = p0[:, 0] - ellipses[:, 0, None], p0[:, 1] - ellipses[:, 1, None]
-    u0, v0 = c * dx + sn * dy, c * dy - sn * dx
-    eu, ev = c * edge[:, 0] + sn * edge[:, 1], c * edge[:, 1] - sn * edge[:, 0]
-    a, b = ellipses[:, 3, None], ellipses[:, 4, None]
-    frame = [x[..., None] for x in (u0, v0, eu, ev, u0 / a, v0 / b, eu / a, ev / b)]
-    centre = np.minimum(a, b)[..., None]
-    lo = np.zeros((g, s))
-    width = np.ones((g, s))
-    for grid in _WALL_GRID_NODES:
-        tau = lo[..., None] + width[..., None] * grid  # (G, S, k)
-        phi = _phi_along(tau, frame, centre)
-        cell = width / (len(grid) - 1)
-        t_best = lo + cell * np.argmin(phi, axis=2)
-        lo = np.maximum(t_best - cell, 0.0)
-        width = np.minimum(t_best + cell, 1.0) - lo
-    d = phi.min(axis=2)
-    return d, p0 + t_best[..., None] * edge
-
-
 def group_wall_points(ellipses: np.ndarray, scene: StaticScene, n_wall_points: int
                       ) -> np.ndarray:
     """The wall entries of group observations (docs/design.md section 11).
@@ -717,7 +649,7 @@ def group_wall_points(ellipses: np.ndarray, scene: StaticScene, n_wall_points: i
     For each group and each solid of ``scene``, the radial distance of the solid to the
     group's border, ``d = min over the solid's edges of geometry.segment_radial_distance``
     (the paper's ``phi`` against the obstacle: negative when the solid enters the
-    ellipse; computed by ``_segment_radial_distances``), and the point ``p*`` where it is
+    ellipse; computed by ``geometry.segment_radial_distances``), and the point ``p*`` where it is
     reached; the W solids with the smallest ``d``, nearest first. Every solid is seen
     (no range), as the other groups are.
 
@@ -739,7 +671,7 @@ def group_wall_points(ellipses: np.ndarray, scene: StaticScene, n_wall_points: i
     if g == 0 or w == 0:
         return out
     with np.errstate(invalid="ignore", divide="ignore"):
-        d, p = _segment_radial_distances(e, scene.segments)
+        d, p = segment_radial_distances(e, scene.segments)
     seg, dd, take = _ranked_solids(*_per_solid(d, scene.solid_starts), w)
     rows = np.arange(g)[:, None]
     real = np.isfinite(dd)

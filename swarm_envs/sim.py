@@ -606,7 +606,8 @@ class SwarmSim:
         (4), the flat one, ...); by default the sim's own ``robot_controller`` and
         gains. ``walls=False`` leaves out the walls' share of F_r where the gains ask
         for it (``_wall_share`` adds it); ``external``: the group level is driven from
-        outside this step (``HierarchicalGains.release="external"`` then releases)."""
+        outside this step (``HierarchicalGains.release`` ``"external"`` and ``"walls"``
+        then release)."""
         name = validation.choice("controller", controller or self.robot_controller,
                                  tuple(ROBOT_CONTROLLERS))
         if gains is None:
@@ -614,9 +615,14 @@ class SwarmSim:
         points, velocities = self.control_points()
         if pairs is None:
             pairs = self.neighbor_pairs(gains.repulsion.delta)
+        near_wall = None
+        if external and getattr(gains, "release", None) == "walls":
+            gaps = geometry.point_segment_distance(points, self.world.scene.segments)[0]
+            near_wall = gaps.min(axis=1) < control.RELEASE_WALL_RANGE * self.radius
         scene = control.ArrayScene(points, velocities, pairs, self.radius, self.damping,
                                    self.robot_goals, self.group_of, self.ellipses,
-                                   self.group_velocities, self.n_groups, external)
+                                   self.group_velocities, self.n_groups, external,
+                                   near_wall)
         u = ROBOT_CONTROLLERS[name].command(scene, gains)
         return self._wall_share(u, gains) if walls else u
 

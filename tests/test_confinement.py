@@ -237,5 +237,5 @@ def test_release_external_is_on_exactly_while_the_group_level_is_driven_from_out
     gains = HierarchicalGains(release="external")
     assert gains.releases(True) and not gains.releases(False)
     assert HierarchicalGains(release=True).releases(False)
-    with pytest.raises(TypeError, match="release must be True, False or 'external'"):
+    with pytest.raises(TypeError, match="release must be True, False, 'external' or 'walls'"):
         HierarchicalGains(release="sometimes")

@@ -307,7 +307,6 @@ def test_orca_never_commands_into_an_observed_wall_over_an_episode():
 def test_group_wall_distances_agree_with_geometry():
     """The nested grids find geometry.segment_radial_distance's minimum (the golden-
     section search) on random pairs: to 1e-4 m on nearly all, never far off."""
-    from swarm_envs.observations import _segment_radial_distances
 
     scene = _scene()
     rng = np.random.default_rng(11)
@@ -316,7 +315,7 @@ def test_group_wall_distances_agree_with_geometry():
                          rng.uniform(-4, 4, g), rng.uniform(0.2, 5, g), rng.uniform(0.2, 5, g)])
     segs = scene.segments
     s = len(segs)
-    d, p = _segment_radial_distances(e, segs)
+    d, p = geometry.segment_radial_distances(e, segs)
     want, _ = geometry.segment_radial_distance(np.repeat(e, s, axis=0), np.tile(segs, (g, 1, 1)))
     diff = np.abs(d.ravel() - want)
     assert np.mean(diff < 1e-4) > 0.999 and diff.max() < 0.02

@@ -23,8 +23,8 @@ Modules
 ``one_pair``         the same for one pair in Python floats (Ferrari's roots)
 ``intersections``    ``intersect_batched`` and ``intersect``: which of the two to use
 ``overlap``          overlap area of two filled ellipses
-``segment_distance`` the radial distance of a wall segment to an ellipse, its gradient;
-                     points' distances to segments
+``segment_distance`` the radial distance of a wall segment to an ellipse, its gradient,
+                     of many pairs at once; points' distances to segments
 ``ellipses``         the scalar ``Ellipse``
 
 Every name is used through this package (``from swarm_envs import geometry;
@@ -88,6 +88,7 @@ from swarm_envs.geometry.segment_distance import (
     point_segment_distance,
     segment_radial_distance,
     segment_radial_distance_gradient,
+    segment_radial_distances,
 )
 
 __all__ = [
@@ -117,6 +118,7 @@ __all__ = [
     "rotation_matrix",
     "segment_radial_distance",
     "segment_radial_distance_gradient",
+    "segment_radial_distances",
     "squared_pair_distances",
     "squash_ellipses",
     "to_local",

@@ -9,7 +9,9 @@ For an ellipse ``a = [x, y, theta, s, t]`` and a segment ``[p0, p1]``,
 the smallest signed radial distance of the segment's points: negative when the segment
 enters the ellipse (its depth along the ray from the centre), zero when it touches the
 border, positive when it is apart. The minimiser ``p*`` is found on a grid of the segment
-and refined by golden-section search in the grid cell around the best node. By the
+and refined by golden-section search in the grid cell around the best node
+(``segment_radial_distance``, pairs); ``segment_radial_distances`` finds it for every
+ellipse against every segment at once, on nested grids (the observations' wall entries). By the
 envelope theorem (the constraint ``p in [p0, p1]`` does not depend on ``a``) the gradient
 of ``d`` is the partial gradient of ``phi_a(p*)`` at fixed ``p*``: with ``q = R^T (p* -
 mu) = (u, v)``, ``r = |q|``, ``rho = sqrt(u^2/s^2 + v^2/t^2)`` and ``grad_q phi`` of
@@ -138,3 +140,75 @@ def point_segment_distance(points: ArrayLike, segments: ArrayLike
     t = np.clip((rel[..., 0] * edge[:, 0] + rel[..., 1] * edge[:, 1]) / length2, 0.0, 1.0)
     away = rel - t[..., None] * edge[None, :, :]
     return np.sqrt(away[..., 0] ** 2 + away[..., 1] ** 2), away
+
+
+#: Points per level of ``segment_radial_distances``' nested grids: 65 along the segment,
+#: then 17 across the best node's two cells, three times (a resolution of 1/32768 of it).
+_WALL_GRIDS = (65, 17, 17, 17)
+_WALL_GRID_NODES = tuple(np.linspace(0.0, 1.0, k) for k in _WALL_GRIDS)
+
+
+def _phi_along_frames(tau: FloatArray, frame: list[FloatArray], centre: FloatArray
+                      ) -> FloatArray:
+    """``phi = r - r / rho`` (eq. (2)'s radial distance, ``geometry.radial_distance``) of
+    the points ``tau`` (G, S, k) along segments given in their ellipses' frames
+    (``segment_radial_distances``' ``frame``); ``-min(s, t)`` at a centre. Call it
+    under ``np.errstate(divide="ignore", invalid="ignore")``."""
+    u0, v0, eu, ev, ua, vb, eua, evb = frame
+    x = tau * eu
+    x += u0
+    y = tau * ev
+    y += v0
+    r = np.sqrt(x * x + y * y)
+    np.multiply(tau, eua, out=x)
+    x += ua
+    np.multiply(tau, evb, out=y)
+    y += vb
+    rho = np.sqrt(x * x + y * y)
+    phi = r - r / rho  # (the caller silences rho = 0's warnings)
+    if not rho.all():
+        at = rho == 0.0
+        phi[at] = -np.broadcast_to(centre, phi.shape)[at]
+    return phi
+
+
+def segment_radial_distances(ellipses: ArrayLike, segments: ArrayLike
+                             ) -> tuple[FloatArray, FloatArray]:
+    """``segment_radial_distance`` of every ellipse (G, 5) against every segment
+    (S, 2, 2) at once: (G, S) distances ``d = min over the segment of phi`` and the (G, S,
+    2) points where they are reached. Call it under ``np.errstate(divide="ignore",
+    invalid="ignore")`` (a point at an ellipse's centre, a non-finite ellipse).
+
+    The same minimum, found on nested grids instead of by golden-section search: the
+    best node of 65 along the segment, then 17 points across its two neighbouring
+    cells, three times. Each level is one array evaluation of ``phi`` over all (G, S,
+    k) points, in the ellipses' frames computed once, where the golden-section search
+    makes some 45 small evaluations: 214 to 229 against 2,102 to 2,332 us for 22 pairs
+    (2 ellipses, 11 segments), side by side on 2 shared cores at load average 2.0. On
+    44,000 random pairs the two agree to 5e-5 m but for 2, where this finds the lower
+    minimum, by 3 and 14 mm (the one a 200,001-point sampling of the segment finds)."""
+    ellipses = np.asarray(ellipses, dtype=float)
+    segments = np.asarray(segments, dtype=float)
+    g, s = len(ellipses), len(segments)
+    p0 = segments[:, 0]
+    edge = segments[:, 1] - p0
+    # the segments in each ellipse's frame, once: (G, S) start points and edges, also
+    # divided by the semi-axes for rho; each level then only walks along them
+    c, sn = np.cos(ellipses[:, 2])[:, None], np.sin(ellipses[:, 2])[:, None]
+    dx, dy = p0[:, 0] - ellipses[:, 0, None], p0[:, 1] - ellipses[:, 1, None]
+    u0, v0 = c * dx + sn * dy, c * dy - sn * dx
+    eu, ev = c * edge[:, 0] + sn * edge[:, 1], c * edge[:, 1] - sn * edge[:, 0]
+    a, b = ellipses[:, 3, None], ellipses[:, 4, None]
+    frame = [x[..., None] for x in (u0, v0, eu, ev, u0 / a, v0 / b, eu / a, ev / b)]
+    centre = np.minimum(a, b)[..., None]
+    lo = np.zeros((g, s))
+    width = np.ones((g, s))
+    for grid in _WALL_GRID_NODES:
+        tau = lo[..., None] + width[..., None] * grid  # (G, S, k)
+        phi = _phi_along_frames(tau, frame, centre)
+        cell = width / (len(grid) - 1)
+        t_best = lo + cell * np.argmin(phi, axis=2)
+        lo = np.maximum(t_best - cell, 0.0)
+        width = np.minimum(t_best + cell, 1.0) - lo
+    d = phi.min(axis=2)
+    return d, p0 + t_best[..., None] * edge
