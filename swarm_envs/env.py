@@ -222,8 +222,8 @@ class SwarmEnv(pettingzoo.ParallelEnv):
       past a wall is squashed along the wall's normal, to half its extent
       (``confine_squash``), before its centre is held; the observations show the
       squashed ellipse, shape actions act on the group's own (``SwarmSim.free_ellipses``).
-      Robots outside their own ellipse feel its pull alone while groups are driven
-      (``HierarchicalGains.release="external"``; docs/design.md sections 4.5, 5.5).
+      Robots outside their own ellipse at a wall feel its pull alone while groups are
+      driven (``HierarchicalGains.release="walls"``; docs/design.md sections 4.5, 5.5).
 
     Finite out-of-range actions are clipped to ``[-1, 1]``. NaN or infinite values, wrong
     shapes, non-numeric dtypes (bool, str, object), unknown agent names and missing

@@ -66,12 +66,10 @@ def _drive(policy, scenario, control_mode, steps, seed=0, float64_actions=False)
     env = _env(policy, scenario, control_mode, n_neighbors=FULL_K,
                n_nearby_groups=kwargs["n_groups"] - 1, **kwargs)
     pol = policy.for_env(env)
-    # on the groups track the env's own robot level releases robots outside their
-    # ellipse (HierarchicalGains.release="external"); the sim's scripted levels do so
-    # when asked to always
+    # (on the groups track the env's robot level releases robots outside their ellipse
+    # at a wall, HierarchicalGains.release="walls"; none is, in these windows)
     sim = SwarmSim(scenario, robot_controller=policy.robot_controller,
-                   group_controller=policy.group_controller,
-                   hierarchical={"release": control_mode == "groups"}, **kwargs)
+                   group_controller=policy.group_controller, **kwargs)
     obs, _ = env.reset(seed=seed)
     pol.reset(seed)
     sim.reset(seed)
