@@ -617,14 +617,27 @@ class SwarmSim:
             pairs = self.neighbor_pairs(gains.repulsion.delta)
         near_wall = None
         if external and getattr(gains, "release", None) == "walls":
-            gaps = geometry.point_segment_distance(points, self.world.scene.segments)[0]
-            near_wall = gaps.min(axis=1) < control.RELEASE_WALL_RANGE * self.radius
+            near_wall = self._near_wall(points, control.RELEASE_WALL_RANGE * self.radius)
         scene = control.ArrayScene(points, velocities, pairs, self.radius, self.damping,
                                    self.robot_goals, self.group_of, self.ellipses,
                                    self.group_velocities, self.n_groups, external,
                                    near_wall)
         u = ROBOT_CONTROLLERS[name].command(scene, gains)
         return self._wall_share(u, gains) if walls else u
+
+    def _near_wall(self, points: np.ndarray, reach: float) -> np.ndarray:
+        """(N,) whether each point is within ``reach`` of a wall: the arena's box in
+        four comparisons, the obstacles' edges (if any) by ``point_segment_distance``."""
+        scene = self.world.scene
+        xmin, ymin, xmax, ymax = scene.arena
+        x, y = points[:, 0], points[:, 1]
+        near = (x < xmin + reach) | (x > xmax - reach) | (y < ymin + reach) | (
+            y > ymax - reach)
+        if scene.polygons:
+            # the arena's four walls are the scene's last segments
+            gaps = geometry.point_segment_distance(points, scene.segments[:-4])[0]
+            near |= gaps.min(axis=1) < reach
+        return near
 
     def _wall_share(self, u: np.ndarray, gains: control.HierarchicalGains | control.FlatGains
                     ) -> np.ndarray:
