@@ -16,8 +16,8 @@ Per row, over the seeds: success rate, paper time and makespan (mean ± standard
 deviation), episodes censored at the horizon, the longest stretch a robot stayed pinned
 (``pinned_longest``, the largest over the seeds), and ``out_of_group_fraction``.
 
-    python examples/confinement_rules.py --seeds 0-4
-    python examples/confinement_rules.py --part scripted --seeds 0-9
+    python examples/confinement_rules.py --seeds 10
+    python examples/confinement_rules.py --part scripted --seeds 10
 """
 
 from __future__ import annotations
@@ -75,22 +75,14 @@ def row(label: str, runs: list[dict]) -> str:
             f"{stat('makespan')} | {censored} | {pinned} | {oog:.4f} |")
 
 
-def parse_seeds(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(","):
-        lo, _, hi = part.partition("-")
-        out.extend(range(int(lo), int(hi or lo) + 1))
-    return out
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seeds", default="0-4", help="e.g. 0-4 or 0,5")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds 0 to N-1")
     parser.add_argument("--part", choices=("all", "groups", "scripted"), default="all")
     parser.add_argument("--configs", default=",".join(WALLED),
                         help="v1 entries of the groups part, comma-separated")
     args = parser.parse_args()
-    seeds = parse_seeds(args.seeds)
+    seeds = range(args.seeds)
     start = time.time()
     print("| run | seeds | success | paper_time | makespan | censored | longest pinned | "
           "out of group |")

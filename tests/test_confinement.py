@@ -77,7 +77,7 @@ def test_a_confined_group_lies_inside_and_touches_the_wall(theta: float,
     touches = np.isclose(border.min(axis=0), lo, atol=1e-5) | np.isclose(
         border.max(axis=0), hi, atol=1e-5)
     assert touches.any()
-    # squashed by a factor of at least CONFINE_MIN_SQUASH of each half-extent
+    # squashed to no less than confine_squash's default, 0.5, of each half-extent
     ratio = _bbox_half_widths(out_e[0]) / _bbox_half_widths(e[0])
     assert (ratio >= 0.5 - 1e-6).all() and (ratio <= 1 + 1e-6).all()
 

@@ -123,7 +123,7 @@ def squash_ellipses(ellipses: ArrayLike, factors: ArrayLike) -> FloatArray:
     about its centre: the ellipse of the points ``mu + diag(k) (q - mu)`` for ``q`` in it.
 
     Its bounding box's half-widths are the ellipse's times ``k`` and its area is the
-    ellipse's times ``k_x k_y``. ``theta`` moves by less than pi/4 and ``s`` stays the
+    ellipse's times ``k_x k_y``. ``theta`` moves by at most pi/4 and ``s`` stays the
     semi-axis nearer its direction, so the result is continuous in ``k``; ``k = (1, 1)``
     gives the ellipse back to rounding.
 
