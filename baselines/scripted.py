@@ -54,6 +54,12 @@ in a frame centred on the agent, and the ``control`` functions are evaluated on 
   (own ellipse at the origin, the nearby groups at their relative centres, the goal
   relative), each scene translated far from the others so that no cross-scene pair
   passes ``deviation_forces``' bounding-circle test.
+- navigation (where ``control.navigates``: on the groups track of a scene with
+  obstacles, by default): the goal is replaced by ``navigation.steering_goals``' (the
+  roadmap, and giving way in a squeeze), as the sim's scripted group level does. The
+  policy knows the map (the scene and the groups' goals are configuration); a group's
+  centre is its goal minus the observed ``goal`` field, which is why the group rows must
+  be in group order, whole worlds (``act_groups``' ``groups`` names them otherwise).
 
 The commands are then divided by the env's action scale (``max_accel``, or ``max_speed``
 for the kinematic model; ``group.max_accel`` for groups) and their norm is clipped at 1:
@@ -97,7 +103,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from baselines.orca import ORCAPolicy  # noqa: F401  (re-exported: every baseline here)
-from swarm_envs import control
+from swarm_envs import control, navigation
 from swarm_envs.control import (
     FlatGains,
     GroupGains,
@@ -112,6 +118,7 @@ from swarm_envs.observations import (
     wall_point_slots,
 )
 from swarm_envs.obstacles import StaticScene
+from swarm_envs.roadmap import Roadmap
 from swarm_envs.robots import make_robot_model
 from swarm_envs.scenarios import Scenario, make_scenario
 from swarm_envs.sim import SwarmSim, run_episode
@@ -357,6 +364,9 @@ class _ScriptedPolicy:
         self.robot_layout = robot_layout
         self.group_layout = group_layout
         self.group_action_dim = group_action_dim
+        self._scene = StaticScene.from_scenario(scenario)
+        self._roadmap = (Roadmap.for_groups(self._scene, self.radius)
+                         if self._scene.polygons else None)
 
     @classmethod
     def for_env(
@@ -445,15 +455,19 @@ class _ScriptedPolicy:
             u = scene.wall_command(u, gains.repulsion)
         return u
 
-    def group_commands(self, obs: np.ndarray) -> np.ndarray:
+    def group_commands(self, obs: np.ndarray, groups: np.ndarray | None = None
+                       ) -> np.ndarray:
         """The group controller's accelerations from group observations, eq. (7):
         ``u_m = k3 sum_n D(m, n) - k4 gdot_m + F_goal(g_m)`` with ``D = F_g + R_g`` of
         eq. (5)-(6) over the observed nearby groups (``"avoidance"``), or without the
-        deviation term (``"straight"``).
+        deviation term (``"straight"``); the goal force along the roadmap's shortest
+        path where the gains navigate (``control.navigates``, as group actions).
 
         Parameters
         ----------
         obs : (G, D) group observations (``group_layout``).
+        groups : (G,) the group index of each row; default: the rows in group order,
+            one world after the other. Only navigation reads it.
 
         Returns
         -------
@@ -471,6 +485,8 @@ class _ScriptedPolicy:
         own = np.zeros((g, 5))
         own[:, 2:] = _ellipses_from_columns(np.zeros((g, 2)), lay.get(o, "shape"))[:, 2:]
         goal = lay.get(o, "goal")
+        if self._roadmap is not None and control.navigates(gains, external=True):
+            goal = self._steering_goal(goal, lay.get(o, "shape"), groups)
         velocity = lay.get(o, "velocity")
         nearby = lay.get(o, "nearby_groups")  # (G, M, 9)
         valid = nearby[..., 8] > 0.5
@@ -501,6 +517,29 @@ class _ScriptedPolicy:
         goals[:g] = goal + offset
         return control.group_control(ellipses, velocities, goals, gains)[:g]
 
+    def _steering_goal(self, goal: np.ndarray, shape: np.ndarray,
+                       groups: np.ndarray | None) -> np.ndarray:
+        """The observed relative goals (G, 2) replaced by ``navigation.steering_goals``'
+        on the groups' absolute ellipses: each centre is its configured goal minus the
+        observed offset. Rows in group order (``groups`` None) are whole worlds; rows
+        named by ``groups`` are one world."""
+        targets = self.scenario.goals
+        g = len(targets)
+        if groups is None:
+            if len(goal) % g:
+                raise ValueError(f"{len(goal)} group rows are not whole worlds of {g} "
+                                 "groups: name their groups (groups=)")
+            groups, per_world = np.arange(len(goal)) % g, g
+        else:
+            groups, per_world = np.asarray(groups, dtype=np.intp), len(goal)
+        targets = targets[groups]
+        ellipses = _ellipses_from_columns(targets - goal, shape)
+        sc = self.scenario
+        areas = navigation.needed_area(sc.group_sizes[groups], sc.spacing, self.radius)
+        virtual = navigation.steering_goals(ellipses, targets, areas, self._roadmap,
+                                            self._scene, self.radius, per_world)
+        return virtual - ellipses[:, :2]
+
     def _to_actions(self, u: np.ndarray, scale: float) -> np.ndarray:
         return _clip_norm(u / scale, 1.0)
 
@@ -522,12 +561,14 @@ class _ScriptedPolicy:
         u = self.robot_commands(rows)
         return self._to_actions(u, self.robot_action_scale).reshape(*lead, 2)
 
-    def act_groups(self, obs: np.ndarray) -> np.ndarray:
+    def act_groups(self, obs: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
         """Env actions of groups from their observations alone.
 
         Parameters
         ----------
         obs : (G, D) group observations, or a batch (B, G, D) (the batched face's).
+        groups : the group index of each row (``group_commands``), (G,) or (B, G);
+            default: the rows in group order.
 
         Returns
         -------
@@ -536,7 +577,9 @@ class _ScriptedPolicy:
         group action scale, its norm clipped at 1.
         """
         rows, lead = _flat_rows(obs)
-        a = self._to_actions(self.group_commands(rows), self.group_action_scale)
+        if groups is not None:
+            groups = np.asarray(groups).reshape(-1)
+        a = self._to_actions(self.group_commands(rows, groups), self.group_action_scale)
         if self.group_action_dim > 2:
             a = np.concatenate([a, np.zeros((len(a), self.group_action_dim - 2))], axis=1)
         return a.reshape(*lead, self.group_action_dim)
@@ -564,7 +607,8 @@ class _ScriptedPolicy:
             rows = self.act_robots(np.stack([observations[a] for a in robots]))
             actions.update(zip(robots, rows.astype(np.float32), strict=True))
         if groups:
-            rows = self.act_groups(np.stack([observations[a] for a in groups]))
+            rows = self.act_groups(np.stack([observations[a] for a in groups]),
+                                   np.array([int(a[len("group_"):]) for a in groups]))
             actions.update(zip(groups, rows.astype(np.float32), strict=True))
         return {a: actions[a] for a in observations}
 

@@ -4,11 +4,15 @@ holding its centre (docs/design.md section 5.5).
 - ``groups``: the groups track (``parallel_env(..., control="groups")``) on the v1
   suite's entries with walls, driven by the scripted eq. (5)-(7) group policy
   (``baselines.scripted.HierarchicalPolicy``, the leaderboard's ``hierarchical``), under
-  three rules: ``never`` (unconfined), ``hold`` (``confine_squash=1``: the centre is
-  held so that the unsquashed ellipse stays inside) and ``squash`` (the default,
-  ``confine_squash=0.5``).
+  four rules: ``never`` (unconfined), ``hold`` (``confine_squash=1``: the centre is
+  held so that the unsquashed ellipse stays inside the arena), ``squash``
+  (``confine_squash=0.5``, the arena alone: ``confine_obstacles=False``) and
+  ``squash+obstacles`` (the default: the arena's squash, the ellipses flattened
+  against the obstacles inside it, and the scripted group level navigating round them,
+  docs/design.md section 5.8) and ``squash+obstacles-no-roadmap`` (the same without the
+  navigation: ``navigate="never"``).
 - ``scripted``: the scripted hierarchical method in ``SwarmSim`` (scenario defaults),
-  unconfined (its default) and confined by either rule (``confine="always"``), on the
+  unconfined (its default) and confined by each rule (``confine="always"``), on the
   two default scenarios whose ellipses reach the walls (``bottleneck``, ``epuck`` with 2
   groups).
 
@@ -34,10 +38,14 @@ from swarm_envs.leaderboard import SUITES
 
 WALLED = ("bottleneck-40x2", "bottleneck-40x2-stall", "bottleneck-40x2-door3",
           "corridor-40x2", "cross_corridors-4x10")
-RULES = {"never": {"confine": "never"}, "hold": {"confine_squash": 1.0},
-         "squash": {}}
-SCRIPTED = {"never": {}, "hold": {"confine": "always", "confine_squash": 1.0},
-            "squash": {"confine": "always"}}
+ARENA_ONLY = {"confine_obstacles": False}
+RULES = {"never": {"confine": "never"}, "hold": {"confine_squash": 1.0, **ARENA_ONLY},
+         "squash": ARENA_ONLY, "squash+obstacles": {},
+         "squash+obstacles-no-roadmap": {"navigate": "never"}}
+SCRIPTED = {"never": {}, "hold": {"confine": "always", "confine_squash": 1.0, **ARENA_ONLY},
+            "squash": {"confine": "always", **ARENA_ONLY},
+            "squash+obstacles": {"confine": "always"},
+            "squash+obstacles-no-roadmap": {"confine": "always", "navigate": "never"}}
 SCENES = (("bottleneck", {}), ("epuck", {"n_groups": 2}))
 
 
@@ -81,7 +89,12 @@ def main() -> None:
     parser.add_argument("--part", choices=("all", "groups", "scripted"), default="all")
     parser.add_argument("--configs", default=",".join(WALLED),
                         help="v1 entries of the groups part, comma-separated")
+    parser.add_argument("--rules", default=",".join(RULES),
+                        help="rules to run, comma-separated")
     args = parser.parse_args()
+    unknown = sorted(set(args.rules.split(",")) - set(RULES))
+    if unknown:
+        parser.error(f"unknown rules {unknown}; choose from {list(RULES)}")
     seeds = range(args.seeds)
     start = time.time()
     print("| run | seeds | success | paper_time | makespan | censored | longest pinned | "
@@ -89,12 +102,14 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     if args.part in ("all", "groups"):
         for config_id in args.configs.split(","):
-            for name, rule in RULES.items():
+            for name in args.rules.split(","):
+                rule = RULES[name]
                 runs = [groups_episode(config_id, rule, s) for s in seeds]
                 print(row(f"groups track, {config_id}, {name}", runs), flush=True)
     if args.part in ("all", "scripted"):
         for scene, kwargs in SCENES:
-            for name, rule in SCRIPTED.items():
+            for name in args.rules.split(","):
+                rule = SCRIPTED[name]
                 runs = [scripted_episode(scene, kwargs, rule, s) for s in seeds]
                 label = f"scripted, {scene}{' 2 groups' if kwargs else ''}, {name}"
                 print(row(label, runs), flush=True)

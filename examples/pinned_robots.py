@@ -14,7 +14,8 @@ centre was outside the arena.
   corner every other 50 steps (as ``tests/test_confinement.py`` does). Every episode
   runs to its end (the scenario's ``max_cycles``, or every robot at its goal).
   ``--part walls`` runs the same two on the groups track of scenes with walls inside
-  the arena (``corridor`` and ``bottleneck``, 40 robots in 2 groups).
+  the arena (``corridor`` and ``bottleneck``, with its 6 m door and with a 3 m one, 40
+  robots in 2 groups, and ``cross_corridors``, 40 robots in 4 groups).
 - Scripted (``SwarmSim``, scenario defaults, ``wall_repulsion=True``): the hierarchical
   method and local repulsion (``robot_controller="flat"``), to the end of the episode.
 
@@ -40,7 +41,9 @@ from swarm_envs.env import parallel_env
 GROUPS_TRACK = (("headon", {"n_robots": 20, "n_groups": 2}),
                 ("crossing", {"n_robots": 20, "n_groups": 4}))
 GROUPS_TRACK_WALLS = (("corridor", {"n_robots": 40, "n_groups": 2}),
-                      ("bottleneck", {"n_robots": 40, "n_groups": 2}))
+                      ("bottleneck", {"n_robots": 40, "n_groups": 2}),
+                      ("bottleneck", {"n_robots": 40, "n_groups": 2, "door_width": 3.0}),
+                      ("cross_corridors", {"n_robots": 40, "n_groups": 4}))
 SCRIPTED = (("bottleneck", {"wall_repulsion": True}), ("corridor", {"wall_repulsion": True}),
             ("cross_corridors", {"wall_repulsion": True}))
 LIMIT = 100
@@ -131,7 +134,9 @@ def main() -> None:
         for name, kwargs in scenes:
             for actions in ("random", "outward"):
                 runs = [groups_episode(name, kwargs, actions, s, gains) for s in seeds]
-                label = f"groups track, {name} {kwargs['n_robots']}/{kwargs['n_groups']}, {actions}"
+                door = f", {kwargs['door_width']:g} m door" if "door_width" in kwargs else ""
+                label = (f"groups track, {name} {kwargs['n_robots']}/{kwargs['n_groups']}"
+                         f"{door}, {actions}")
                 print(row(label, runs), flush=True)
     if args.part in ("all", "scripted"):
         for name, kwargs in SCRIPTED:

@@ -153,6 +153,10 @@ class FlatGains:
 #: When ``GroupGains.confine`` keeps the abstractions inside the arena.
 CONFINE_MODES: tuple[str, ...] = ("external", "always", "never")
 
+#: When the scripted group level steers its goal force along the shortest path round the
+#: obstacles (``GroupGains.navigate``): while its ellipses are kept off them, always, never.
+NAVIGATE_MODES: tuple[str, ...] = ("confined", "always", "never")
+
 #: The forms of eq. (5)'s crossing force (``GroupGains.eq5``, docs/design.md section
 #: 13.1): ``"reinterpreted"`` ``|phi_m(p)| (mu_m - p) / |mu_m - p|``, the default;
 #: ``"paper"`` the literal ``phi_m(p) (g_m_hat - p_hat)``, which depends on where the
@@ -194,6 +198,16 @@ class GroupGains:
         before it holds the centre, as a fraction of the ellipse's extent along the
         wall's normal, in (0, 1]; 1 holds the centre so that the unsquashed ellipse
         stays inside (``confine_groups``'s ``min_squash``).
+    confine_obstacles : whether the confinement keeps the ellipses off the obstacles
+        inside the arena too (default): each centre at least two robot radii out of
+        every obstacle, each ellipse flattened against it until it lies a radius off it
+        (``confine_groups`` with the scene; docs/design.md section 5.5).
+    navigate : when the scripted group level aims its goal force along the shortest path
+        round the obstacles instead of straight at the goal (``NAVIGATE_MODES``,
+        ``roadmap.Roadmap``, docs/design.md section 5.8): ``"confined"`` (default) when
+        the groups it acts for are kept off the obstacles (``confine`` applies to them
+        and ``confine_obstacles``), ``"always"``, ``"never"``. Only scenes with
+        obstacles are affected.
     eq5 : the form of eq. (5)'s force between crossing borders (``EQ5_FORMS``):
         ``"reinterpreted"`` (default) or ``"paper"``, the literal
         ``phi_m(p) (g_m_hat - p_hat)`` with unit vectors of world positions, which
@@ -221,6 +235,8 @@ class GroupGains:
     avoidance: bool = True
     confine: str = "external"
     confine_squash: float = 0.5
+    confine_obstacles: bool = True
+    navigate: str = "confined"
     eq5: str = "reinterpreted"
     abstraction_points: str = "centres"
     border_slowdown: float = 0.0
@@ -231,12 +247,24 @@ class GroupGains:
                                "max_accel", "border_slowdown", "k_obstacle"),
                         allow_zero=("k3", "k4", "r_goal", "border_slowdown", "k_obstacle"))
         _check_flag(self, "avoidance")
+        _check_flag(self, "confine_obstacles")
         validation.choice(f"{type(self).__name__}.confine", self.confine, CONFINE_MODES)
+        validation.choice(f"{type(self).__name__}.navigate", self.navigate, NAVIGATE_MODES)
         validation.positive(f"{type(self).__name__}.confine_squash", self.confine_squash,
                             high=1.0)
         validation.choice(f"{type(self).__name__}.eq5", self.eq5, EQ5_FORMS)
         validation.choice(f"{type(self).__name__}.abstraction_points",
                           self.abstraction_points, ABSTRACTION_POINTS)
+
+
+def navigates(gains: GroupGains, external: bool) -> bool:
+    """Whether a scripted group level with ``gains`` follows the roadmap: ``external``
+    says whether its accelerations reach the sim as group actions (the groups track)
+    rather than as the sim's own scripted group level (``GroupGains.navigate``)."""
+    if gains.navigate != "confined":
+        return gains.navigate == "always"
+    confined = gains.confine == "always" or (gains.confine == "external" and external)
+    return confined and gains.confine_obstacles
 
 
 def replace_gains(gains, **changes):
@@ -1267,22 +1295,35 @@ def confine_groups(
     arena: Sequence[float],
     margin: float = 0.0,
     min_squash: float = 0.5,
+    scene: StaticScene | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Keep the abstractions inside the arena (docs/design.md section 5.5): an ellipse
-    that reaches past a wall is squashed along the wall's normal until it lies ``margin``
-    inside, down to ``min_squash`` of its extent; beyond that its centre is held, and the
-    velocity component that pointed out through the wall is set to zero (an inelastic
-    wall).
+    """Keep the abstractions inside the arena and, given the ``scene``, off its
+    obstacles (docs/design.md section 5.5).
 
-    Per axis, with the arena ``[lo, hi]`` and the half-extent ``h`` of
-    ``ellipse_half_extents``: ``x <- clip(x, lo + margin + m h, hi - margin - m h)`` with
-    ``m = min_squash``, then the ellipse is scaled about its centre by ``k = min(1,
-    (min(x - lo, hi - x) - margin) / h)`` along that axis (``geometry.squash_ellipses``).
-    An ellipse for which that box is empty (``2 (m h + margin) > hi - lo``) is centred,
-    ``x <- (lo + hi) / 2``, squashed below ``m`` to fit, its velocity along the axis zero.
+    The arena: an ellipse that reaches past a wall is squashed along the wall's normal
+    until it lies ``margin`` inside, down to ``min_squash`` of its extent; beyond that
+    its centre is held, and the velocity component that pointed out through the wall is
+    set to zero (an inelastic wall). Per axis, with the arena ``[lo, hi]`` and the
+    half-extent ``h`` of ``ellipse_half_extents``: ``x <- clip(x, lo + margin + m h, hi -
+    margin - m h)`` with ``m = min_squash``, then the ellipse is scaled about its centre
+    by ``k = min(1, (min(x - lo, hi - x) - margin) / h)`` along that axis
+    (``geometry.squash_ellipses``). An ellipse for which that box is empty (``2 (m h +
+    margin) > hi - lo``) is centred, ``x <- (lo + hi) / 2``, squashed below ``m`` to fit,
+    its velocity along the axis zero.
+
+    The obstacles (the scene's convex polygons): first each centre is held out of every
+    obstacle, losing the velocity component into it, before the arena's rule: at least
+    ``2 margin``, and up to the arena's floor ``margin + m h`` (``h`` the ellipse's
+    support towards the obstacle) where no other solid with a gap to that obstacle is
+    near, so that a passage between two solids stays open (``_obstacle_hold_distances``);
+    then each ellipse is flattened against each obstacle it comes within ``margin`` of
+    (``geometry.flatten_ellipses``), so that a group passes a door narrower than itself
+    as a thinner ellipse.
+
     Every returned ellipse lies ``margin`` inside the walls (for an arena wider than
-    ``2 margin``); one that already did is returned bit for bit: the rule acts only at
-    the walls.
+    ``2 margin``) and ``margin`` off every obstacle (unless the arena's hold put its
+    centre within ``margin`` of one); one that already did is returned bit for bit: the
+    rule acts only at the walls.
 
     Parameters
     ----------
@@ -1291,14 +1332,44 @@ def confine_groups(
     arena : (xmin, ymin, xmax, ymax).
     margin : clearance between the ellipse and the walls (m), >= 0.
     min_squash : the smallest squash along an axis before the centre is held, in (0, 1].
+    scene : the static scene whose polygons the ellipses are kept off; None for the
+        arena alone.
 
     Returns
     -------
     The (G, 5) ellipses and (G, 2) velocities: the arguments themselves when no group
-    reaches past the box, else new arrays. The caller keeps its own ellipses' shapes:
-    the squash is recomputed from them each step, so a group leaving the wall regains
-    its shape.
+    reaches past the box or near an obstacle, else new arrays. The caller keeps its own
+    ellipses' shapes: the squash is recomputed from them each step, so a group leaving
+    the wall regains its shape.
     """
+    if scene is None or not scene.polygons:
+        return _confine_to_box(ellipses, velocities, arena, margin, min_squash)
+    centres = ellipses[:, :2]
+    clear, out_dir = obstacle_clearances(centres, scene)
+    keep = _obstacle_hold_distances(ellipses, clear, out_dir, arena, scene, margin,
+                                    min_squash)
+    if (clear < keep).any():
+        ellipses, velocities = _hold_off_obstacles(ellipses, velocities, scene, keep,
+                                                   clear)
+    ellipses, velocities = _confine_to_box(ellipses, velocities, arena, margin, min_squash)
+    if (ellipses[:, :2] != centres).any():
+        clear, out_dir = obstacle_clearances(ellipses[:, :2], scene)
+    reach = np.maximum(ellipses[:, 3], ellipses[:, 4])[:, None] + margin
+    near = clear < reach
+    if not near.any():
+        return ellipses, velocities
+    # each group against the polygons within its reach, in the scene's order
+    rows, cols = np.flatnonzero(near.any(axis=1)), np.flatnonzero(near.any(axis=0))
+    sub = np.ix_(rows, cols)
+    room = np.where(near[sub], clear[sub] - margin, np.inf)
+    out = np.array(ellipses, dtype=float)
+    out[rows] = geometry.flatten_ellipses(ellipses[rows], out_dir[sub], room)
+    return out, velocities
+
+
+def _confine_to_box(ellipses: np.ndarray, velocities: np.ndarray, arena: Sequence[float],
+                    margin: float, min_squash: float) -> tuple[np.ndarray, np.ndarray]:
+    """The arena's part of ``confine_groups``."""
     xmin, ymin, xmax, ymax = (float(v) for v in arena)
     wall_lo, wall_hi = np.array([xmin, ymin]) + margin, np.array([xmax, ymax]) - margin
     half = ellipse_half_extents(ellipses)
@@ -1322,6 +1393,81 @@ def confine_groups(
     outward = (below & (velocities < 0.0)) | (above & (velocities > 0.0)) | wide
     velocities[outward] = 0.0
     return out, velocities
+
+
+def obstacle_clearances(points: np.ndarray, scene: StaticScene
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distances (N, P) of points (N, 2) to each of the scene's P convex polygons
+    (negative inside: minus the distance to the nearest edge's line) and the (N, P, 2)
+    unit vectors out of the polygon at its nearest point (into the free space; inside,
+    or on the border, the nearest edge's normal)."""
+    start, edge, inv_len2, normal = scene.polygon_edges
+    if not len(start):
+        return np.zeros((len(points), 0)), np.zeros((len(points), 0, 2))
+    rx = points[:, 0, None, None] - start[..., 0]                     # (N, P, K)
+    ry = points[:, 1, None, None] - start[..., 1]
+    side = rx * normal[..., 0] + ry * normal[..., 1]
+    t = np.minimum(np.maximum((rx * edge[..., 0] + ry * edge[..., 1]) * inv_len2, 0.0), 1.0)
+    ax, ay = rx - t * edge[..., 0], ry - t * edge[..., 1]
+    depth = side.max(axis=2)
+    inside = depth < 0.0
+    # the nearest edge: the nearest segment outside, the nearest edge's line inside
+    key = ax * ax + ay * ay
+    if inside.any():
+        key = np.where(inside[..., None], -side, key)
+    k = side.shape[2]
+    flat = np.arange(0, side.size, k).reshape(inside.shape) + key.argmin(axis=2)
+    ax, ay = ax.ravel()[flat], ay.ravel()[flat]
+    dist = np.sqrt(ax * ax + ay * ay)
+    unit = np.empty((*dist.shape, 2))
+    on_edge = inside | (dist <= 1e-12)
+    if on_edge.any():
+        which = flat % k + np.arange(inside.shape[1])[:, None].T * k
+        safe = np.where(on_edge, 1.0, dist)
+        unit[..., 0] = np.where(on_edge, normal[..., 0].ravel()[which], ax / safe)
+        unit[..., 1] = np.where(on_edge, normal[..., 1].ravel()[which], ay / safe)
+        return np.where(inside, depth, dist), unit
+    unit[..., 0] = ax / dist
+    unit[..., 1] = ay / dist
+    return dist, unit
+
+
+def _obstacle_hold_distances(ellipses: np.ndarray, clear: np.ndarray, out_dir: np.ndarray,
+                             arena: Sequence[float], scene: StaticScene, margin: float,
+                             min_squash: float) -> np.ndarray:
+    """(G, P) how far each centre is held off each polygon: ``2 margin``, plus the part of
+    the arena's floor ``margin + m h`` beyond it (``h`` the support along the way out)
+    where no other solid that leaves a gap to the polygon is near: the floor is taken
+    in full where the nearest such solid is farther than ``3 (margin + m h)``, not at
+    all within ``2 (margin + m h)``, linearly between (docs/design.md section 5.5)."""
+    keep = np.full(clear.shape, 2.0 * margin)
+    reach = margin + min_squash * geometry.ellipse_support(ellipses[:, None, :], out_dir)
+    if not (clear < reach).any():
+        return keep
+    xmin, ymin, xmax, ymax = (float(a) for a in arena)
+    x, y = ellipses[:, 0], ellipses[:, 1]
+    walls = np.stack([y - ymin, xmax - x, ymax - y, x - xmin], axis=1)
+    solids = np.concatenate([clear, walls], axis=1)                        # (G, P + 4)
+    apart = scene.solid_gaps > 1e-9                                        # (P, P + 4)
+    other = np.where(apart[None], solids[:, None, :], np.inf).min(axis=2)  # (G, P)
+    share = np.clip((other - 2.0 * reach) / np.maximum(reach, 1e-300), 0.0, 1.0)
+    return keep + share * np.maximum(reach - 2.0 * margin, 0.0)
+
+
+def _hold_off_obstacles(ellipses: np.ndarray, velocities: np.ndarray, scene: StaticScene,
+                        keep: np.ndarray, clear: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each centre moved out to ``keep`` (G, P) from every polygon it is nearer
+    (``clear``, its clearances now), one polygon after the other in the scene's order,
+    its velocity component into that polygon removed."""
+    ellipses, velocities = np.array(ellipses, dtype=float), np.array(velocities, dtype=float)
+    for j in np.flatnonzero((clear < keep).any(axis=0)):
+        dj, nj = obstacle_clearances(ellipses[:, :2], scene)
+        near = dj[:, j] < keep[:, j]
+        unit = nj[near, j]
+        ellipses[near, :2] += (keep[near, j] - dj[near, j])[:, None] * unit
+        into = np.minimum(np.sum(velocities[near] * unit, axis=1), 0.0)
+        velocities[near] -= into[:, None] * unit
+    return ellipses, velocities
 
 
 #: Rate limits and bounds of the groups' shape control (the paper's future work:

@@ -4,7 +4,9 @@ One definition per scenario (``StaticScene.from_scenario``) serves every consume
 physics builds its static pymunk shapes from ``polygons`` and the arena
 (``World``), the controllers read ``segments`` (the group level's wall term and the
 robots' wall repulsion, ``control.obstacle_forces`` and ``control.wall_repulsion``), the
-renderer draws ``polygons``.
+groups track's confinement reads ``polygon_edges`` and ``solid_gaps``
+(``control.confine_groups``), the groups' roadmap the polygons (``roadmap.Roadmap``),
+the renderer draws ``polygons``.
 
 ``segments`` holds every edge of every polygon, counter-clockwise, and the four walls of
 the arena, counter-clockwise along its inner faces (bottom, right, top, left): an
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -93,6 +96,23 @@ def convex_polygon(name: str, item: object) -> np.ndarray:
     return verts
 
 
+def _polygon_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """The distance between two convex polygons (0 where they touch or overlap): the
+    smallest distance of a vertex of one to an edge of the other."""
+    gap = np.inf
+    for p, q in ((a, b), (b, a)):
+        edge = np.roll(q, -1, axis=0) - q
+        rel = p[:, None, :] - q[None, :, :]
+        t = np.clip(np.sum(rel * edge, axis=2) / np.sum(edge * edge, axis=1), 0.0, 1.0)
+        away = rel - t[..., None] * edge
+        gap = min(gap, float(np.sqrt(np.sum(away * away, axis=2)).min()))
+        # a vertex inside the other polygon: they overlap
+        normal = np.stack([edge[:, 1], -edge[:, 0]], axis=1)
+        if (np.einsum("vkc,kc->vk", rel, normal) < 0).all(axis=1).any():
+            return 0.0
+    return gap
+
+
 @dataclass(frozen=True, eq=False)
 class StaticScene:
     """Walls and obstacles of one arena (build it with ``StaticScene.build`` or
@@ -143,6 +163,41 @@ class StaticScene:
         starts = np.concatenate([starts, starts[-1] + np.arange(1, 4)])
         return cls(box, polys, _readonly(segments), _readonly(owner), _readonly(normals),
                    _readonly(starts))
+
+    @cached_property
+    def polygon_edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The polygons' edges as (P, K, 2) start points, (P, K, 2) edge vectors, (P, K)
+        inverse squared lengths and (P, K, 2) outward unit normals, ``K`` the most
+        vertices of a polygon; a polygon with fewer repeats its last edge (which changes
+        neither its nearest point nor its inside test)."""
+        n_seg = int(self.solid_starts[len(self.polygons)])
+        k = max((len(p) for p in self.polygons), default=0)
+        index = np.array([[self.solid_starts[j] + min(i, len(p) - 1) for i in range(k)]
+                          for j, p in enumerate(self.polygons)], dtype=np.intp)
+        index = index.reshape(len(self.polygons), k)
+        seg, normals = self.segments[:n_seg], self.normals[:n_seg]
+        start = seg[index, 0]
+        edge = seg[index, 1] - start
+        inv_len2 = 1.0 / np.sum(edge * edge, axis=-1)
+        return tuple(_readonly(np.ascontiguousarray(a))  # type: ignore[return-value]
+                     for a in (start, edge, inv_len2, normals[index]))
+
+    @cached_property
+    def solid_gaps(self) -> np.ndarray:
+        """(P, P + 4) the smallest distance (m) from each polygon to each solid: the
+        polygons, then the arena walls (bottom, right, top, left); 0 where they touch or
+        overlap, and for a polygon and itself."""
+        xmin, ymin, xmax, ymax = self.arena
+        n = len(self.polygons)
+        out = np.zeros((n, n + 4))
+        for j, poly in enumerate(self.polygons):
+            for k, other in enumerate(self.polygons):
+                if k != j:
+                    out[j, k] = _polygon_gap(poly, other)
+            out[j, n:] = np.maximum([poly[:, 1].min() - ymin, xmax - poly[:, 0].max(),
+                                     ymax - poly[:, 1].max(), poly[:, 0].min() - xmin], 0.0)
+        out.flags.writeable = False
+        return out
 
     @classmethod
     def from_scenario(cls, scenario: object) -> StaticScene:

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from swarm_envs import geometry
 from swarm_envs.robots import ROBOT_MODELS
 
 if TYPE_CHECKING:
@@ -138,15 +139,6 @@ def _ellipse_outlines(ellipses: np.ndarray, n: int) -> np.ndarray:
     lx, ly = s * np.cos(tau), t * np.sin(tau)
     c, sn = np.cos(theta), np.sin(theta)
     return np.stack([x + c * lx - sn * ly, y + sn * lx + c * ly], axis=-1)
-
-
-def _support(ellipses: np.ndarray, directions: np.ndarray) -> np.ndarray:
-    """(G,) half-widths of ellipses (G, 5) along unit world directions (G, 2)."""
-    theta, s, t = ellipses[:, 2], ellipses[:, 3], ellipses[:, 4]
-    c, sn = np.cos(theta), np.sin(theta)
-    local_x = c * directions[:, 0] + sn * directions[:, 1]
-    local_y = -sn * directions[:, 0] + c * directions[:, 1]
-    return np.sqrt((s * local_x) ** 2 + (t * local_y) ** 2)
 
 
 def scale_bar_length(pixels_per_metre: float, max_pixels: float) -> float:
@@ -560,7 +552,7 @@ class Renderer:
         direction = sim.checkpoint_direction
         point = sim.checkpoint_origin + direction * sim.checkpoint_distance[:, None]
         normal = np.stack([-direction[:, 1], direction[:, 0]], axis=1)
-        half = _support(sim.goal_regions, normal) + 1.0
+        half = geometry.ellipse_support(sim.goal_regions, normal) + 1.0
         return np.stack([point - half[:, None] * normal, point + half[:, None] * normal],
                         axis=1)
 

@@ -39,9 +39,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_envs import control, controllers, geometry, validation
+from swarm_envs import control, controllers, geometry, navigation, validation
 from swarm_envs.controllers import GROUP_CONTROLLERS, ROBOT_CONTROLLERS
 from swarm_envs.metrics import MetricsTracker, RobotEvents
+from swarm_envs.roadmap import Roadmap
 from swarm_envs.robots import make_robot_model
 from swarm_envs.scenarios import (
     ABSTRACTION_MARGIN_RADII,
@@ -274,7 +275,8 @@ class SwarmSim:
     positions, velocities, headings : the robots' state (B n rows, each world's frame).
     ellipses, group_velocities, group_goals, goal_regions : per group (B g rows).
     free_ellipses : (B g, 5) the groups' ellipses as the group level made them, before the
-        arena squashed them (``ellipses`` differ only where the arena confines a group).
+        confinement squashed them at the arena's walls and flattened them against the
+        obstacles (``ellipses`` differ only where it confines a group).
     robot_goals : (B n, 2) the flat baseline's goals (start offsets carried to the goal).
     settings : the resolved controllers and gains (``controllers.ControlSettings``).
     """
@@ -526,8 +528,9 @@ class SwarmSim:
     @property
     def ellipses(self) -> np.ndarray:
         """(B g, 5) the groups' ellipses the robots follow, observe and are measured
-        against: ``free_ellipses`` as the arena squashes them (docs/design.md section
-        5.5). Setting it sets the groups' own ellipses (``free_ellipses``) too."""
+        against: ``free_ellipses`` as the confinement squashes and flattens them
+        (docs/design.md section 5.5). Setting it sets the groups' own ellipses
+        (``free_ellipses``) too."""
         return self._ellipses
 
     @ellipses.setter
@@ -540,14 +543,34 @@ class SwarmSim:
 
     # ------------------------------------------------------------------- step
     def scripted_group_actions(self, controller: str | None = None,
-                               gains: control.GroupGains | None = None) -> np.ndarray:
+                               gains: control.GroupGains | None = None, *,
+                               external: bool = False) -> np.ndarray:
         """(B g, 2) group accelerations of a scripted group level (eq. (7)); by default
-        the sim's own ``group_controller`` and gains."""
+        the sim's own ``group_controller`` and gains. ``external``: the accelerations
+        will be handed back as group actions (the groups track), which decides whether
+        the level navigates (``GroupGains.navigate``, ``navigation.steering_goals``,
+        docs/design.md section 5.8)."""
         controller = validation.choice("controller", controller or self.group_controller,
                                        tuple(GROUP_CONTROLLERS))
         gains = GROUP_CONTROLLERS[controller].gains(gains or self.group_gains)
-        return control.group_control(self.ellipses, self.group_velocities, self.group_goals,
+        goals = self.group_goals
+        if self.world.scene.polygons and control.navigates(gains, external):
+            goals = navigation.steering_goals(
+                self.ellipses, goals, np.tile(self._needed_areas, self.n_worlds),
+                self.roadmap, self.world.scene, self.radius, self.n_groups)
+        return control.group_control(self.ellipses, self.group_velocities, goals,
                                      gains, self.group_pairs, self.world.scene, self.radius)
+
+    @functools.cached_property
+    def _needed_areas(self) -> np.ndarray:
+        sc = self.scenario
+        return navigation.needed_area(sc.group_sizes, sc.spacing, sc.robot_radius)
+
+    @functools.cached_property
+    def roadmap(self) -> Roadmap:
+        """The visibility graph of the scene's obstacles the scripted group level follows
+        where it navigates (``Roadmap.for_groups``)."""
+        return Roadmap.for_groups(self.world.scene, self.radius)
 
     def _default_delta(self) -> float:
         return self.settings.gains.repulsion.delta
@@ -710,7 +733,8 @@ class SwarmSim:
             # the groups track cannot leave the arena (docs/design.md section 5.5)
             shown, self.group_velocities = control.confine_groups(
                 free, self.group_velocities, self.scenario.arena, self.radius,
-                self.group_gains.confine_squash)
+                self.group_gains.confine_squash,
+                self.world.scene if self.group_gains.confine_obstacles else None)
             free[:, :2] = shown[:, :2]
         self._ellipses, self.free_ellipses = shown, free
         w = self.world

@@ -16,7 +16,8 @@ the same functions.
 
 Modules
 -------
-``frames``           frames, rotations, ellipse arrays, the bounding-circle pre-test
+``frames``           frames, rotations, ellipse arrays, the bounding-circle pre-test,
+                     ellipses squashed along the axes or flattened against a wall
 ``potential_field``  the radial distance ``phi`` and the potential of eq. (2), gradients
 ``abstraction``      the Belta-Kumar abstraction of a group from its robots
 ``quartic``          border intersections of many pairs: the quartic in ``exp(i tau)``
@@ -57,6 +58,8 @@ from swarm_envs.geometry.frames import (
     BoolArray,
     FloatArray,
     bounding_circles_overlap,
+    ellipse_support,
+    flatten_ellipses,
     local_from_columns,
     rotation_matrix,
     squared_pair_distances,
@@ -100,6 +103,8 @@ __all__ = [
     "abstraction_from_points",
     "bounding_circles_overlap",
     "coverage_constant",
+    "ellipse_support",
+    "flatten_ellipses",
     "inside",
     "intersect",
     "intersect_batched",

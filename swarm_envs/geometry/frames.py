@@ -145,9 +145,98 @@ def squash_ellipses(ellipses: ArrayLike, factors: ArrayLike) -> FloatArray:
     # A = diag(k) R(theta) diag(s, t) maps the unit disc onto the image; P = A A^T
     a11, a12 = k[..., 0] * e[..., 3] * c, -k[..., 0] * e[..., 4] * s
     a21, a22 = k[..., 1] * e[..., 3] * s, k[..., 1] * e[..., 4] * c
-    p00, p01, p11 = a11 * a11 + a12 * a12, a11 * a21 + a12 * a22, a21 * a21 + a22 * a22
+    return _from_shape_matrix(e, a11 * a11 + a12 * a12, a11 * a21 + a12 * a22,
+                              a21 * a21 + a22 * a22)
+
+
+def ellipse_support(ellipses: ArrayLike, directions: ArrayLike) -> FloatArray:
+    """The support function: the largest ``m . (q - mu)`` over each ellipse's points
+    ``q`` for a unit direction ``m``, ``sqrt((s u)^2 + (t v)^2)`` with ``(u, v) = R^T m``.
+
+    Parameters
+    ----------
+    ellipses : array_like, shape (..., 5)
+    directions : array_like, shape (..., 2)
+        Unit vectors, broadcast against ``ellipses[..., :2]``.
+
+    Returns
+    -------
+    ndarray, shape (...)
+    """
+    e = _ellipse_array(ellipses)
+    m = np.asarray(directions, dtype=float)
+    c, s = np.cos(e[..., 2]), np.sin(e[..., 2])
+    u = m[..., 0] * c + m[..., 1] * s
+    v = m[..., 1] * c - m[..., 0] * s
+    su, tv = e[..., 3] * u, e[..., 4] * v
+    return np.sqrt(su * su + tv * tv)
+
+
+def flatten_ellipses(ellipses: ArrayLike, normals: ArrayLike, room: ArrayLike
+                     ) -> FloatArray:
+    """Each ellipse flattened against walls of unit normals ``n_w``, one after the
+    other, until its support along each is at most ``room_w``: the largest
+    ``n_w . (mu - q)`` over its points ``q``, the depth it reaches towards the wall
+    (``room_w <= 0`` flattens it to a 1e-9 sliver).
+
+    With ``P = R diag(s^2, t^2) R^T`` (the ellipse is ``(q - mu)^T P^-1 (q - mu) <= 1``),
+    a wall the ellipse reaches past, support ``h = sqrt(n^T P n) > room``, takes it to
+    ``P' = P - (1 - k^2) P n n^T P / (n^T P n)`` with ``k = room / h``: the image under
+    ``T = I - (1 - k) P n n^T / (n^T P n)``, which moves each point towards the diameter
+    ``n . (q - mu) = 0`` along the direction conjugate to it, ``P n``. Its support is
+    ``h'(m)^2 = h(m)^2 - (1 - k^2) (m^T P n)^2 / (n^T P n)``: ``k h`` along ``n`` and no
+    more than before along any direction, so flattening against one wall never takes the
+    ellipse closer to another, and the result lies inside the ellipse. Each wall scales
+    the area by its ``k``. Along a principal axis a wall is a ``squash_ellipses``. An
+    ellipse no wall touches is returned bit for bit.
+
+    Parameters
+    ----------
+    ellipses : array_like, shape (..., 5)
+    normals : array_like, shape (..., W, 2)
+        Unit vectors, pointing from the wall towards the ellipse's centre.
+    room : array_like, shape (..., W)
+        The largest support allowed along each; ``inf`` for a wall that is not there.
+
+    Returns
+    -------
+    ndarray, shape (..., 5)
+    """
+    e = _ellipse_array(ellipses)
+    n = np.asarray(normals, dtype=float)
+    room = np.asarray(room, dtype=float)
+    if n.shape[-1:] != (2,) or n.shape[:-1] != room.shape or n.shape[:-2] != e.shape[:-1]:
+        raise ValueError(f"normals (..., W, 2) and room (..., W) must match ellipses "
+                         f"(..., 5), got {n.shape}, {room.shape} and {e.shape}")
+    c, s = np.cos(e[..., 2]), np.sin(e[..., 2])
+    s2, t2 = e[..., 3] ** 2, e[..., 4] ** 2
+    p00, p01, p11 = s2 * c * c + t2 * s * s, (s2 - t2) * c * s, s2 * s * s + t2 * c * c
+    touched = np.zeros(e.shape[:-1], dtype=bool)
+    for w in range(room.shape[-1]):
+        nx, ny, lim = n[..., w, 0], n[..., w, 1], room[..., w]
+        # P n and the squared support n^T P n
+        w0, w1 = p00 * nx + p01 * ny, p01 * nx + p11 * ny
+        h2 = w0 * nx + w1 * ny
+        hit = (lim < 0.0) | (lim * lim < h2)
+        if not hit.any():
+            continue
+        k2 = np.clip(lim / np.sqrt(np.maximum(h2, 1e-300)), 1e-9, 1.0) ** 2
+        cut = np.where(hit, (1.0 - k2) / np.maximum(h2, 1e-300), 0.0)
+        p00, p01, p11 = p00 - cut * w0 * w0, p01 - cut * w0 * w1, p11 - cut * w1 * w1
+        touched |= hit
+    if not touched.any():
+        return np.array(e, dtype=float)
+    out = _from_shape_matrix(e, p00, p01, p11)
+    out[~touched] = e[~touched]
+    return out
+
+
+def _from_shape_matrix(e: FloatArray, p00: FloatArray, p01: FloatArray, p11: FloatArray
+                       ) -> FloatArray:
+    """``e`` with the axes and orientation of the ellipse ``q^T P^-1 q <= 1`` about its
+    centre, ``P = [[p00, p01], [p01, p11]]``: of the two principal directions the one
+    within pi/4 of ``e``'s theta (modulo pi), so that the result is continuous in P."""
     major = 0.5 * np.arctan2(2.0 * p01, p00 - p11)
-    # of the two principal directions, the one within pi/4 of theta (modulo pi)
     turn = (major - e[..., 2] + np.pi / 4) % (np.pi / 2) - np.pi / 4
     theta = e[..., 2] + turn
     u, v = np.cos(theta), np.sin(theta)
