@@ -10,7 +10,7 @@ obstacles, the groups track):
 - give way in a squeeze: of two groups whose ellipses overlap while one of them is
   squeezed (pressed against an obstacle, flattened by the confinement: its support
   towards the obstacle reaches the margin, to less than ``SQUEEZED_AREA`` of the area
-  its robots take on the start lattice, ``n_g spacing^2``), the one with the longer way
+  its robots take on the start lattice, ``n_g max(spacing, 2 r)^2``), the one with the longer way
   left (ties: the higher index) backs off, its goal force reversed, until they no longer
   overlap or neither is squeezed. Without it two groups that meet in a door narrower
   than either push against each other for good; where a door lets the flattened

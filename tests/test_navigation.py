@@ -130,3 +130,25 @@ def test_the_sims_own_scripted_level_is_the_papers_unless_confined() -> None:
             sim.step()
         runs.append(sim.ellipses.copy())
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_the_groups_pass_a_door_narrower_than_either_only_when_they_navigate() -> None:
+    # v1's bottleneck-40x2-door3 on the groups track, seed 1: with the roadmap and giving
+    # way, every robot is at its goal within 900 steps; without them the two groups
+    # block each other in the door and none is
+    from swarm_envs.leaderboard import SUITES
+
+    cfg = SUITES["v1"].config("bottleneck-40x2-door3")
+    at_goal = {}
+    for navigate in ("confined", "never"):
+        kwargs = cfg.env_arguments()
+        kwargs["group"] = {**kwargs.get("group", {}), "navigate": navigate}
+        env = parallel_env(cfg.scenario, control="groups", **kwargs)
+        policy = HierarchicalPolicy.for_env(env)
+        obs, _ = env.reset(seed=1)
+        for _ in range(900):
+            obs, _, _, _, infos = env.step(policy(obs))
+            if not env.agents:
+                break
+        at_goal[navigate] = next(iter(infos.values()))["metrics"]["at_goal_fraction"]
+    assert at_goal == {"confined": 1.0, "never": 0.0}
