@@ -199,9 +199,10 @@ class GroupGains:
         wall's normal, in (0, 1]; 1 holds the centre so that the unsquashed ellipse
         stays inside (``confine_groups``'s ``min_squash``).
     confine_obstacles : whether the confinement keeps the ellipses off the obstacles
-        inside the arena too (default): each centre at least two robot radii out of
-        every obstacle, each ellipse flattened against it until it lies a radius off it
-        (``confine_groups`` with the scene; docs/design.md section 5.5).
+        inside the arena too (default): each centre held at least two robot radii out of
+        every obstacle, and up to the arena's floor away from passages, each ellipse
+        flattened against it until it lies a radius off it (``confine_groups`` with the
+        scene; docs/design.md section 5.5).
     navigate : when the scripted group level aims its goal force along the shortest path
         round the obstacles instead of straight at the goal (``NAVIGATE_MODES``,
         ``roadmap.Roadmap``, docs/design.md section 5.8): ``"confined"`` (default) when
@@ -1422,7 +1423,7 @@ def obstacle_clearances(points: np.ndarray, scene: StaticScene
     unit = np.empty((*dist.shape, 2))
     on_edge = inside | (dist <= 1e-12)
     if on_edge.any():
-        which = flat % k + np.arange(inside.shape[1])[:, None].T * k
+        which = flat % k + np.arange(inside.shape[1]) * k
         safe = np.where(on_edge, 1.0, dist)
         unit[..., 0] = np.where(on_edge, normal[..., 0].ravel()[which], ax / safe)
         unit[..., 1] = np.where(on_edge, normal[..., 1].ravel()[which], ay / safe)

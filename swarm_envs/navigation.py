@@ -6,7 +6,8 @@ Two rules, applied to the goals of eq. (7) where the group level navigates
 obstacles, the groups track):
 
 - follow the roadmap: the goal force points along the first leg of the shortest path
-  round the obstacles, as strong as the whole path is long (``Roadmap.steering_goals``);
+  round the obstacles, as strong as the whole path is long (``Roadmap.paths``,
+  ``roadmap.leads``);
 - give way in a squeeze: of two groups whose ellipses overlap while one of them is
   squeezed (pressed against an obstacle, flattened by the confinement: its support
   towards the obstacle reaches the margin, to less than ``SQUEEZED_AREA`` of the area

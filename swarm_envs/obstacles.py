@@ -23,7 +23,7 @@ from functools import cached_property
 
 import numpy as np
 
-from swarm_envs import validation
+from swarm_envs import geometry, validation
 
 __all__ = ["ARENA_WALL", "StaticScene", "convex_polygon", "validate_arena", "validate_polygons"]
 
@@ -102,12 +102,11 @@ def _polygon_gap(a: np.ndarray, b: np.ndarray) -> float:
     gap = np.inf
     for p, q in ((a, b), (b, a)):
         edge = np.roll(q, -1, axis=0) - q
-        rel = p[:, None, :] - q[None, :, :]
-        t = np.clip(np.sum(rel * edge, axis=2) / np.sum(edge * edge, axis=1), 0.0, 1.0)
-        away = rel - t[..., None] * edge
-        gap = min(gap, float(np.sqrt(np.sum(away * away, axis=2)).min()))
+        gap = min(gap, float(geometry.point_segment_distance(
+            p, np.stack([q, q + edge], axis=1))[0].min()))
         # a vertex inside the other polygon: they overlap
         normal = np.stack([edge[:, 1], -edge[:, 0]], axis=1)
+        rel = p[:, None, :] - q[None, :, :]
         if (np.einsum("vkc,kc->vk", rel, normal) < 0).all(axis=1).any():
             return 0.0
     return gap

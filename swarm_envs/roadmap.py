@@ -3,8 +3,9 @@
 A group whose ellipse the confinement keeps off the obstacles (docs/design.md section
 5.5) cannot pass through a wall to a goal behind it; it has to find the door. The
 scripted group level then steers its goal force along the shortest path round the
-obstacles (docs/design.md section 5.8): ``Roadmap.steering_goals`` puts a virtual goal
-in the direction of the path's first leg, as far as the path is long.
+obstacles (docs/design.md section 5.8): ``leads`` on ``Roadmap.paths`` points a
+virtual goal along the path's first leg, as far as the path is long
+(``navigation.steering_goals``).
 
 The graph (Lozano-Perez and Wesley's visibility graph): its nodes are the obstacles'
 corners moved out by ``node_clearance`` along both edges' normals (the corners of the
@@ -41,12 +42,11 @@ def _grown_polygons(scene: StaticScene, clearance: float) -> tuple[np.ndarray, n
     return start + clearance * normal, normal
 
 
-def _corner_offsets(polygon: np.ndarray, clearance: float) -> np.ndarray:
-    """(k, 2) the corners of a counter-clockwise convex polygon with its edges moved out
-    by ``clearance``: each vertex plus ``c (n1 + n2) / (1 + n1 . n2)``."""
-    edge = np.roll(polygon, -1, axis=0) - polygon
-    normal = np.column_stack([edge[:, 1], -edge[:, 0]])
-    normal /= np.hypot(normal[:, 0], normal[:, 1])[:, None]
+def _corner_offsets(polygon: np.ndarray, normal: np.ndarray, clearance: float
+                    ) -> np.ndarray:
+    """(k, 2) the corners of a counter-clockwise convex polygon, its edges' outward unit
+    normals (k, 2) given, with its edges moved out by ``clearance``: each vertex plus
+    ``c (n1 + n2) / (1 + n1 . n2)``."""
     before = np.roll(normal, 1, axis=0)
     return polygon + clearance * (before + normal) / (1.0 + np.sum(before * normal,
                                                                    axis=1))[:, None]
@@ -103,7 +103,10 @@ class Roadmap:
         if not scene.polygons:
             return cls(np.zeros((0, 2)), np.zeros((0, 0)), clearance, grown_start,
                        grown_normal)
-        nodes = np.concatenate([_corner_offsets(p, node_clearance) for p in scene.polygons])
+        nodes = np.concatenate([
+            _corner_offsets(p, scene.normals[a:a + len(p)], node_clearance)
+            for p, a in zip(scene.polygons, scene.solid_starts[:len(scene.polygons)],
+                            strict=True)])
         xmin, ymin, xmax, ymax = scene.arena
         keep = ((nodes[:, 0] > xmin + clearance) & (nodes[:, 0] < xmax - clearance)
                 & (nodes[:, 1] > ymin + clearance) & (nodes[:, 1] < ymax - clearance))
@@ -162,13 +165,6 @@ class Roadmap:
         waypoints[rows[found]] = self.nodes[best[found]]
         lengths[rows[found]] = length[found]
         return waypoints, lengths
-
-    def steering_goals(self, points: np.ndarray, goals: np.ndarray) -> np.ndarray:
-        """(M, 2) virtual goals for a goal force that follows the shortest paths: from each
-        point towards its first waypoint, as far as the whole path is long (the goal
-        itself where the point sees it)."""
-        return points + leads(points, *self.paths(points, goals))
-
 
 def leads(points: np.ndarray, waypoints: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """(M, 2) from each point towards its waypoint, as long as its path (``lengths``)."""

@@ -186,6 +186,8 @@ def test_confine_obstacles_off_is_the_arena_alone_and_must_be_a_flag() -> None:
         runs[flag] = sim
     clear, _ = control.obstacle_clearances(runs[False].ellipses[:, :2], runs[False].world.scene)
     assert clear.min() < 0.0  # unheld, some centre went into a block
+    held, _ = control.obstacle_clearances(runs[True].ellipses[:, :2], runs[True].world.scene)
+    assert held.min() >= 2 * runs[True].radius - 1e-9
     with pytest.raises(TypeError, match="GroupGains.confine_obstacles"):
         SwarmSim("corridor", n_robots=12, group={"confine_obstacles": "yes"})
 

@@ -120,16 +120,20 @@ def test_the_policy_navigates_as_the_sim_does_on_the_groups_track(monkeypatch) -
 
 
 def test_the_sims_own_scripted_level_is_the_papers_unless_confined() -> None:
-    # the robots track's scripted groups do not navigate by default: bit for bit the
-    # same with navigate="never"
-    runs = []
-    for navigate in ("confined", "never"):
-        sim = SwarmSim("bottleneck", n_robots=12, door_width=2.0, group={"navigate": navigate})
+    # a group behind the wall, its goal beyond it: navigating would turn its goal force
+    # towards the door; the robots track's scripted groups (unconfined by default) keep
+    # eq. (7)'s, bit for bit the same as with navigate="never"
+    actions = {}
+    for navigate in ("confined", "never", "always"):
+        sim = SwarmSim("bottleneck", n_robots=12, door_width=2.0,
+                       group={"navigate": navigate})
         sim.reset(0)
-        for _ in range(60):
-            sim.step()
-        runs.append(sim.ellipses.copy())
-    np.testing.assert_array_equal(runs[0], runs[1])
+        e = sim.ellipses.copy()
+        e[0, :2] = [-4.0, -2.5]
+        sim.ellipses = e
+        actions[navigate] = sim.scripted_group_actions()
+    np.testing.assert_array_equal(actions["confined"], actions["never"])
+    assert not np.allclose(actions["always"][0], actions["never"][0])
 
 
 def test_the_groups_pass_a_door_narrower_than_either_only_when_they_navigate() -> None:

@@ -8,7 +8,7 @@ import pytest
 
 from swarm_envs import control
 from swarm_envs.obstacles import StaticScene
-from swarm_envs.roadmap import Roadmap
+from swarm_envs.roadmap import Roadmap, leads
 
 BOX = np.array([[-1.0, -3.0], [1.0, -3.0], [1.0, 3.0], [-1.0, 3.0]])
 TRIANGLE = np.array([[4.0, -1.0], [7.0, -1.0], [5.0, 2.0]])
@@ -50,7 +50,7 @@ def test_the_path_round_a_box_goes_by_its_grown_corners() -> None:
     expected = 2 * np.hypot(3.0, 3.0) + 4.0
     np.testing.assert_allclose(length, [expected])
     # a virtual goal on the way to the waypoint, as far as the path is long
-    virtual = roadmap.steering_goals(start, goal)
+    virtual = start + leads(start, *roadmap.paths(start, goal))
     lead = virtual[0] - start[0]
     np.testing.assert_allclose(np.hypot(*lead), expected)
     np.testing.assert_allclose(lead / np.hypot(*lead), [np.sqrt(0.5), -np.sqrt(0.5)])
@@ -59,10 +59,10 @@ def test_the_path_round_a_box_goes_by_its_grown_corners() -> None:
 def test_a_point_that_sees_its_goal_keeps_it_and_a_scene_without_obstacles_too() -> None:
     roadmap = Roadmap.build(SCENE, 0.25, 1.0)
     start, goal = np.array([[-5.0, 5.0], [2.0, -5.0]]), np.array([[5.0, 5.0], [8.0, -5.0]])
-    np.testing.assert_array_equal(roadmap.steering_goals(start, goal), goal)
+    np.testing.assert_array_equal(start + leads(start, *roadmap.paths(start, goal)), goal)
     empty = Roadmap.build(StaticScene.build((-5.0, -5.0, 5.0, 5.0)), 0.25, 1.0)
     assert empty.nodes.shape == (0, 2)
-    np.testing.assert_array_equal(empty.steering_goals(start, goal), goal)
+    np.testing.assert_array_equal(start + leads(start, *empty.paths(start, goal)), goal)
     with pytest.raises(ValueError, match="clearance"):
         Roadmap.build(SCENE, 1.0, 0.5)
 
