@@ -63,9 +63,11 @@ BOOTSTRAP = 10_000
 
 
 #: The group gains a run may change (``--eq5``, ``--abstraction-points``,
-#: ``--border-slowdown``) with their defaults: only changed ones are passed and recorded.
+#: ``--border-slowdown``, ``--catch-up``) with the scenarios' values (None: the
+#: scenario's, which depends on the contact model): only changed ones are passed and
+#: recorded.
 GROUP_OPTIONS = {"eq5": "reinterpreted", "abstraction_points": "centres",
-                 "border_slowdown": 0.0}
+                 "border_slowdown": 0.0, "catch_up": None}
 
 
 def run_one(job: dict) -> dict:
@@ -440,6 +442,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--border-slowdown", type=float, default=0.0,
                         help="groups slow within this many robot radii of a robot at their "
                              "border (GroupGains.border_slowdown; 0: off)")
+    parser.add_argument("--catch-up", type=float, default=None,
+                        help="a group's speed cap factor while one of its robots is outside "
+                             "its ellipse (GroupGains.catch_up; 1: off, the paper's group; "
+                             "default the scenario's: 0.8 under slide, 1 under stall)")
     parser.add_argument("--offset", type=float, default=None,
                         help="the unicycle's control point ahead of its axle (m); default "
                              "the scenario's, 0.6 robot radii")
@@ -464,9 +470,12 @@ def main(argv: list[str] | None = None) -> dict:
     ns = args.sensitivity_size
     dist = args.distance
     variant = {"eq5": args.eq5, "abstraction_points": args.abstraction_points,
-               "border_slowdown": args.border_slowdown, "offset": args.offset}
+               "border_slowdown": args.border_slowdown, "catch_up": args.catch_up,
+               "offset": args.offset}
     if args.border_slowdown < 0 or not np.isfinite(args.border_slowdown):
         parser.error("--border-slowdown must be a finite number >= 0")
+    if args.catch_up is not None and not 0.0 < args.catch_up <= 1.0:
+        parser.error("--catch-up must lie in (0, 1]")
     if args.offset is not None and not args.offset > 0:
         parser.error("--offset must be > 0")
     jobs = [j for sc, n, g in cells

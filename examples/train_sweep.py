@@ -52,6 +52,7 @@ the scripted controllers' held-out means as lines) to ``--out``; checkpoints go 
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import math
 import os
@@ -79,6 +80,7 @@ from baselines.sb3 import (
     train_ppo,
     worker_cpu_seconds,
 )
+from swarm_envs.control import GroupGains
 from swarm_envs.env import parallel_env
 from swarm_envs.leaderboard.canonical import json_safe
 from swarm_envs.leaderboard.statistics import bootstrap_ci, iqm
@@ -100,6 +102,26 @@ CURVE_KEYS: tuple[tuple[str, str], ...] = (
     ("paper_time", "paper_time (iterations)"),
     ("intergroup_collisions", "inter-group contacts"),
 )
+
+
+def parse_group_gains(items: Sequence[str]) -> dict[str, Any] | None:
+    """``["speed_ratio=1.0"]`` -> ``{"speed_ratio": 1.0}``: ``GroupGains`` overrides (the
+    group level of the env and of the scripted baselines), each value a Python literal;
+    checked by building the gains. None when empty (the scenario's gains)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            out[name.strip()] = ast.literal_eval(value.strip())
+        except (ValueError, SyntaxError):
+            raise ValueError(f"{item!r} is not KEY=VALUE with a literal value") from None
+        if not sep:
+            raise ValueError(f"{item!r} is not KEY=VALUE")
+    try:
+        GroupGains(**out)
+    except (TypeError, ValueError) as e:
+        raise ValueError(str(e)) from None
+    return out or None
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -192,6 +214,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--reward-weight", action="append", default=[], metavar="TERM=W",
                    help="a reward weight (swarm_envs.rewards.DEFAULT_WEIGHTS), for training "
                         "and every evaluation; repeatable")
+    p.add_argument("--group", action="append", default=[], metavar="KEY=VALUE",
+                   help="a group-level gain (swarm_envs.control.GroupGains, e.g. "
+                        "speed_ratio=1.0), for training and every evaluation; repeatable")
     p.add_argument("--tag", default="", help="suffix of the file names (e.g. 'time')")
     p.add_argument("--eval-seeds", type=int, default=10, help="held-out episodes")
     p.add_argument("--eval-seed-start", type=int, default=10_000,
@@ -213,6 +238,16 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return args
 
 
+def _parse_repeated(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """The repeatable KEY=VALUE flags: the reward weights and the group gains."""
+    for flag, attr, parse in (("reward-weight", "reward_weights", parse_weights),
+                              ("group", "group_gains", parse_group_gains)):
+        try:
+            setattr(args, attr, parse(getattr(args, flag.replace("-", "_"))))
+        except ValueError as e:
+            p.error(f"--{flag}: {e}")
+
+
 def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """Refuse out-of-range arguments (``p.error``); parse the seeds, budgets, weights."""
     for name in ("timesteps", "n_robots", "eval_seeds", "curve_points", "n_worlds",
@@ -230,10 +265,7 @@ def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     if any(b < 1 or b >= args.timesteps for b in budgets):
         p.error(f"--eval-at budgets must lie in [1, --timesteps), got {budgets}")
     args.budgets = budgets
-    try:
-        args.reward_weights = parse_weights(args.reward_weight)
-    except ValueError as e:
-        p.error(f"--reward-weight: {e}")
+    _parse_repeated(p, args)
     if args.tag and not args.tag.replace("-", "").replace("_", "").isalnum():
         p.error(f"--tag must be letters, digits, '-' or '_', got {args.tag!r}")
     if args.gamma is not None and not (0.0 < args.gamma <= 1.0):
@@ -622,6 +654,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         env_kwargs["max_cycles"] = args.max_cycles
     if args.reward_weights is not None:
         env_kwargs["reward_weights"] = args.reward_weights
+    if args.group_gains is not None:
+        env_kwargs["group"] = args.group_gains
     args.n_worlds = args.n_worlds or PPO_DEFAULTS[args.control]["n_worlds"]
     eval_seeds = list(range(args.eval_seed_start, args.eval_seed_start + args.eval_seeds))
     print(f"{'residual ' if args.residual else ''}PPO sweep on {args.scenario} "

@@ -57,7 +57,7 @@ from swarm_envs import rewards as rw
 from swarm_envs.control import SHAPE_LIMITS
 from swarm_envs.metrics import undefined_as_none
 from swarm_envs.observations import ObservationBuilder
-from swarm_envs.scenarios import SCENARIOS, Scenario, make_scenario
+from swarm_envs.scenarios import SCENARIOS, Scenario, env_id, make_scenario
 from swarm_envs.sim import SwarmSim, check_seed, world_mask
 
 __all__ = ["CONTROL_MODES", "KINDS", "RENDER_MODES", "SHAPE_LIMITS", "BatchedSwarmEnv",
@@ -433,7 +433,7 @@ class BatchedSwarmEnv:
         if self._renderer is None:
             from swarm_envs.render import Renderer
 
-            self._renderer = Renderer(caption=f"swarm_envs/{self.scenario.name}-v0")
+            self._renderer = Renderer(caption=env_id(self.scenario.name))
         return self._renderer.render(self.sim, self.render_mode, world=world)
 
     def close(self) -> None:

@@ -224,6 +224,11 @@ class GroupGains:
         ``phi_max`` the largest radial distance of its robots' control points to its
         border (``border_speed_factor``; it stops while a robot is on or outside the
         border). 0 (default) switches it off (docs/design.md section 5.4).
+    catch_up : the factor of a group's speed cap while the body centre of one of its
+        robots is outside its ellipse (the test of ``out_of_group_fraction``), in
+        (0, 1]: a robot that has fallen behind its group then closes in at
+        ``1 - catch_up`` of its top speed (``catch_up_factor``, docs/design.md section
+        4.5). 1 (default) switches it off; the scenarios set 0.8 under sliding contacts.
     """
 
     k3: float = 1.0
@@ -242,6 +247,7 @@ class GroupGains:
     abstraction_points: str = "centres"
     border_slowdown: float = 0.0
     k_obstacle: float = 0.0
+    catch_up: float = 1.0
 
     def __post_init__(self) -> None:
         _check_positive(self, ("k3", "k4", "k_goal", "goal_saturation", "r_goal", "speed_ratio",
@@ -256,6 +262,7 @@ class GroupGains:
         validation.choice(f"{type(self).__name__}.eq5", self.eq5, EQ5_FORMS)
         validation.choice(f"{type(self).__name__}.abstraction_points",
                           self.abstraction_points, ABSTRACTION_POINTS)
+        validation.positive(f"{type(self).__name__}.catch_up", self.catch_up, high=1.0)
 
 
 def navigates(gains: GroupGains, external: bool) -> bool:
@@ -1202,6 +1209,25 @@ def border_speed_factor(phi: np.ndarray, group_of: np.ndarray, n_groups: int,
     worst = np.full(n_groups, -np.inf)
     np.maximum.at(worst, group_of, phi)
     return np.clip(-worst / band, 0.0, 1.0)
+
+
+def catch_up_factor(outside: np.ndarray, group_of: np.ndarray, n_groups: int,
+                    factor: float) -> np.ndarray:
+    """(G,) factor of each group's speed cap for ``GroupGains.catch_up``: ``factor`` for a
+    group with a robot outside its ellipse, 1 for the others. A group that moves at its
+    robots' top speed leaves a robot that has fallen behind its rear border behind until
+    the group stops at its goal (docs/design.md section 4.5); slowed, it lets it in.
+
+    Parameters
+    ----------
+    outside : (N,) bool, whether each robot is outside its own group's ellipse.
+    group_of : (N,) the group of each robot.
+    n_groups : G.
+    factor : the cap's factor for the groups waiting, in (0, 1].
+    """
+    waiting = np.zeros(n_groups, dtype=bool)
+    waiting[group_of[outside]] = True
+    return np.where(waiting, factor, 1.0)
 
 
 def obstacle_forces(ellipses: np.ndarray, segments: np.ndarray, normals: np.ndarray,

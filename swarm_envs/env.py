@@ -3,9 +3,9 @@
 ``parallel_env(scenario, control, **kwargs)`` builds the parallel environment, ``env(...)``
 its AEC form (``parallel_to_aec`` with PettingZoo's order enforcing and an immediate
 per-agent action check). ``register_environments()`` registers every scenario as
-``swarm_envs/<scenario>-v0`` in PettingZoo's registries (both ``"parallel"`` and
-``"aec"``); ``import swarm_envs`` does it, after which
-``pettingzoo.make("parallel", "swarm_envs/headon-v0", n_robots=20)`` works.
+``swarm_envs/<scenario>-v1`` (``scenarios.env_id``) in PettingZoo's registries (both
+``"parallel"`` and ``"aec"``); ``import swarm_envs`` does it, after which
+``pettingzoo.make("parallel", "swarm_envs/headon-v1", n_robots=20)`` works.
 
 The dict face is kept thin: it is the batched array face (``swarm_envs.batched``) with
 one world. Actions are validated and stacked into one (N, 2) / (G, 2) array in a fixed
@@ -33,7 +33,7 @@ from pettingzoo.utils.wrappers import BaseWrapper, OrderEnforcingWrapper
 from swarm_envs import rewards as rw
 from swarm_envs.batched import CONTROL_MODES, BatchedSwarmEnv, clip_unit_box
 from swarm_envs.control import SHAPE_LIMITS
-from swarm_envs.scenarios import SCENARIOS, Scenario
+from swarm_envs.scenarios import SCENARIOS, Scenario, env_id
 from swarm_envs.sim import action_array, check_seed
 
 __all__ = [
@@ -211,7 +211,8 @@ class SwarmEnv(pettingzoo.ParallelEnv):
       velocity ``a * max_speed`` for the kinematic model; the robot model then caps the
       norm (``|u| <= max_accel`` or ``max_speed``);
     - group: the acceleration of its centre ``a * group.max_accel`` (norm-capped at
-      ``max_accel``; the group's speed is capped at ``speed_ratio * max_speed``).
+      ``max_accel``; the group's speed is capped at ``speed_ratio * max_speed``, times
+      ``catch_up`` while one of its robots is outside its ellipse).
       With ``shape_control=True`` group actions are ``(5,)``: ``(ax, ay, rotation,
       stretch_s, stretch_t)``, the last three changing theta at up to
       ``SHAPE_LIMITS["rotation_rate"]`` rad/s and each semi-axis by up to
@@ -297,10 +298,14 @@ class SwarmEnv(pettingzoo.ParallelEnv):
     Version History
     ---------------
     v0: initial release.
+    v1: under sliding contacts the scenarios' groups slow to 0.8 of their speed cap while
+    one of their robots is outside their ellipse (``GroupGains.catch_up``; off in v0), so
+    that robots that fall behind catch up: trajectories change from the first step at
+    which a robot is outside its ellipse. Under ``stall`` contacts nothing changed.
     """
 
     metadata: dict[str, Any] = {
-        "name": "swarm_envs/headon-v0",
+        "name": env_id("headon"),
         "render_modes": ["rgb_array", "human"],
         "render_fps": 20,
         "is_parallelizable": True,
@@ -345,7 +350,7 @@ class SwarmEnv(pettingzoo.ParallelEnv):
         self.render_mode = render_mode
         self.shape_control = core.shape_control
         self.reward_weights = core.reward_weights
-        self.metadata = {**type(self).metadata, "name": f"swarm_envs/{self.scenario.name}-v0"}
+        self.metadata = {**type(self).metadata, "name": env_id(self.scenario.name)}
         self.observer = core.observer
         self.robot_layout = core.robot_layout
         self.group_layout = core.group_layout
@@ -767,8 +772,8 @@ def env(scenario: str | Scenario = "headon", control: str = "robots",
 
 
 def register_environments() -> list[str]:
-    """Register every scenario as ``swarm_envs/<scenario>-v0`` in PettingZoo's parallel
-    and AEC registries (skipping ids already there); returns the ids.
+    """Register every scenario as ``env_id(scenario)`` (``swarm_envs/<scenario>-v1``) in
+    PettingZoo's parallel and AEC registries (skipping ids already there); returns the ids.
 
     PettingZoo has a registry from 1.27 on; with an older release (which some training
     libraries pin) nothing is registered and the ids list is empty: build the envs with
@@ -778,12 +783,13 @@ def register_environments() -> list[str]:
         return []
     ids = []
     for name in SCENARIOS:
-        env_id = f"swarm_envs/{name}-v0"
+        registry_id = env_id(name)
         for kind, entry in (("parallel", "swarm_envs.env:parallel_env"),
                             ("aec", "swarm_envs.env:env")):
             registry = (pettingzoo.parallel_registry if kind == "parallel"
                         else pettingzoo.aec_registry)
-            if env_id not in registry:
-                pettingzoo.register(kind, env_id, entry_point=entry, kwargs={"scenario": name})
-        ids.append(env_id)
+            if registry_id not in registry:
+                pettingzoo.register(kind, registry_id, entry_point=entry,
+                                    kwargs={"scenario": name})
+        ids.append(registry_id)
     return ids

@@ -41,12 +41,14 @@ __all__ = [
     "ABSTRACTION_MARGIN_RADII",
     "COMMON_PARAMETERS",
     "CONTACT_MODELS",
+    "ENV_VERSION",
     "ROBOT_MODELS",
     "SCENARIOS",
     "Scenario",
     "ScenarioDefinition",
     "build_scenario",
     "common_parameters",
+    "env_id",
     "headon_distance",
     "make_scenario",
     "place_robots",
@@ -135,7 +137,7 @@ class ScenarioDefinition:
 
     Attributes
     ----------
-    name : the registry name (``make_scenario(name)``, ``swarm_envs/<name>-v0``).
+    name : the registry name (``make_scenario(name)``, ``env_id(name)``).
     build : the keyword-only builder; it returns the ``Scenario``.
     summary : what the scenario is, in one line (the README's scenario table).
     paper : the part of the paper it stands for ("" for none).
@@ -171,6 +173,17 @@ class ScenarioDefinition:
 
 #: The registered scenarios by name, in registration order.
 SCENARIOS: dict[str, ScenarioDefinition] = {}
+
+#: The version of every registered env, ``swarm_envs/<scenario>-v<ENV_VERSION>``: it goes
+#: up whenever a change of defaults changes what the same seed and actions do (the
+#: version history is in ``swarm_envs.env.SwarmParallelEnv``'s docstring).
+ENV_VERSION = 1
+
+
+def env_id(name: str) -> str:
+    """The PettingZoo registry id of scenario ``name``: ``swarm_envs/<name>-v<ENV_VERSION>``."""
+    return f"swarm_envs/{name}-v{ENV_VERSION}"
+
 
 _NAME = re.compile(r"[a-z][a-z0-9_]*")
 
@@ -267,8 +280,12 @@ def _gains_for(robot_model: str, contact: str, crossing: bool = False, walls: bo
     distance instead of pushing into the frozen wall that a weaker repulsion produces.
     Under sliding contacts it is the robot model's own (``repulsion_defaults``, or
     ``crossing_repulsion_defaults`` for groups that cross). Groups move at the robots' top
-    speed; the wall's peak force k1 is 12 m/s^2. ``walls`` gives both methods' F_r the
-    walls and obstacles too (``RepulsionGains.walls``, docs/design.md section 5.7).
+    speed; under sliding contacts at 0.8 of it while one of their robots is outside their
+    ellipse, so that a robot that has fallen behind can catch up (``GroupGains.catch_up``,
+    docs/design.md section 4.5: under ``stall`` the robots outside are mostly frozen in
+    contacts, and waiting for them costs time). The wall's peak force k1 is 12 m/s^2.
+    ``walls`` gives both methods' F_r the walls and obstacles too
+    (``RepulsionGains.walls``, docs/design.md section 5.7).
     """
     model = ROBOT_MODELS[robot_model]
     if contact == "stall":
@@ -277,7 +294,7 @@ def _gains_for(robot_model: str, contact: str, crossing: bool = False, walls: bo
         rep = RepulsionGains(**(model.crossing_repulsion_defaults if crossing
                                 else model.repulsion_defaults), walls=walls)
     hier = HierarchicalGains(k1=12.0, k2=2.0, repulsion=rep)
-    group = GroupGains(k3=2.0, speed_ratio=1.0)
+    group = GroupGains(k3=2.0, speed_ratio=1.0, catch_up=1.0 if contact == "stall" else 0.8)
     flat = FlatGains(k_goal=4.0, goal_saturation=1.0, k2=2.0, repulsion=rep)
     return hier, group, flat
 

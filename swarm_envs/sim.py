@@ -350,6 +350,7 @@ class SwarmSim:
         self._steps = np.zeros(b, dtype=np.int64)
         self._pairs_cache: tuple | None = None
         self._state = 0  # counts the states the sim has been in: the caches' key
+        self._outside_cache: tuple[int, np.ndarray] | None = None
         self._inside_cols: np.ndarray | None = None
         # the start areas' lattice sites, per scenario (placement draws only the seeds')
         self._sites: tuple[Scenario, list] | None = None
@@ -540,6 +541,7 @@ class SwarmSim:
             raise ValueError(f"ellipses must have shape {self._ellipses.shape}, got "
                              f"{value.shape}")
         self._ellipses = self.free_ellipses = value
+        self._outside_cache = None
 
     # ------------------------------------------------------------------- step
     def scripted_group_actions(self, controller: str | None = None,
@@ -720,11 +722,8 @@ class SwarmSim:
         if shape_actions is not None:
             ellipses = control.shape_step(ellipses, self.start_ellipses, shape_actions,
                                           self.dt)
-        max_speed = self.group_max_speed
-        if self.group_gains.border_slowdown > 0.0:
-            max_speed = max_speed * self._border_speed_factor()
         free, self.group_velocities = control.integrate_groups(
-            ellipses, self.group_velocities, u_groups, max_speed, self.dt,
+            ellipses, self.group_velocities, u_groups, self._group_speed_caps(), self.dt,
             self.group_gains.max_accel)
         shown = free
         confine = self.group_gains.confine
@@ -751,6 +750,22 @@ class SwarmSim:
         truncated = ~terminated & (self._steps >= self.scenario.max_cycles)
         return SimStep(metrics, terminated, truncated, self.tracker.events, result,
                        pair_areas, self.group_pairs, b * self.n_groups, self.batched)
+
+    def _group_speed_caps(self) -> float | np.ndarray:
+        """The groups' speed caps for this step: ``group_max_speed``, scaled per group by
+        the paper's border slowdown and by the catch-up while a robot is outside
+        (``GroupGains.border_slowdown`` and ``catch_up``, when they are on)."""
+        cap = self.group_max_speed
+        if self.group_gains.border_slowdown > 0.0:
+            cap = cap * self._border_speed_factor()
+        if self.group_gains.catch_up < 1.0:
+            # the last step measured this state: its robots outside their ellipses
+            cached = self._outside_cache
+            outside = (cached[1] if cached is not None and cached[0] == self._state
+                       else ~self._inside_own_and_goal(self.world.positions)[0])
+            cap = cap * control.catch_up_factor(outside, self.group_of, len(self.ellipses),
+                                                self.group_gains.catch_up)
+        return cap
 
     def _border_speed_factor(self) -> np.ndarray:
         """(B g,) factor of each group's speed cap for ``GroupGains.border_slowdown``
@@ -783,6 +798,7 @@ class SwarmSim:
         w = self.world
         pos = w.positions
         inside, at_goal = self._inside_own_and_goal(pos)
+        self._outside_cache = (self._state, ~inside)
         self.last_at_goal = at_goal
         contacts = result.contact_pairs
         # The pre-step neighbour pairs plus the pairs now in contact hold the closest pair

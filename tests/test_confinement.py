@@ -218,8 +218,10 @@ def test_a_squash_of_one_holds_the_centre_with_the_whole_ellipse_inside() -> Non
 
 def _positions_after(release: object, steps: int, actions: bool) -> np.ndarray:
     """Robot positions after ``steps`` of crossing, the scripted group controller acting
-    from inside the sim or (``actions``) handed in as group actions."""
-    sim = SwarmSim("crossing", n_robots=20, n_groups=4, hierarchical={"release": release})
+    from inside the sim or (``actions``) handed in as group actions. The groups do not
+    wait for the robots outside (``catch_up`` off), so that some fall behind and stay out."""
+    sim = SwarmSim("crossing", n_robots=20, n_groups=4, hierarchical={"release": release},
+                   group={"catch_up": 1.0})
     sim.reset(0)
     for _ in range(steps):
         sim.step(group_actions=sim.scripted_group_actions() if actions else None)

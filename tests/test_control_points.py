@@ -95,9 +95,12 @@ def test_gains_validate_the_new_fields():
 def test_border_slowdown_caps_each_group_speed_by_its_factor():
     """With a band of 4 radii every group starts slowed (its outermost control point at
     least 2.2 r inside: a factor of at least 0.55, below 1) and never moves faster than
-    its factor times the cap; without the option the groups reach the full cap."""
+    its factor times the cap; without the option the groups reach the full cap. Both at
+    the robots' top speed: below it the slowed groups too reach their cap within the 60
+    steps."""
     sim = SwarmSim("headon", n_robots=12, robot_model="unicycle", contact="stall",
-                   group={"border_slowdown": 4.0, "abstraction_points": "control"})
+                   group={"border_slowdown": 4.0, "abstraction_points": "control",
+                          "speed_ratio": 1.0})
     sim.reset(0)
     phi = geometry.radial_distance(sim.control_points()[0], sim.ellipses[sim.group_of])
     worst = np.array([phi[sim.group_of == g].max() for g in range(sim.n_groups)])
@@ -110,7 +113,8 @@ def test_border_slowdown_caps_each_group_speed_by_its_factor():
         assert np.all(speed <= f * sim.group_max_speed + 1e-12)
     np.testing.assert_allclose(factors[0], -worst / (4.0 * sim.radius), atol=1e-12)
     assert np.all((factors[0] >= 0.55 - 1e-9) & (factors[0] < 1.0))
-    free = SwarmSim("headon", n_robots=12, robot_model="unicycle", contact="stall")
+    free = SwarmSim("headon", n_robots=12, robot_model="unicycle", contact="stall",
+                    group={"speed_ratio": 1.0})
     free.reset(0)
     for _ in range(60):
         free.step()

@@ -179,23 +179,23 @@ def test_seeding_matches_the_sim_and_continues() -> None:
                     reason="PettingZoo < 1.27 has no registry")
 def test_registration_and_make() -> None:
     for name in SCENARIOS:
-        assert f"swarm_envs/{name}-v0" in pettingzoo.parallel_registry
-        assert f"swarm_envs/{name}-v0" in pettingzoo.aec_registry
-    par = pettingzoo.make("parallel", "swarm_envs/headon-v0", n_robots=6, control="both")
+        assert f"swarm_envs/{name}-v1" in pettingzoo.parallel_registry
+        assert f"swarm_envs/{name}-v1" in pettingzoo.aec_registry
+    par = pettingzoo.make("parallel", "swarm_envs/headon-v1", n_robots=6, control="both")
     assert isinstance(par, SwarmEnv)
-    assert par.metadata["name"] == "swarm_envs/headon-v0"
+    assert par.metadata["name"] == "swarm_envs/headon-v1"
     assert par.possible_agents[-1] == "group_1" and len(par.possible_agents) == 8
-    aec = pettingzoo.make("aec", "swarm_envs/crossing-v0", n_robots=8, max_cycles=3)
+    aec = pettingzoo.make("aec", "swarm_envs/crossing-v1", n_robots=8, max_cycles=3)
     assert isinstance(aec, pettingzoo.AECEnv)
     assert aec.unwrapped.max_cycles == 3
-    assert aec.metadata["name"] == "swarm_envs/crossing-v0"
+    assert aec.metadata["name"] == "swarm_envs/crossing-v1"
     assert swarm_envs.parallel_env is parallel_env and swarm_envs.env is env
-    assert swarm_envs.register_environments() == [f"swarm_envs/{s}-v0" for s in SCENARIOS]
+    assert swarm_envs.register_environments() == [f"swarm_envs/{s}-v1" for s in SCENARIOS]
 
 
 def test_metadata_and_spaces() -> None:
     e = parallel_env("epuck", "both", n_robots=8, n_groups=4)
-    assert e.metadata == {"name": "swarm_envs/epuck-v0",
+    assert e.metadata == {"name": "swarm_envs/epuck-v1",
                           "render_modes": ["rgb_array", "human"], "render_fps": 20,
                           "is_parallelizable": True}
     assert e.possible_agents == [f"robot_{i}" for i in range(8)] + [f"group_{j}"

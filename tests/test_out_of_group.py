@@ -1,5 +1,6 @@
 """``out_of_group_fraction`` and ``out_of_group_longest``: robots outside their own
-group's ellipse, per step and over an episode (hand-checked cases)."""
+group's ellipse, per step and over an episode (hand-checked cases), and the catch-up
+that lets them back in (``GroupGains.catch_up``)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from swarm_envs import SwarmSim
+from swarm_envs import SwarmSim, control, geometry
+from swarm_envs.control import GroupGains
 from swarm_envs.metrics import MetricsTracker
 
 NO_PAIRS = np.empty((0, 2), dtype=np.int64)
@@ -120,3 +122,72 @@ def test_the_sim_reports_robots_captured_by_another_group() -> None:
     out = sim.step()
     assert out.metrics["captured_fraction"] == pytest.approx(2 / 8)
     assert out.metrics["out_of_group_fraction"] == pytest.approx(4 / 8)
+
+
+# --------------------------------------------------------------------------- catch-up
+def test_catch_up_factor_slows_exactly_the_groups_with_a_robot_outside() -> None:
+    outside = np.array([False, True, False, False, False, True])
+    group_of = np.array([0, 0, 1, 1, 2, 3])
+    got = control.catch_up_factor(outside, group_of, 5, 0.8)
+    # group 4 has no robots: it keeps its cap
+    np.testing.assert_array_equal(got, [0.8, 1.0, 1.0, 0.8, 1.0])
+    np.testing.assert_array_equal(control.catch_up_factor(~outside, group_of, 5, 1.0),
+                                  np.ones(5))
+
+
+def test_catch_up_must_be_a_fraction() -> None:
+    for bad in (0.0, -0.5, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="catch_up"):
+            GroupGains(catch_up=bad)
+    assert GroupGains().catch_up == 1.0
+    # the scenarios' groups wait under sliding contacts, not under stall (docs/design.md
+    # section 4.5)
+    assert SwarmSim("crossing", n_robots=8, n_groups=4).group_gains.catch_up == 0.8
+    assert SwarmSim("crossing", n_robots=8, n_groups=4,
+                    contact="stall").group_gains.catch_up == 1.0
+
+
+def _group_speeds_with_group_0_ahead(catch_up: float, steps: int
+                                     ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Group speeds over ``steps`` of crossing after group 0's ellipse is moved 3 m ahead
+    of its robots, towards the arena's centre, and driven on there at full acceleration
+    (the others held); and per step whether a robot of each group was outside before."""
+    sim = SwarmSim("crossing", n_robots=8, n_groups=4, group={"catch_up": catch_up})
+    sim.reset(0)
+    e = sim.ellipses.copy()
+    ahead = -e[0, :2] / np.linalg.norm(e[0, :2])
+    e[0, :2] += 3.0 * ahead
+    sim.ellipses = e
+    actions = np.zeros((sim.n_groups, 2))
+    actions[0] = sim.group_gains.max_accel * ahead
+    speeds, waiting = [], []
+    for _ in range(steps):
+        phi = geometry.radial_distance(sim.positions, sim.ellipses[sim.group_of])
+        out = np.zeros(sim.n_groups, dtype=bool)
+        np.logical_or.at(out, sim.group_of, phi > 0.0)
+        waiting.append(out)
+        sim.step(group_actions=actions)
+        speeds.append(np.linalg.norm(sim.group_velocities, axis=1))
+    return np.array(speeds), np.array(waiting), sim.group_max_speed
+
+
+def test_a_group_moves_at_the_slowed_cap_while_one_of_its_robots_is_outside() -> None:
+    speeds, waiting, cap = _group_speeds_with_group_0_ahead(0.8, 30)
+    assert waiting[:, 0].all()
+    assert np.all(speeds <= np.where(waiting, 0.8, 1.0) * cap + 1e-12)
+    assert speeds[-1, 0] == pytest.approx(0.8 * cap)
+    free, _, _ = _group_speeds_with_group_0_ahead(1.0, 30)
+    assert free[-1, 0] == pytest.approx(cap)
+
+
+def test_catch_up_changes_nothing_while_every_robot_is_inside() -> None:
+    def run(catch_up: float) -> tuple[np.ndarray, float]:
+        sim = SwarmSim("headon", n_robots=20, group={"catch_up": catch_up})
+        sim.reset(3)
+        for _ in range(300):
+            sim.step()
+        return sim.positions.copy(), sim.summary()["out_of_group_fraction"]
+
+    slowed, outside = run(0.8)
+    assert outside == 0.0
+    np.testing.assert_array_equal(slowed, run(1.0)[0])

@@ -76,28 +76,31 @@ def test_parse_cells_reads_scenario_size_groups_and_names_a_bad_cell():
 
 
 def test_options_reach_the_runs_and_the_report(tmp_path):
-    """--eq5, --abstraction-points, --border-slowdown and --offset are recorded with every
-    run and named in the table; the baseline's runs do not depend on eq. (5) (its groups
-    go straight), so they equal those of the default form seed by seed."""
+    """--eq5, --abstraction-points, --border-slowdown, --catch-up and --offset are recorded
+    with every run and named in the table; the baseline's runs do not depend on eq. (5)
+    (its groups go straight), so they equal those of the default form seed by seed."""
     common = ["--cells", "headon:4:2", "--seeds", "2", "--distance", "5",
               "--max-cycles", "200", "--workers", "1"]
     lit = rp.main(common + ["--eq5", "paper", "--abstraction-points", "control",
                             "--border-slowdown", "1.5", "--offset", "0.1",
-                            "--out", str(tmp_path / "a")])
+                            "--catch-up", "0.8", "--out", str(tmp_path / "a")])
     assert {r["eq5"] for r in lit["runs"]} == {"paper"}
     assert {r["abstraction_points"] for r in lit["runs"]} == {"control"}
     assert {(r["border_slowdown"], r["offset"]) for r in lit["runs"]} == {(1.5, 0.1)}
+    assert {r["catch_up"] for r in lit["runs"]} == {0.8}
     md = (tmp_path / "a" / "table.md").read_text()
     assert "`eq5=paper`" in md and "`offset=0.1` m" in md and "| headon | 4 | 2 |" in md
+    assert "`catch_up=0.8`" in md
     eq5 = rp.main(common + ["--eq5", "paper", "--out", str(tmp_path / "b")])
     default = rp.main(common + ["--out", str(tmp_path / "c")])
     keys = ("paper_time", "makespan", "sum_of_costs")
     for a, b in zip(rp.select(eq5["runs"], policy="local_repulsion"),
                     rp.select(default["runs"], policy="local_repulsion"), strict=True):
         assert [a[k] for k in keys] == [b[k] for k in keys]
-    assert all("eq5" not in r for r in default["runs"])
-    with pytest.raises(SystemExit):
-        rp.main(common + ["--offset", "-1", "--out", str(tmp_path / "d")])
+    assert all("eq5" not in r and "catch_up" not in r for r in default["runs"])
+    for bad in (["--offset", "-1"], ["--catch-up", "0"], ["--catch-up", "1.5"]):
+        with pytest.raises(SystemExit):
+            rp.main(common + bad + ["--out", str(tmp_path / "d")])
 
 
 def test_sensitivity_sweep_runs_at_the_size_asked_against_that_cells_hierarchical_runs(tmp_path):

@@ -179,6 +179,16 @@ def test_sweep_parses_seed_lists(sweep):
             sweep.parse_seeds(bad)
 
 
+def test_sweep_parses_group_gains(sweep):
+    assert sweep.parse_group_gains([]) is None
+    assert sweep.parse_group_gains(["speed_ratio=1.0", "avoidance=False"]) == {
+        "speed_ratio": 1.0, "avoidance": False}
+    for bad, match in ((["speed_ratio"], "KEY=VALUE"), (["speed_ratio=fast"], "literal"),
+                       (["speed=1.0"], "speed"), (["speed_ratio=-1"], "speed_ratio")):
+        with pytest.raises(ValueError, match=match):
+            sweep.parse_group_gains(bad)
+
+
 def test_sweep_statistics(sweep):
     # IQM of five per-seed values: the mean of the middle three
     s = sweep.over_seeds([5.0, 1.0, 100.0, 3.0, 4.0])

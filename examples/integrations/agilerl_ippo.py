@@ -35,7 +35,7 @@ def main(steps: int = 800, learn_step: int = 200, seed: int = 0) -> dict[str, fl
                  net_config={"encoder_config": {"hidden_size": [64, 64]}})
     start = time.perf_counter()
     pop, _ = train_multi_agent_on_policy(
-        env, "swarm_envs/headon-v0", "IPPO", [agent], max_steps=steps, evo_steps=steps,
+        env, "swarm_envs/headon-v1", "IPPO", [agent], max_steps=steps, evo_steps=steps,
         eval_loop=1, verbose=False)
     seconds = time.perf_counter() - start
     env.close()

@@ -1,8 +1,12 @@
 """Record the reference trajectories of tests/test_reference.py.
 
-The file ``reference_trajectories.npz`` beside this script was written by it at commit
-47c1895, before the speed work of issue 5, so that optimisations of the step can be
-checked against the behaviour they must keep. Regenerate it only when a change of
+The file ``reference_trajectories.npz`` beside this script was first written by it at
+commit 47c1895, before the speed work of issue 5, so that optimisations of the step can
+be checked against the behaviour they must keep; it was re-recorded when the scenarios'
+groups began to wait for their robots outside under sliding contacts
+(``GroupGains.catch_up`` 0.8): of its arrays only the flat baseline's run on headon (its
+ellipses, metrics and summary) and the robots' observations of ``env_robots_headon``
+moved by more than 1e-7. Regenerate it only when a change of
 behaviour is intended (and say so in the commit): ``python tests/data/record_reference.py``.
 """
 
