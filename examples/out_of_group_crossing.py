@@ -11,9 +11,9 @@ and inside another group's), ``out_of_group_longest``, ``paper_time``, ``makespa
 outside the own ellipse, how far outside they were, how many were behind their group
 (the angle between the robot's offset from the centre and the group's velocity over
 90 degrees) and how fast their group was moving then. ``--config`` runs another scene:
-an entry of a leaderboard suite. The variants also print paired
-over the seeds against ``--paired-against`` (by default the paper's group, which does not
-wait for its robots).
+an entry of a leaderboard suite. Each variant is also compared, paired over the seeds,
+with ``--paired-against`` (by default the paper's group, which does not wait for its
+robots).
 
     python examples/out_of_group_crossing.py --seeds 20
     python examples/out_of_group_crossing.py --seeds 5 --variants "default,release" --analyse

@@ -176,7 +176,7 @@ SCENARIOS: dict[str, ScenarioDefinition] = {}
 
 #: The version of every registered env, ``swarm_envs/<scenario>-v<ENV_VERSION>``: it goes
 #: up whenever a change of defaults changes what the same seed and actions do (the
-#: version history is in ``swarm_envs.env.SwarmParallelEnv``'s docstring).
+#: version history is in ``swarm_envs.env.SwarmEnv``'s docstring).
 ENV_VERSION = 1
 
 
